@@ -1,0 +1,149 @@
+"""``edge demo``: the most complete job this version can do, start to finish.
+
+1. Inspect a real GPS recording (the paper's receiver, a GlobalSat BU-353-S4, when
+   ../shared/data is present; otherwise the project's own sample recording).
+2. Re-emit its fixes as a GPS receiver on a pseudo-terminal and read them back with the
+   serial GPS reader, as an autopilot or gpsd would; compare what came back.
+3. Calibrate a compass from a sphere recording and replay recorded motions through the
+   HMC5883L emulator and the real driver to headings.
+Plots and JSON go to --out.
+"""
+
+from __future__ import annotations
+
+import json
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from firmware_bridge.compass.recording import CountsRecording, load_counts_csv, save_counts_csv
+from firmware_bridge.gps_serial import GpsSerialConfig, SerialGpsReader
+from firmware_bridge.nmea.reader import read_nmea_file
+from firmware_bridge.nmea_out.emitter import NmeaEmitter, replay_fixes
+from firmware_bridge.nmea_out.sinks import PtySink
+
+from ..compass.calibration import fit_calibration
+from ..compass.replay import replay_recording
+from ..geodesy import haversine_m
+from ..paths import PROJECT_ROOT, shared_data_dir
+from .nmea_cmd import _table, inspect_file
+
+SAMPLE_NMEA = PROJECT_ROOT / "tests" / "data" / "nmea" / "koganei-walk.nmea"
+
+
+def register(groups) -> None:
+    p = groups.add_parser("demo", help="inspect, re-emit and read back GPS; calibrate and replay a compass")
+    p.add_argument("--out", default="demo-out", help="folder for plots and JSON (default demo-out)")
+    p.add_argument("--speed", type=float, default=10.0, help="re-emission speed factor (default 10)")
+    p.set_defaults(func=cmd_demo)
+
+
+def _heading(title: str) -> None:
+    print(f"\n== {title} " + "=" * max(0, 70 - len(title)), flush=True)
+
+
+def demo_gps(out: Path, speed: float) -> dict:
+    data = shared_data_dir() / "nmea" / "gpsd" / "bu353s4.log"
+    log_path = data if data.exists() else SAMPLE_NMEA
+    _heading(f"1. inspect {log_path.name}")
+    print(_table(inspect_file(str(log_path))))
+    sent_fixes = [f for f in read_nmea_file(log_path).fixes if f.has_fix]
+
+    _heading(f"2. re-emit {len(sent_fixes)} fixes on a pseudo-terminal at {speed:g}x and read them back")
+    workdir = Path(tempfile.mkdtemp(prefix="edge-demo-"))
+    link = workdir / "gps"
+    sink = PtySink(link)
+    emitter = NmeaEmitter([sink], rate_hz=10.0)
+    reader = SerialGpsReader(GpsSerialConfig(str(link)))
+    stop = threading.Event()
+    received = []
+
+    def read():
+        for fix in reader.fixes(stop):
+            if fix.has_fix:
+                received.append(fix)
+
+    thread = threading.Thread(target=read, daemon=True)
+    thread.start()
+    while reader.stats.state not in ("detecting", "connected") and thread.is_alive():
+        time.sleep(0.01)  # the port is open: nothing sent from now on is flushed
+    started = time.monotonic()
+    replay_fixes(emitter, sent_fixes, threading.Event(), speed=speed)
+    time.sleep(0.5)
+    stop.set()
+    thread.join(timeout=5)
+    emitter.close()
+    workdir.rmdir()
+    n = min(len(sent_fixes), len(received))
+    errors = [haversine_m(a.lat_deg, a.lon_deg, b.lat_deg, b.lon_deg)
+              for a, b in zip(sent_fixes[-n:], received[-n:])] if n else [float("nan")]
+    result = {
+        "log": str(log_path), "sent": len(sent_fixes), "received": len(received),
+        "baud_detected": reader.stats.baud, "seconds": round(time.monotonic() - started, 2),
+        "max_position_difference_m": float(np.max(errors)),
+        "rejected_by_reader": dict(reader.reader.stats.rejected),
+    }
+    print(f"  {sink.describe()}; reader detected {reader.stats.baud} baud")
+    print(f"  sent {result['sent']} fixes, received {result['received']}, "
+          f"largest position difference {result['max_position_difference_m'] * 1000:.3f} mm")
+    return result
+
+
+def _synthetic_sphere(path: Path) -> None:
+    """A sphere sweep of a distorted field, for when no real recording is at hand."""
+    rng = np.random.default_rng(7)
+    directions = rng.normal(size=(3000, 3))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    soft = np.array([[1.08, 0.04, 0.0], [0.04, 0.93, 0.02], [0.0, 0.02, 1.0]])
+    field = directions * 0.46 @ soft.T + np.array([0.05, -0.11, 0.02]) + rng.normal(0, 0.002, (3000, 3))
+    counts = np.rint(field * 1090).astype(int)
+    save_counts_csv(path, CountsRecording(np.arange(3000) / 75.0, counts, 1090.0, ("synthetic sphere sweep",)))
+
+
+def demo_compass(out: Path) -> dict:
+    folder = shared_data_dir() / "compass" / "hmc5883l"
+    sphere = folder / "set-2__full-sphere.csv"
+    motions = [folder / "set-2__pan-along-z-pointing-up.csv",
+               folder / "set-2__unmoved-with-x-pointing-forward-10min.csv"]
+    if not sphere.exists():
+        sphere = out / "synthetic-sphere.csv"
+        _synthetic_sphere(sphere)
+        motions = [sphere]
+    _heading(f"3. calibrate a compass from {sphere.name}")
+    from ..compass.plots import plot_calibration, plot_heading
+
+    recording = load_counts_csv(sphere)
+    cal = fit_calibration(recording.gauss, source=str(sphere))
+    cal.save(out / "compass-calibration.json")
+    plot_calibration(recording.gauss, cal, out / "compass-calibration.png")
+    print(f"  {cal.method} fit: offset {np.round(cal.offset_ga * 100, 2)} uT, field {cal.field_ga * 100:.1f} uT, "
+          f"residual {cal.residual_rms * 100:.2f}%, coverage {cal.coverage * 100:.0f}%")
+    results = {"calibration": cal.to_json(), "replays": []}
+    _heading("4. replay recorded motions through the HMC5883L emulator and driver")
+    for motion in motions:
+        replay = replay_recording(motion, "hmc5883l", cal)
+        s = replay.summary()
+        results["replays"].append(s)
+        png = out / f"heading-{motion.stem}.png"
+        plot_heading(np.array([r.t for r in replay.readings]), replay.heading_mag_deg,
+                     np.array([r.microtesla for r in replay.readings]), motion.name, png)
+        print(f"  {motion.name}: {s['samples']} samples, heading {s['heading_start_deg']:.1f} -> "
+              f"{s['heading_end_deg']:.1f}, swing {s['swing_deg']:.1f}, std {s['heading_std_deg']:.2f} deg "
+              f"-> {png}")
+    return results
+
+
+def cmd_demo(args) -> int:
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"edge demo: real recordings from {shared_data_dir()} "
+          f"({'present' if shared_data_dir().exists() else 'absent: using project samples'})")
+    report = {"gps": demo_gps(out, args.speed), "compass": demo_compass(out)}
+    (out / "demo.json").write_text(json.dumps(report, indent=2, default=str) + "\n")
+    _heading("done")
+    print(f"  report {out / 'demo.json'}; plots in {out}/")
+    ok = report["gps"]["received"] >= report["gps"]["sent"] * 0.95
+    return 0 if ok else 1

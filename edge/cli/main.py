@@ -1,0 +1,45 @@
+"""``edge``: the command line.
+
+Each command group lives in its own module and registers its parsers here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+
+from . import compass_cmd, demo_cmd, gps_cmd, nmea_cmd
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="edge",
+        description="Camera-based localization for outdoor robots: GPS in, NMEA out, "
+        "I2C compass, and (later) vision, fusion and replay.",
+    )
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (repeatable)")
+    groups = parser.add_subparsers(dest="group", metavar="COMMAND", required=True)
+    nmea_cmd.register(groups)
+    gps_cmd.register(groups)
+    compass_cmd.register(groups)
+    demo_cmd.register(groups)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    level = logging.WARNING - 10 * min(args.verbose, 2)
+    logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    try:
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        return 130
+    except (OSError, ValueError) as exc:
+        print(f"edge: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

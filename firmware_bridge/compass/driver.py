@@ -1,0 +1,189 @@
+"""What the HMC5883L and QMC5883L drivers share: retried transactions, health,
+recovery after bus errors, and pacing reads to the chip's output rate.
+
+``read()`` never raises a bus error: it returns a ``MagReading`` or None and keeps
+``health`` up to date. After ``offline_after`` failed reads in a row the driver
+re-identifies and re-configures the chip before reading again (a brown-out resets
+its registers), backing off between attempts up to ``max_backoff_s``.
+
+Time comes from ``clock`` and waiting from ``sleep`` (seconds): the host's
+``time.monotonic`` and ``time.sleep`` on the robot, a shared virtual clock in replay.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+from .bus import SMBusLike
+from .health import ABSENT, DEGRADED, FAILED, OFFLINE, OK, BusError, Health
+from .reading import MagReading
+
+
+class DataTimeout(BusError):
+    """The chip answered, but no new sample became ready in time."""
+
+
+class CompassDriver:
+    chip = "?"
+    default_address = 0
+
+    def __init__(
+        self,
+        bus: SMBusLike,
+        address: int | None = None,
+        *,
+        retries: int = 3,
+        retry_delay_s: float = 0.002,
+        offline_after: int = 5,
+        max_backoff_s: float = 1.0,
+        clock: Callable[[], float] = time.monotonic,
+        sleep: Callable[[float], None] = time.sleep,
+    ):
+        self.bus = bus
+        self.address = self.default_address if address is None else address
+        self.retries = retries
+        self.retry_delay_s = retry_delay_s
+        self.offline_after = offline_after
+        self.max_backoff_s = max_backoff_s
+        self.clock = clock
+        self.sleep = sleep
+        self.health = Health()
+        self.samples_read = 0
+        self._configured = False
+        self._next_due: float | None = None
+        self._recover_at = 0.0
+        self._backoff = 0.05
+
+    # -- to be provided by each chip -------------------------------------------------
+
+    @property
+    def period_s(self) -> float:
+        raise NotImplementedError
+
+    def identify(self) -> bool:
+        """Read the identification registers; True if this chip answers."""
+        raise NotImplementedError
+
+    def _configure(self) -> None:
+        raise NotImplementedError
+
+    def _data_ready(self) -> bool:
+        raise NotImplementedError
+
+    def _read_sample(self, t: float) -> MagReading:
+        raise NotImplementedError
+
+    # -- bus transactions with retries -----------------------------------------------
+
+    def _xfer(self, fn, *args):
+        last: OSError | None = None
+        for attempt in range(self.retries + 1):
+            try:
+                return fn(self.address, *args)
+            except OSError as exc:
+                last = exc
+                if attempt < self.retries:
+                    self.health.total_retries += 1
+                    self.sleep(self.retry_delay_s)
+        raise BusError(f"{self.chip} at 0x{self.address:02X}: {last}")
+
+    def read_register(self, register: int) -> int:
+        return self._xfer(self.bus.read_byte_data, register)
+
+    def write_register(self, register: int, value: int) -> None:
+        self._xfer(self.bus.write_byte_data, register, value)
+
+    def read_block(self, register: int, length: int) -> bytes:
+        return bytes(self._xfer(self.bus.read_i2c_block_data, register, length))
+
+    # -- lifecycle -------------------------------------------------------------------
+
+    def start(self) -> bool:
+        """Identify and configure the chip. False (and health 'absent' or 'failed')
+        if it does not answer; ``read()`` keeps trying to bring it up."""
+        ok = self._bring_up()
+        if ok:
+            self.health.set(OK, self.clock())
+        return ok
+
+    def _bring_up(self) -> bool:
+        now = self.clock()
+        try:
+            if not self.identify():
+                self.health.last_error = f"no {self.chip} identification at 0x{self.address:02X}"
+                self.health.set(ABSENT if not self._configured else OFFLINE, now)
+                return False
+            self._next_due = None
+            self._configure()
+        except BusError as exc:
+            self.health.last_error = str(exc)
+            self.health.set(ABSENT if self.health.state == ABSENT else OFFLINE, now)
+            return False
+        self._configured = True
+        return True
+
+    def read(self) -> MagReading | None:
+        """The next sample, or None (see ``health``). Waits for the chip's output period."""
+        needs_bring_up = not self._configured or self.health.state in (OFFLINE, ABSENT)
+        if needs_bring_up:
+            now = self.clock()
+            if now < self._recover_at:
+                self.sleep(min(self._recover_at - now, self.period_s))
+                return None
+            if not self._bring_up():
+                self._recover_at = self.clock() + self._backoff
+                self._backoff = min(self._backoff * 2, self.max_backoff_s)
+                self._failed(self.health.last_error or "bring-up failed")
+                return None
+            self._backoff = 0.05
+        retries_before = self.health.total_retries
+        try:
+            self._wait_until_due()
+            self._wait_ready()
+            reading = self._read_sample(self.clock())
+        except BusError as exc:
+            self._failed(str(exc))
+            return None
+        was_unhealthy = self.health.state in (FAILED, OFFLINE)
+        self.health.set(DEGRADED if self.health.total_retries > retries_before else OK, reading.t)
+        if was_unhealthy:
+            self.health.recoveries += 1
+        self.health.consecutive_failures = 0
+        self.samples_read += 1
+        return reading
+
+    def _failed(self, message: str) -> None:
+        h = self.health
+        h.total_failures += 1
+        h.consecutive_failures += 1
+        h.last_error = message
+        if h.consecutive_failures >= self.offline_after:
+            h.set(OFFLINE, self.clock())
+        elif h.state != ABSENT:
+            h.set(FAILED, self.clock())
+        self._next_due = self.clock() + self.period_s  # try again a period later
+
+    # -- pacing ----------------------------------------------------------------------
+
+    def _wait_until_due(self) -> None:
+        if self._next_due is None:
+            return
+        now = self.clock()
+        if now < self._next_due:
+            self.sleep(self._next_due - now)
+
+    def _wait_ready(self) -> None:
+        """Poll the ready flag every millisecond, for at most three periods."""
+        timeout = 3 * self.period_s + 0.01
+        start = self.clock()
+        while not self._data_ready():
+            if self.clock() - start > timeout:
+                raise DataTimeout(f"{self.chip}: no data ready within {timeout:.3f} s")
+            self.sleep(0.001)
+        now = self.clock()
+        period = self.period_s
+        if self._next_due is None or now - self._next_due > period:
+            self._next_due = now + period  # (re)lock the schedule to this ready edge
+        else:
+            self._next_due += period

@@ -1,0 +1,210 @@
+"""Read a GPS receiver on a serial port, as the robot runs it.
+
+* Port and baud come from configuration; ``baud=None`` detects the rate by trying each
+  of ``bauds`` until checksummed sentences arrive.
+* A port that vanishes (USB unplugged, a pseudo-terminal whose other end closed) is
+  reopened by path with exponential backoff, without restarting the process; the last
+  good baud is tried first.
+* Each sentence is stamped on arrival with the host's monotonic clock
+  (``time.monotonic()``, seconds), the time at which the read that completed it returned.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+
+import serial
+
+from .nmea.fix import GpsFix
+from .nmea.reader import NmeaReader
+from .nmea.sentences import Sentence
+
+log = logging.getLogger(__name__)
+
+DEFAULT_BAUDS = (4800, 9600, 38400, 115200, 19200, 57600, 230400)
+"""Tried in this order: the NMEA standard rate (SiRF, the paper's BU-353-S4), the common
+consumer rate (u-blox NEO-6M), then faster ones."""
+
+
+@dataclass(frozen=True)
+class GpsSerialConfig:
+    """Serial GPS settings. Times in seconds."""
+
+    port: str
+    baud: int | None = None  # None: detect
+    bauds: tuple[int, ...] = DEFAULT_BAUDS
+    detect_window_s: float = 2.5  # listening time per candidate baud
+    detect_sentences: int = 2  # checksummed sentences that confirm a baud
+    read_timeout_s: float = 0.05
+    epoch_idle_s: float | None = None  # None: derived from the baud
+    initial_backoff_s: float = 0.05
+    max_backoff_s: float = 1.0
+    require_checksum: bool = True
+
+    def idle_for(self, baud: int) -> float:
+        """Silence after which an epoch counts as complete: two 82-byte sentences'
+        worth of line time, at least 0.2 s."""
+        if self.epoch_idle_s is not None:
+            return self.epoch_idle_s
+        return max(0.2, 2 * 82 * 10 / baud)
+
+
+@dataclass
+class GpsSerialStats:
+    state: str = "closed"  # closed, opening, detecting, connected, disconnected
+    baud: int | None = None
+    connects: int = 0
+    disconnects: int = 0
+    bytes: int = 0
+    last_error: str | None = None
+    last_data_mono: float | None = None
+    detect_attempts: dict = field(default_factory=dict)
+
+
+def _read_available(port: serial.Serial) -> bytes:
+    """What has arrived, or the first byte within the timeout. Never a large blocking
+    read: pyserial drops the bytes a read had gathered when the device vanishes."""
+    waiting = port.in_waiting
+    return port.read(waiting if waiting else 1)
+
+
+class SerialGpsReader:
+    """Yields ``Sentence`` and ``GpsFix`` objects from a serial GPS, reconnecting forever.
+
+    Use ``events(stop)`` from one thread; set ``stop`` (a ``threading.Event``) to end it.
+    ``stats`` and ``reader.stats`` (counts of sentences, rejections) may be read from
+    any thread.
+    """
+
+    def __init__(self, config: GpsSerialConfig):
+        self.config = config
+        self.stats = GpsSerialStats()
+        self.reader = NmeaReader(require_checksum=config.require_checksum)
+        self._port: serial.Serial | None = None
+        self._backoff = config.initial_backoff_s
+
+    # -- public ----------------------------------------------------------------------
+
+    def events(self, stop: threading.Event) -> Iterator[Sentence | GpsFix]:
+        while not stop.is_set():
+            if self._port is None:
+                yield from self._connect(stop)
+                if self._port is None:
+                    continue
+            try:
+                data = _read_available(self._port)
+            except (serial.SerialException, OSError) as exc:
+                yield from self._lost(exc)
+                continue
+            now = time.monotonic()
+            if data:
+                self.stats.bytes += len(data)
+                self.stats.last_data_mono = now
+                yield from self.reader.feed(data, now)
+            else:
+                since = self.reader.epoch_open_since()
+                if since is not None and now - since > self._idle_s:
+                    self.reader.close_epoch()
+            yield from self.reader.take_fixes()
+        self.close()
+
+    def sentences(self, stop: threading.Event) -> Iterator[Sentence]:
+        return (e for e in self.events(stop) if isinstance(e, Sentence))
+
+    def fixes(self, stop: threading.Event) -> Iterator[GpsFix]:
+        return (e for e in self.events(stop) if isinstance(e, GpsFix))
+
+    def close(self) -> None:
+        if self._port is not None:
+            try:
+                self._port.close()
+            except (serial.SerialException, OSError):
+                pass
+            self._port = None
+        self.stats.state = "closed"
+
+    # -- internals -------------------------------------------------------------------
+
+    @property
+    def _idle_s(self) -> float:
+        return self.config.idle_for(self.stats.baud or 4800)
+
+    def _open(self, baud: int) -> serial.Serial | None:
+        try:
+            return serial.Serial(self.config.port, baud, timeout=self.config.read_timeout_s)
+        except (serial.SerialException, OSError, ValueError) as exc:
+            self.stats.last_error = str(exc)
+            return None
+
+    def _candidate_bauds(self) -> list[int]:
+        if self.config.baud is not None:
+            return [self.config.baud]
+        bauds = list(self.config.bauds)
+        if self.stats.baud in bauds:  # the last good rate first after a reconnect
+            bauds.remove(self.stats.baud)
+            bauds.insert(0, self.stats.baud)
+        return bauds
+
+    def _connect(self, stop: threading.Event) -> Iterator[Sentence | GpsFix]:
+        self.stats.state = "opening"
+        for baud in self._candidate_bauds():
+            if stop.is_set():
+                return
+            port = self._open(baud)
+            if port is None:
+                break  # the device is absent: no point trying other rates now
+            if self.config.baud is not None:
+                self._connected(port, baud)
+                return
+            self.stats.state = "detecting"
+            self.stats.detect_attempts[baud] = self.stats.detect_attempts.get(baud, 0) + 1
+            found, held = self._detect(port, stop)
+            if found:
+                self._connected(port, baud)
+                yield from held
+                return
+            port.close()
+            self.reader.flush()  # bytes at a wrong rate are noise; start clean
+            self.reader.take_fixes()
+        self.stats.state = "disconnected"
+        stop.wait(self._backoff)
+        self._backoff = min(self._backoff * 2, self.config.max_backoff_s)
+
+    def _detect(self, port: serial.Serial, stop: threading.Event) -> tuple[bool, list]:
+        """Listen at the port's rate; keep what arrived so that nothing is lost."""
+        deadline = time.monotonic() + self.config.detect_window_s
+        valid_before = self.reader.stats.valid
+        held: list[Sentence] = []
+        while time.monotonic() < deadline and not stop.is_set():
+            try:
+                data = _read_available(port)
+            except (serial.SerialException, OSError) as exc:
+                self.stats.last_error = str(exc)
+                return False, []
+            if data:
+                self.stats.bytes += len(data)
+                held += self.reader.feed(data, time.monotonic())
+                if self.reader.stats.valid - valid_before >= self.config.detect_sentences:
+                    return True, held + self.reader.take_fixes()
+        return False, []
+
+    def _connected(self, port: serial.Serial, baud: int) -> None:
+        self._port = port
+        self._backoff = self.config.initial_backoff_s
+        self.stats.state = "connected"
+        self.stats.baud = baud
+        self.stats.connects += 1
+        log.info("GPS on %s at %d baud", self.config.port, baud)
+
+    def _lost(self, exc: Exception) -> Iterator[GpsFix]:
+        log.warning("GPS on %s lost: %s", self.config.port, exc)
+        self.stats.last_error = str(exc)
+        self.stats.disconnects += 1
+        self.close()
+        self.stats.state = "disconnected"
+        self.reader.flush()
+        yield from self.reader.take_fixes()

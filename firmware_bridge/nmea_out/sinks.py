@@ -1,0 +1,263 @@
+"""Where emitted NMEA goes: a pseudo-terminal, a serial port, TCP clients, a file.
+
+Every sink takes one whole epoch per ``write`` and never blocks the caller: a consumer
+that does not keep up loses old data, never the newest epoch, and every loss is counted
+in ``dropped``. A GPS consumer is better served by a fresh fix than by a backlog.
+"""
+
+from __future__ import annotations
+
+import errno
+import fcntl
+import logging
+import os
+import socket
+import termios
+import time
+import tty
+from pathlib import Path
+
+import serial
+
+log = logging.getLogger(__name__)
+
+
+class Sink:
+    """Base class: ``write(epoch_bytes) -> bool``, ``close()``, counters."""
+
+    name = "sink"
+
+    def __init__(self) -> None:
+        self.epochs = 0
+        self.dropped = 0
+
+    def write(self, data: bytes) -> bool:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        pass
+
+    def describe(self) -> str:
+        return self.name
+
+
+class PtySink(Sink):
+    """A pseudo-terminal whose slave side is linked at ``link_path`` for local consumers
+    (gpsd, a ROS nmea driver, ``cat``). The link is replaced atomically and removed on
+    close; an existing file that is not a symlink is never overwritten.
+
+    The slave end is held open here too, so that the device stays valid between
+    consumers and stale data can be discarded when nobody reads: if more than
+    ``max_backlog_bytes`` wait unread, they are flushed before the next epoch.
+    """
+
+    name = "pty"
+
+    def __init__(self, link_path: str | os.PathLike, max_backlog_bytes: int = 4096):
+        super().__init__()
+        self.link_path = Path(link_path)
+        self.max_backlog_bytes = max_backlog_bytes
+        if self.link_path.exists() and not self.link_path.is_symlink():
+            raise FileExistsError(f"{self.link_path} exists and is not a symlink; not replacing it")
+        self._master, self._slave = os.openpty()
+        tty.setraw(self._slave)
+        os.set_blocking(self._master, False)
+        self._closed = False
+        self.device = os.ttyname(self._slave)
+        tmp = self.link_path.with_name(f".{self.link_path.name}.{os.getpid()}.tmp")
+        if tmp.is_symlink():
+            tmp.unlink()
+        os.symlink(self.device, tmp)
+        os.replace(tmp, self.link_path)
+
+    def backlog(self) -> int:
+        """Bytes written but not yet read by any consumer."""
+        buf = fcntl.ioctl(self._slave, termios.FIONREAD, b"\0\0\0\0")
+        return int.from_bytes(buf, "little")
+
+    def write(self, data: bytes) -> bool:
+        if self._closed:
+            self.dropped += 1
+            return False
+        if self.backlog() > self.max_backlog_bytes:
+            termios.tcflush(self._slave, termios.TCIFLUSH)
+            self.dropped += 1
+        try:
+            n = os.write(self._master, data)
+        except BlockingIOError:
+            n = 0
+        if n < len(data):
+            # Part of the epoch may sit in the queue: discard everything, send it whole.
+            termios.tcflush(self._slave, termios.TCIFLUSH)
+            self.dropped += 1
+            try:
+                n = os.write(self._master, data)
+            except BlockingIOError:
+                return False
+            if n < len(data):
+                termios.tcflush(self._slave, termios.TCIFLUSH)
+                return False
+        self.epochs += 1
+        return True
+
+    def close(self, drain_s: float = 0.5) -> None:
+        """Remove the link and close, after up to ``drain_s`` for a consumer to read
+        what is still queued (closing a pseudo-terminal discards it)."""
+        if self._closed:
+            return
+        deadline = time.monotonic() + drain_s
+        quiet = 0  # the kernel moves written bytes to the reader's queue a moment later
+        while quiet < 2 and time.monotonic() < deadline:
+            quiet = quiet + 1 if self.backlog() == 0 else 0
+            time.sleep(0.02)
+        self._closed = True
+        try:
+            if self.link_path.is_symlink() and os.readlink(self.link_path) == self.device:
+                self.link_path.unlink()
+        finally:
+            for fd in (self._master, self._slave):
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+
+    def describe(self) -> str:
+        return f"pty {self.link_path} -> {self.device}"
+
+
+class SerialSink(Sink):
+    """A real serial port (a UART wired to an autopilot's GPS input). A port that
+    vanishes (USB unplug) is reopened with backoff; epochs meanwhile are dropped."""
+
+    name = "serial"
+
+    def __init__(self, port: str, baud: int, write_timeout_s: float = 0.05, max_backoff_s: float = 2.0):
+        super().__init__()
+        self.port, self.baud = port, baud
+        self.write_timeout_s = write_timeout_s
+        self.max_backoff_s = max_backoff_s
+        self._serial: serial.Serial | None = None
+        self._backoff = 0.1
+        self._retry_at = 0.0
+        self._open()
+        if self._serial is None:
+            raise serial.SerialException(f"cannot open {port}")
+
+    def _open(self) -> None:
+        try:
+            self._serial = serial.Serial(self.port, self.baud, write_timeout=self.write_timeout_s)
+            self._backoff = 0.1
+        except (serial.SerialException, OSError) as exc:
+            self._serial = None
+            self._retry_at = time.monotonic() + self._backoff
+            self._backoff = min(self._backoff * 2, self.max_backoff_s)
+            log.warning("serial output %s unavailable: %s", self.port, exc)
+
+    def write(self, data: bytes) -> bool:
+        if self._serial is None:
+            if time.monotonic() >= self._retry_at:
+                self._open()
+            if self._serial is None:
+                self.dropped += 1
+                return False
+        try:
+            self._serial.write(data)
+        except serial.SerialTimeoutException:
+            self.dropped += 1
+            return False
+        except (serial.SerialException, OSError) as exc:
+            log.warning("serial output %s lost: %s", self.port, exc)
+            self._serial.close()
+            self._serial = None
+            self._retry_at = time.monotonic() + self._backoff
+            self.dropped += 1
+            return False
+        self.epochs += 1
+        return True
+
+    def close(self) -> None:
+        if self._serial is not None:
+            self._serial.close()
+
+    def describe(self) -> str:
+        return f"serial {self.port} at {self.baud} baud"
+
+
+class TcpSink(Sink):
+    """A TCP server that sends every epoch to each connected client, like a networked
+    GPS (gpsd reads it as ``tcp://host:port``). Bound to 127.0.0.1 unless told
+    otherwise. A client that cannot take a whole epoch at once is disconnected."""
+
+    name = "tcp"
+
+    def __init__(self, port: int, host: str = "127.0.0.1"):
+        super().__init__()
+        self._server = socket.create_server((host, port), reuse_port=False)
+        self._server.setblocking(False)
+        self.host, self.port = self._server.getsockname()[:2]
+        self._clients: list[socket.socket] = []
+        self.clients_served = 0
+
+    def _accept(self) -> None:
+        while True:
+            try:
+                client, _ = self._server.accept()
+            except (BlockingIOError, InterruptedError):
+                return
+            client.setblocking(False)
+            self._clients.append(client)
+            self.clients_served += 1
+
+    def write(self, data: bytes) -> bool:
+        self._accept()
+        kept = []
+        for client in self._clients:
+            try:
+                sent = client.send(data)
+            except OSError as exc:
+                if exc.errno not in (errno.EAGAIN, errno.EPIPE, errno.ECONNRESET):
+                    log.warning("tcp client error: %s", exc)
+                sent = -1
+            if sent == len(data):
+                kept.append(client)
+            else:
+                self.dropped += 1
+                client.close()
+        self._clients = kept
+        self.epochs += 1
+        return True
+
+    @property
+    def client_count(self) -> int:
+        return len(self._clients)
+
+    def close(self) -> None:
+        for client in self._clients:
+            client.close()
+        self._server.close()
+
+    def describe(self) -> str:
+        return f"tcp {self.host}:{self.port}"
+
+
+class FileSink(Sink):
+    """Append every epoch to a file (a recording of what was sent)."""
+
+    name = "file"
+
+    def __init__(self, path: str | os.PathLike):
+        super().__init__()
+        self.path = Path(path)
+        self._handle = open(self.path, "ab")
+
+    def write(self, data: bytes) -> bool:
+        self._handle.write(data)
+        self._handle.flush()
+        self.epochs += 1
+        return True
+
+    def close(self) -> None:
+        self._handle.close()
+
+    def describe(self) -> str:
+        return f"file {self.path}"

@@ -1,0 +1,48 @@
+"""Shared fixtures: the real recordings in ../shared/data, pseudo-terminals."""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+
+import pytest
+
+from edge.paths import SHARED_DATA_ENV, shared_data_dir
+
+PROJECT_DATA = Path(__file__).parent / "data"
+
+
+@pytest.fixture(scope="session")
+def shared_data() -> Path:
+    """../shared/data (or $EDGE_SHARED_DATA); the test is skipped where it is absent."""
+    path = shared_data_dir()
+    if not path.is_dir():
+        pytest.skip(f"real recordings not found at {path} (set {SHARED_DATA_ENV})")
+    return path
+
+
+@pytest.fixture(scope="session")
+def nmea_logs(shared_data) -> list[Path]:
+    logs = sorted((shared_data / "nmea").glob("*/*.log"))
+    if not logs:
+        pytest.skip(f"no NMEA logs under {shared_data / 'nmea'}")
+    return logs
+
+
+@pytest.fixture(scope="session")
+def compass_dir(shared_data) -> Path:
+    path = shared_data / "compass" / "hmc5883l"
+    if not path.is_dir():
+        pytest.skip(f"no HMC5883L recordings at {path}")
+    return path
+
+
+def require_tools(*names: str) -> None:
+    """Skip (or, with EDGE_REQUIRE_GPSD=1 as in CI, fail) where a program is missing."""
+    missing = [n for n in names if shutil.which(n) is None]
+    if missing:
+        message = f"{', '.join(missing)} not installed (Debian: gpsd gpsd-clients)"
+        if os.environ.get("EDGE_REQUIRE_GPSD") == "1":
+            pytest.fail(message)
+        pytest.skip(message)
