@@ -41,7 +41,9 @@ def cmd_read(args) -> int:
     reader = SerialGpsReader(GpsSerialConfig(args.port, baud, require_checksum=not args.accept_no_checksum))
     stop = stop_on_signals()
     if args.duration is not None:
-        threading.Timer(args.duration, stop.set).start()
+        timer = threading.Timer(args.duration, stop.set)
+        timer.daemon = True
+        timer.start()
     n = 0
     eprint(f"edge gps read: {args.port} ({'detecting baud' if baud is None else f'{baud} baud'}); Ctrl-C to stop")
     for fix in reader.fixes(stop):

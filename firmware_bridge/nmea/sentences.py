@@ -171,18 +171,16 @@ def _opt_float(text: str) -> float | None:
 
 
 def _opt_int(text: str) -> int | None:
+    """An integer field; '08' and '8.0' (some receivers) are accepted, '8.5' is not."""
     if text == "":
         return None
     try:
-        return int(text)
+        value = float(text)
     except ValueError:
-        try:
-            value = float(text)
-        except ValueError:
-            raise MalformedSentence(f"not an integer: {text!r}") from None
-        if value != int(value):
-            raise MalformedSentence(f"not an integer: {text!r}")
-        return int(value)
+        raise MalformedSentence(f"not an integer: {text!r}") from None
+    if not value.is_integer():
+        raise MalformedSentence(f"not an integer: {text!r}")
+    return int(value)
 
 
 def _opt_str(text: str) -> str | None:

@@ -197,7 +197,7 @@ def replay_fixes(
     origin = timed[0].utc
     last_offset = 0.0
     sent = 0
-    for i, fix in enumerate(timed):
+    for fix in timed:
         if fix.utc is not None and origin is not None:
             offset = (fix.utc - origin).total_seconds() / speed
         else:
