@@ -90,27 +90,29 @@ class SerialGpsReader:
     # -- public ----------------------------------------------------------------------
 
     def events(self, stop: threading.Event) -> Iterator[Sentence | GpsFix]:
-        while not stop.is_set():
-            if self._port is None:
-                yield from self._connect(stop)
+        try:
+            while not stop.is_set():
                 if self._port is None:
+                    yield from self._connect(stop)
+                    if self._port is None:
+                        continue
+                try:
+                    data = _read_available(self._port)
+                except (serial.SerialException, OSError) as exc:
+                    yield from self._lost(exc)
                     continue
-            try:
-                data = _read_available(self._port)
-            except (serial.SerialException, OSError) as exc:
-                yield from self._lost(exc)
-                continue
-            now = time.monotonic()
-            if data:
-                self.stats.bytes += len(data)
-                self.stats.last_data_mono = now
-                yield from self.reader.feed(data, now)
-            else:
-                since = self.reader.epoch_open_since()
-                if since is not None and now - since > self._idle_s:
-                    self.reader.close_epoch()
-            yield from self.reader.take_fixes()
-        self.close()
+                now = time.monotonic()
+                if data:
+                    self.stats.bytes += len(data)
+                    self.stats.last_data_mono = now
+                    yield from self.reader.feed(data, now)
+                else:
+                    since = self.reader.epoch_open_since()
+                    if since is not None and now - since > self._idle_s:
+                        self.reader.close_epoch()
+                yield from self.reader.take_fixes()
+        finally:  # also when the consumer stops iterating
+            self.close()
 
     def sentences(self, stop: threading.Event) -> Iterator[Sentence]:
         return (e for e in self.events(stop) if isinstance(e, Sentence))
@@ -200,11 +202,11 @@ class SerialGpsReader:
         self.stats.connects += 1
         log.info("GPS on %s at %d baud", self.config.port, baud)
 
-    def _lost(self, exc: Exception) -> Iterator[GpsFix]:
+    def _lost(self, exc: Exception) -> Iterator[Sentence | GpsFix]:
         log.warning("GPS on %s lost: %s", self.config.port, exc)
         self.stats.last_error = str(exc)
         self.stats.disconnects += 1
         self.close()
         self.stats.state = "disconnected"
-        self.reader.flush()
+        yield from self.reader.flush()  # a last sentence that ended exactly at the loss
         yield from self.reader.take_fixes()

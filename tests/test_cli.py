@@ -79,8 +79,8 @@ def test_calibrate_then_replay_a_compass(tmp_path):
         s = json.loads(result.stdout)
         for key in ("samples", "heading_start_deg", "heading_end_deg", "unwrapped_change_deg", "heading_std_deg"):
             assert key in s
-        assert s["unwrapped_change_deg"] == np.float64(s["unwrapped_change_deg"])
         assert abs(s["unwrapped_change_deg"] - 37 * 20) < 5  # 37 deg/s for 20 s, calibrated
+        assert s["samples"] >= 20 * 74 and s["calibrated"] and s["health"]["state"] == "ok"
         assert len(out.read_text().splitlines()) == s["samples"] + 1
         assert (tmp_path / f"{chip}.png").read_bytes()[:8] == PNG
 

@@ -135,5 +135,5 @@ def test_an_absent_chip_is_reported_not_raised():
     clock = VirtualClock()
     driver = Hmc5883l(EmulatedBus([], clock), clock=clock, sleep=clock.sleep)
     assert driver.start() is False and driver.health.state == "absent"
-    assert all(driver.read() is None for _ in range(20))
+    assert all(driver.read() is None for _ in range(400))
     assert driver.health.state == "absent" and "0x1E" in driver.health.last_error

@@ -74,3 +74,12 @@ def test_set1_needs_its_mounting_orientation(compass_dir):
     assert abs(right["unwrapped_change_deg"]) > 600
     assert abs(abs(right["unwrapped_change_deg"]) - abs(sweep)) < 15
     assert abs(wrong["unwrapped_change_deg"]) < 200  # with z taken as up the turns are missed
+
+
+def test_every_recording_loads_and_padding_rows_are_dropped(compass_dir):
+    for path in sorted(compass_dir.glob("*.csv")):
+        rec = load_counts_csv(path)
+        assert len(rec) > 1000 and np.all(np.diff(rec.t_s) >= 0), path.name
+    padded = load_counts_csv(compass_dir / "set-1__unmoved-z-pointing-left.csv")
+    assert any("trailing all-zero rows dropped" in c for c in padded.comments)
+    assert not np.any(np.all(padded.counts == 0, axis=1))

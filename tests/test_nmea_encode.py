@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pynmeagps import VALCKSUM, VALMSGID, NMEAReader
 
-from firmware_bridge.nmea.checksum import MAX_SENTENCE_LEN, nmea_checksum
+from firmware_bridge.nmea.checksum import MAX_SENTENCE_LEN, frame_sentence, nmea_checksum
 from firmware_bridge.nmea.encode import SENTENCE_ORDER, encode_epoch, validate_sentence_set
 from firmware_bridge.nmea.fix import GpsFix
 from firmware_bridge.nmea.reader import NmeaReader
@@ -98,3 +98,26 @@ def test_sentences_without_their_data_are_left_out():
     fix = GpsFix(utc=dt.datetime(2026, 12, 13, tzinfo=dt.timezone.utc), lat_deg=35.7, lon_deg=139.5, quality=1)
     kinds = [s[3:6] for s in encode_epoch(fix)]
     assert kinds == [b"GGA", b"RMC", b"VTG", b"GSA"]  # no GST without sigmas, no HDT without heading
+
+
+def test_a_void_rmc_epoch_is_resent_as_no_fix():
+    reader = NmeaReader()
+    reader.feed(frame_sentence("GPRMC,123519,V,4807.038,N,01131.000,E,0.0,0.0,230394,,,N"))
+    reader.flush()
+    (fix,) = reader.take_fixes()
+    assert not fix.has_fix
+    gga, rmc = encode_epoch(fix, ["GGA", "RMC"])
+    assert b",E,0,," in gga and rmc.split(b",")[2] == b"V"
+
+
+def test_bearings_wrap_before_rounding_and_bad_coordinates_are_refused():
+    base = dict(utc=dt.datetime(2026, 12, 13, tzinfo=dt.timezone.utc), quality=1, lat_deg=35.7, lon_deg=139.5)
+    hdt = encode_epoch(GpsFix(**base, heading_deg=359.996), ["HDT"])[0]
+    assert hdt.startswith(b"$GNHDT,0.00,T*")
+    vtg = encode_epoch(GpsFix(**base, course_deg=-1e-20, speed_mps=1.0), ["VTG"])[0]
+    assert vtg.startswith(b"$GNVTG,0.00,T,")
+    from firmware_bridge.nmea.encode import EncodeError
+
+    for bad in ({"lat_deg": 95.0}, {"lon_deg": -190.0}, {"lat_deg": float("inf")}):
+        with pytest.raises(EncodeError):
+            encode_epoch(GpsFix(**{**base, **bad}), ["GGA"])

@@ -74,3 +74,21 @@ def test_an_idle_line_closes_an_epoch_on_live_streams():
     bodies = ["GPGGA,120000.00,3542.6,N,13931.2,E,1,08,1.0,50,M,,M,,", "GPHDT,10.0,T", "GPHDT,11.0,T"]
     fixes, _ = fixes_of(bodies, idle_s=0.3, stamps=[0.0, 0.1, 0.9])
     assert [f.heading_deg for f in fixes] == [10.0, 11.0]
+
+
+def test_a_multi_system_epoch_stays_one_epoch_and_takes_the_combined_solution():
+    bodies = [
+        "GPGGA,120000.00,3542.6,N,13931.2,E,1,08,1.0,50,M,,M,,",
+        "GLGGA,120000.00,3542.6,N,13931.2,E,1,02,3.0,50,M,,M,,",
+        "GNRMC,120000.00,A,3542.6,N,13931.2,E,1.0,90.0,131226,,,A",
+        "GPGGA,120001.00,3542.6,N,13931.2,E,1,09,1.0,50,M,,M,,",
+        "GLGGA,120001.00,3542.6,N,13931.2,E,1,03,3.0,50,M,,M,,",
+    ]
+    fixes, _ = fixes_of(bodies)
+    assert len(fixes) == 2
+    assert fixes[0].satellites == 8 and fixes[0].speed_mps is not None and fixes[1].satellites == 9
+
+
+def test_a_date_that_cannot_roll_over_does_not_raise():
+    fixes, _ = fixes_of(["GPZDA,235959.00,31,12,9999,,", "GPGGA,000001.00,3542.6,N,13931.2,E,1,08,1.0,50,M,,M,,"])
+    assert len(fixes) == 2 and fixes[1].utc is None

@@ -91,7 +91,7 @@ def test_stale_link_is_replaced(tmp_path):
 
 
 def test_nobody_reading_never_blocks_and_a_late_reader_gets_fresh_data(tmp_path):
-    sink = PtySink(tmp_path / "gps", max_backlog_bytes=2048)
+    sink = PtySink(tmp_path / "gps")  # the default backlog limit
     base = dt.datetime(2026, 12, 13, 1, 0, 0, tzinfo=dt.timezone.utc)
     epochs = [b"".join(encode_epoch(koganei(base + dt.timedelta(seconds=k)))) for k in range(200)]
     start = time.monotonic()
@@ -106,7 +106,30 @@ def test_nobody_reading_never_blocks_and_a_late_reader_gets_fresh_data(tmp_path)
     reader.flush()
     received = reader.take_fixes()
     assert received and received[-1].utc == base + dt.timedelta(seconds=199)
+    assert len(data) <= 4096 + len(epochs[-1])  # a few seconds of old epochs at most, not 200
     sink.close()
+
+
+def test_epoch_times_follow_the_wall_clock_even_when_replayed_fast(tmp_path):
+    from firmware_bridge.nmea_out.emitter import replay_fixes
+    from firmware_bridge.nmea_out.sinks import FileSink
+
+    base = dt.datetime(2026, 12, 13, 1, 0, 0, tzinfo=dt.timezone.utc)
+    recorded = [koganei(base + dt.timedelta(seconds=k)) for k in range(60)]
+    sent = []
+    emitter = NmeaEmitter([FileSink(tmp_path / "out.nmea")], rate_hz=10.0)
+    replay_fixes(emitter, recorded, threading.Event(), speed=30.0,
+                 on_epoch=lambda fix, data: sent.append((time.time(), fix.utc)))
+    emitter.close()
+    lags = [wall - utc.timestamp() for wall, utc in sent]
+    assert all(-0.001 <= lag < 0.05 for lag in lags), (min(lags), max(lags))
+    assert [u for _, u in sent] == sorted({u for _, u in sent})
+
+
+def test_a_closed_tcp_sink_refuses_quietly():
+    sink = TcpSink(0)
+    sink.close()
+    assert sink.write(b"$GPHDT,1.0,T*00\r\n") is False
 
 
 def test_tcp_clients_on_localhost_receive_whole_epochs():

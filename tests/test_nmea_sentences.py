@@ -101,6 +101,9 @@ def test_unknown_and_proprietary_types_are_kept_raw():
         "GNRMC,121614.00,A,5327.04173,N,00214.41,W,X.138,,060921,,,A",  # garbled speed
         "GPGGA,030719.000,3747.0873,Q,17518.8938,E,1,08,1.1,59.9,M,23.7,M,,",  # bad hemisphere
         "GPRMC,030719.000,A,9547.0873,N,17518.8938,E,0.69,181.39,311214,,,A",  # latitude > 90
+        "GPGGA,030719.000,3747.0873,S,17518.8938,E,1_0,08,1.1,59.9,M,23.7,M,,",  # python-only literal
+        "GPGGA,030719.000,3747.0873,S,17518.8938,E,1,08,nan,59.9,M,23.7,M,,",  # not a number
+        "GPGGA,030719.000,3747.0873,S,17518.8938,E,1,08,1.1,1e1,M,23.7,M,,",  # exponent
     ],
 )
 def test_garbled_fields_behind_a_valid_checksum_are_rejected_as_malformed(body):

@@ -192,9 +192,9 @@ class _Progress:
 
 def cmd_replay(args) -> int:
     log = read_nmea_file(args.file)
-    fixes = [f for f in log.fixes if f.lat_deg is not None]
+    fixes = log.fixes  # epochs without a fix go out as no-fix epochs, as recorded
     if not fixes:
-        raise ValueError(f"{args.file}: no epochs with a position")
+        raise ValueError(f"{args.file}: no NMEA epochs")
     times = [f.utc for f in fixes if f.utc is not None]
     rate = 1.0
     if len(times) > 1:

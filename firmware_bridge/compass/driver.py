@@ -158,9 +158,11 @@ class CompassDriver:
         h.total_failures += 1
         h.consecutive_failures += 1
         h.last_error = message
-        if h.consecutive_failures >= self.offline_after:
+        if h.state == ABSENT:
+            pass  # never identified: it stays absent until it answers
+        elif h.consecutive_failures >= self.offline_after:
             h.set(OFFLINE, self.clock())
-        elif h.state != ABSENT:
+        else:
             h.set(FAILED, self.clock())
         self._next_due = self.clock() + self.period_s  # try again a period later
 

@@ -51,6 +51,14 @@ def load_counts_csv(path: str | os.PathLike, lsb_per_gauss: float | None = None)
     if not data:
         raise ValueError(f"{path}: no samples")
     array = np.array(data, dtype=float)
+    # Some converted recordings end in rows of zeros (padding): drop them, nothing else.
+    padding = np.all(array == 0.0, axis=1)
+    end = len(array)
+    while end > 1 and padding[end - 1]:
+        end -= 1
+    if end < len(array):
+        comments.append(f"{len(array) - end} trailing all-zero rows dropped")
+        array = array[:end]
     if lsb_per_gauss is None:
         found = next((m for c in comments if (m := _GAIN.search(c))), None)
         lsb_per_gauss = float(found.group(1)) if found else DEFAULT_LSB_PER_GAUSS

@@ -45,6 +45,9 @@ def _coordinate(value: float | None, degree_digits: int, decimals: int, hemis: s
     """Signed degrees to ('ddmm.mmmmmmm', 'N') with exact carrying of rounded minutes."""
     if value is None:
         return "", ""
+    limit = 90.0 if degree_digits == 2 else 180.0
+    if not math.isfinite(value) or abs(value) > limit:
+        raise EncodeError(f"coordinate {value} outside +-{limit:g} degrees")
     scale = 10**decimals
     units = round(abs(value) * 60 * scale)  # in 1/scale minutes
     degrees, minute_units = divmod(units, 60 * scale)
@@ -70,9 +73,19 @@ def _ddmmyy(utc: dt.datetime) -> str:
 
 
 def _quality(fix: GpsFix) -> int:
+    """GGA quality to send: the fix's own, or, for an epoch that had no GGA, 1 only if
+    its RMC said valid ('A') and it has a position."""
     if fix.quality is not None:
         return fix.quality
-    return 1 if fix.lat_deg is not None and fix.lon_deg is not None else 0
+    return 1 if fix.has_fix else 0
+
+
+def _bearing(value: float | None, decimals: int) -> str:
+    """An angle in [0, 360) as text; 359.996 becomes 0.00, not 360.00."""
+    if value is None:
+        return ""
+    text = _num(value % 360.0, decimals)
+    return _num(0.0, decimals) if float(text) >= 360.0 else text
 
 
 def _require_time(fix: GpsFix) -> dt.datetime:
@@ -123,7 +136,7 @@ def _rmc(fix: GpsFix, talker: str, decimals: int) -> str:
             lon,
             ew,
             _num(knots, 3),
-            _num(None if fix.course_deg is None else fix.course_deg % 360.0, 2),
+            _bearing(fix.course_deg, 2),
             _ddmmyy(utc),
             _num(None if var is None else abs(var), 1),
             "" if var is None else ("E" if var >= 0 else "W"),
@@ -133,17 +146,17 @@ def _rmc(fix: GpsFix, talker: str, decimals: int) -> str:
 
 
 def _vtg(fix: GpsFix, talker: str, decimals: int) -> str:
-    course = None if fix.course_deg is None else fix.course_deg % 360.0
+    course = fix.course_deg
     course_mag = None
     if course is not None and fix.mag_var_deg is not None:
-        course_mag = (course - fix.mag_var_deg) % 360.0
+        course_mag = course - fix.mag_var_deg
     speed = fix.speed_mps
     return ",".join(
         [
             f"{talker}VTG",
-            _num(course, 2),
+            _bearing(course, 2),
             "T",
-            _num(course_mag, 2),
+            _bearing(course_mag, 2),
             "M",
             _num(None if speed is None else speed / KNOT_MPS, 3),
             "N",
@@ -194,7 +207,7 @@ def _gst(fix: GpsFix, talker: str, decimals: int) -> str | None:
 def _hdt(fix: GpsFix, talker: str, decimals: int) -> str | None:
     if fix.heading_deg is None:
         return None
-    return ",".join([f"{talker}HDT", _num(fix.heading_deg % 360.0, 2), "T"])
+    return ",".join([f"{talker}HDT", _bearing(fix.heading_deg, 2), "T"])
 
 
 _ENCODERS = {"GGA": _gga, "RMC": _rmc, "VTG": _vtg, "GSA": _gsa, "GST": _gst, "HDT": _hdt}

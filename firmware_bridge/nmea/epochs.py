@@ -4,7 +4,9 @@ An epoch is the burst of sentences a receiver sends for one solution. A new epoc
 starts when a time-stamped sentence (GGA, RMC, GST, ZDA) carries a time of day other
 than the current epoch's, when a GGA or RMC repeats within the epoch, or, for live
 streams, when the line has been idle for ``idle_s`` seconds (host monotonic clock).
-Sentences without a time (GSA, GSV, VTG, HDT) join the epoch in progress.
+Sentences without a time (GSA, GSV, VTG, HDT) join the epoch in progress, as do the
+GGA and RMC of other talkers (GPGGA and GLGGA of one multi-system epoch); the fix takes
+the combined (GN) or best of them.
 
 The date comes from RMC or ZDA; later epochs without either carry the last date
 forward, rolling it over when the time of day wraps past midnight.
@@ -25,6 +27,18 @@ def _first(sentences, cls):
         if isinstance(s, cls):
             return s
     return None
+
+
+def _best_gga(sentences) -> GGA | None:
+    """Of several GGA in one epoch (GPGGA and GLGGA from a multi-system receiver), the
+    combined solution (GN) first, then one with a fix, then the most satellites."""
+    ggas = [s for s in sentences if isinstance(s, GGA)]
+    return max(ggas, key=lambda g: (g.talker == "GN", g.quality > 0, g.satellites or 0), default=None)
+
+
+def _best_rmc(sentences) -> RMC | None:
+    rmcs = [s for s in sentences if isinstance(s, RMC)]
+    return max(rmcs, key=lambda r: (r.talker == "GN", r.status == "A"), default=None)
 
 
 class EpochAssembler:
@@ -68,8 +82,8 @@ class EpochAssembler:
         if isinstance(s, _TIMED) and s.time is not None and self._time is not None:
             if s.time != self._time:
                 return True
-        if isinstance(s, (GGA, RMC)):
-            return any(type(x) is type(s) for x in self._current)
+        if isinstance(s, (GGA, RMC)):  # the same sentence from the same talker again
+            return any(type(x) is type(s) and x.talker == s.talker for x in self._current)
         return False
 
     def _close(self) -> GpsFix:
@@ -79,7 +93,7 @@ class EpochAssembler:
         return self._summarise(sentences)
 
     def _resolve_date(self, tod: dt.time | None, sentences) -> dt.date | None:
-        rmc = _first(sentences, RMC)
+        rmc = _best_rmc(sentences)
         zda = _first(sentences, ZDA)
         date = (rmc.date if rmc else None) or (zda.date if zda else None)
         if date is not None:
@@ -87,14 +101,17 @@ class EpochAssembler:
         elif self._date is not None and tod is not None and self._last_tod is not None:
             # No date this epoch: roll the carried date over midnight.
             if _seconds(tod) < _seconds(self._last_tod) - 43200:
-                self._date += dt.timedelta(days=1)
+                try:
+                    self._date += dt.timedelta(days=1)
+                except OverflowError:  # a date of 9999-12-31 carried over midnight
+                    self._date = None
         if tod is not None:
             self._last_tod = tod
         return self._date
 
     def _summarise(self, sentences: list[Sentence]) -> GpsFix:
-        gga = _first(sentences, GGA)
-        rmc = _first(sentences, RMC)
+        gga = _best_gga(sentences)
+        rmc = _best_rmc(sentences)
         vtg = _first(sentences, VTG)
         gst = _first(sentences, GST)
         hdt = _first(sentences, HDT)

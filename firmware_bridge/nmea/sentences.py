@@ -9,6 +9,7 @@ second, seconds. An empty field is None. ``parse_frame`` turns a checksummed
 from __future__ import annotations
 
 import datetime as dt
+import re
 from dataclasses import dataclass
 
 from .framing import Frame
@@ -161,23 +162,25 @@ class Unparsed(Sentence):
 # -- field readers ---------------------------------------------------------------------
 
 
+_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)")
+"""A decimal number as NMEA writes it: no exponent, no 'nan', no underscores."""
+
+
 def _opt_float(text: str) -> float | None:
     if text == "":
         return None
-    try:
-        return float(text)
-    except ValueError:
-        raise MalformedSentence(f"not a number: {text!r}") from None
+    if not _NUMBER.fullmatch(text):
+        raise MalformedSentence(f"not a number: {text!r}")
+    return float(text)
 
 
 def _opt_int(text: str) -> int | None:
     """An integer field; '08' and '8.0' (some receivers) are accepted, '8.5' is not."""
     if text == "":
         return None
-    try:
-        value = float(text)
-    except ValueError:
-        raise MalformedSentence(f"not an integer: {text!r}") from None
+    if not _NUMBER.fullmatch(text):
+        raise MalformedSentence(f"not an integer: {text!r}")
+    value = float(text)
     if not value.is_integer():
         raise MalformedSentence(f"not an integer: {text!r}")
     return int(value)

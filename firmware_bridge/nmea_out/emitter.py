@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import datetime as dt
 import logging
+import math
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -23,6 +24,7 @@ from .sinks import Sink
 log = logging.getLogger(__name__)
 
 ARDUPILOT_WINDOW_S = 0.150
+_UNIX_EPOCH = dt.datetime(1970, 1, 1, tzinfo=dt.timezone.utc)
 RATE_RANGE_HZ = (1.0, 10.0)
 BITS_PER_BYTE = 10  # 8N1: start bit, 8 data bits, stop bit
 
@@ -112,7 +114,7 @@ class NmeaEmitter:
         """Send one epoch; returns the bytes sent (empty if the fix could not be encoded)."""
         try:
             epoch = b"".join(self.encode(fix))
-        except ValueError as exc:
+        except (ValueError, OverflowError) as exc:
             self.stats.encode_errors += 1
             self.stats.last_error = str(exc)
             log.error("cannot encode fix: %s", exc)
@@ -125,13 +127,15 @@ class NmeaEmitter:
         self.stats.bytes += len(epoch)
         return epoch
 
-    def next_utc(self, wall_s: float) -> dt.datetime:
-        """Epoch time for wall-clock ``wall_s``: on the 1/rate grid, strictly increasing."""
-        period = 1.0 / self.rate_hz
-        quantised = round(wall_s / period) * period
-        utc = dt.datetime.fromtimestamp(quantised, dt.timezone.utc)
+    def next_utc(self, wall_s: float, resolution_s: float | None = None) -> dt.datetime:
+        """UTC time to stamp an epoch sent at wall-clock ``wall_s``: floored to
+        ``resolution_s`` (default the 1/rate grid) and strictly increasing, by the
+        0.01 s that NMEA can show when two epochs fall into one step."""
+        step = 1.0 / self.rate_hz if resolution_s is None else resolution_s
+        centis = round(math.floor(wall_s / step + 1e-9) * step * 100)  # NMEA shows 0.01 s
+        utc = _UNIX_EPOCH + dt.timedelta(seconds=centis // 100, milliseconds=10 * (centis % 100))
         if self._last_utc is not None and utc <= self._last_utc:
-            utc = self._last_utc + dt.timedelta(seconds=period)
+            utc = self._last_utc + dt.timedelta(seconds=0.01)
         self._last_utc = utc
         return utc
 
@@ -144,11 +148,13 @@ class NmeaEmitter:
     ) -> None:
         """Emit ``fix_at(utc)`` every 1/rate seconds until ``stop`` is set.
 
-        Epochs sit on a fixed monotonic schedule; if the process falls more than a
-        period behind, missed epochs are skipped (and counted), never sent in a burst.
+        Epochs sit on a fixed monotonic schedule, started 5 ms after a step of the
+        wall clock's 1/rate grid so that each epoch's time is that step; if the process
+        falls more than a period behind, missed epochs are skipped (and counted), never
+        sent in a burst.
         """
         period = 1.0 / self.rate_hz
-        start = time.monotonic()
+        start = time.monotonic() + (period - time.time() % period) + 0.005
         k = 0
         while not stop.is_set():
             due = start + k * period
@@ -210,7 +216,7 @@ def replay_fixes(
         if stop.is_set():
             break
         if restamp:
-            fix = replace(fix, utc=emitter.next_utc(time.time()))
+            fix = replace(fix, utc=emitter.next_utc(time.time(), resolution_s=0.01))
         data = emitter.emit(fix)
         sent += bool(data)
         if on_epoch is not None:

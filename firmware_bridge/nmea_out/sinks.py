@@ -48,27 +48,36 @@ class PtySink(Sink):
 
     The slave end is held open here too, so that the device stays valid between
     consumers and stale data can be discarded when nobody reads: if more than
-    ``max_backlog_bytes`` wait unread, they are flushed before the next epoch.
+    ``max_backlog_bytes`` wait unread, they are flushed before the next epoch. The
+    kernel reports at most 4095 waiting bytes (its line discipline's buffer), so the
+    limit must stay below that; 2048 is about 7 epochs at 300 bytes.
     """
 
     name = "pty"
 
-    def __init__(self, link_path: str | os.PathLike, max_backlog_bytes: int = 4096):
+    def __init__(self, link_path: str | os.PathLike, max_backlog_bytes: int = 2048):
         super().__init__()
+        if not 0 < max_backlog_bytes < 4095:
+            raise ValueError("max_backlog_bytes must be between 1 and 4094")
         self.link_path = Path(link_path)
         self.max_backlog_bytes = max_backlog_bytes
         if self.link_path.exists() and not self.link_path.is_symlink():
             raise FileExistsError(f"{self.link_path} exists and is not a symlink; not replacing it")
         self._master, self._slave = os.openpty()
-        tty.setraw(self._slave)
-        os.set_blocking(self._master, False)
         self._closed = False
-        self.device = os.ttyname(self._slave)
-        tmp = self.link_path.with_name(f".{self.link_path.name}.{os.getpid()}.tmp")
-        if tmp.is_symlink():
-            tmp.unlink()
-        os.symlink(self.device, tmp)
-        os.replace(tmp, self.link_path)
+        try:
+            tty.setraw(self._slave)
+            os.set_blocking(self._master, False)
+            self.device = os.ttyname(self._slave)
+            tmp = self.link_path.with_name(f".{self.link_path.name}.{os.getpid()}.tmp")
+            if tmp.is_symlink():
+                tmp.unlink()
+            os.symlink(self.device, tmp)
+            os.replace(tmp, self.link_path)
+        except OSError:
+            os.close(self._master)
+            os.close(self._slave)
+            raise
 
     def backlog(self) -> int:
         """Bytes written but not yet read by any consumer."""
@@ -197,6 +206,7 @@ class TcpSink(Sink):
         self.host, self.port = self._server.getsockname()[:2]
         self._clients: list[socket.socket] = []
         self.clients_served = 0
+        self._closed = False
 
     def _accept(self) -> None:
         while True:
@@ -204,11 +214,17 @@ class TcpSink(Sink):
                 client, _ = self._server.accept()
             except (BlockingIOError, InterruptedError):
                 return
+            except OSError as exc:  # ECONNABORTED, EMFILE...: try again next epoch
+                log.warning("tcp accept failed: %s", exc)
+                return
             client.setblocking(False)
             self._clients.append(client)
             self.clients_served += 1
 
     def write(self, data: bytes) -> bool:
+        if self._closed:
+            self.dropped += 1
+            return False
         self._accept()
         kept = []
         for client in self._clients:
@@ -232,8 +248,10 @@ class TcpSink(Sink):
         return len(self._clients)
 
     def close(self) -> None:
+        self._closed = True
         for client in self._clients:
             client.close()
+        self._clients = []
         self._server.close()
 
     def describe(self) -> str:
