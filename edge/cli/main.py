@@ -9,7 +9,7 @@ import argparse
 import logging
 import sys
 
-from . import compass_cmd, demo_cmd, gps_cmd, nmea_cmd
+from . import compass_cmd, demo_cmd, gps_cmd, nmea_cmd, simulate_cmd
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -23,6 +23,7 @@ def build_parser() -> argparse.ArgumentParser:
     nmea_cmd.register(groups)
     gps_cmd.register(groups)
     compass_cmd.register(groups)
+    simulate_cmd.register(groups)
     demo_cmd.register(groups)
     return parser
 
