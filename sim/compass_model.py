@@ -98,6 +98,16 @@ class CompassSimulator:
         return true @ self.soft_iron.T + self.hard_iron_ga + self.rng.normal(0, self.noise_ga, (n, 3))
 
 
+def metal_from_quads(quads) -> list[MetalObject]:
+    """The compass disturbers of a world: every face of a vending machine or a car."""
+    out = []
+    for q in quads:
+        if q.metal and q.kind in ("vending", "car"):
+            c = q.center
+            out.append(MetalObject(float(c[0]), float(c[1]), 0.02 if q.kind == "car" else 0.03))
+    return out
+
+
 def to_hmc_counts(field_ga: np.ndarray, lsb_per_gauss: float = HMC_LSB_PER_GAUSS) -> np.ndarray:
     """Raw HMC5883L counts: rounded, and -4096 on any axis outside -2048..2047."""
     counts = np.rint(np.asarray(field_ga) * lsb_per_gauss).astype(np.int64)

@@ -37,7 +37,7 @@ from edge.angles import wrap_360
 from edge.geodesy import enu_to_geodetic
 
 from .camera import CameraPose, Intrinsics
-from .compass_model import CompassSimulator, MetalObject, magnetic_from_true
+from .compass_model import CompassSimulator, magnetic_from_true, metal_from_quads
 from .gps_model import open_sky_error
 from .landmark_art import CLASSES
 from .render import Conditions, Renderer
@@ -58,15 +58,6 @@ class Sample:
     people: list[tuple[float, float, int]]  # east, north, sprite
     cars: list[tuple[float, float, float, int]]  # u, v, direction, texture set
     seed: int
-
-
-def _metal(world: World) -> list[MetalObject]:
-    out = []
-    for q in world.quads:
-        if q.metal and q.kind in ("vending", "car"):
-            c = q.center
-            out.append(MetalObject(float(c[0]), float(c[1]), 0.02 if q.kind == "car" else 0.03))
-    return out
 
 
 def sample_viewpoints(world: World, n: int, rng: np.random.Generator) -> list[Sample]:
@@ -194,7 +185,7 @@ def generate_dataset(out_dir: str | os.PathLike, seed: int = 0, preset: str = "p
     world = build_world(seed)
     rng = np.random.default_rng(seed + 1)
     samples = sample_viewpoints(world, n, rng)
-    compass = CompassSimulator.typical(np.random.default_rng(seed + 2), _metal(world))
+    compass = CompassSimulator.typical(np.random.default_rng(seed + 2), metal_from_quads(world.quads))
     results: dict[int, tuple] = {}
     jobs = [(s, str(out)) for s in samples]
     ctx = get_context("fork")

@@ -123,7 +123,9 @@ class Renderer:
         self._pyramids: dict[str, list[np.ndarray]] = {}
         self._ground = {k: self._pyramid(v) for k, v in world.ground.items()}
         self._by_area = {a.name: [q for q in world.quads if getattr(q, "_area", None) == a.name] for a in world.areas}
+        self._geometry = {name: _QuadArrays(quads) for name, quads in self._by_area.items()}
         self._clouds = _cloud_panorama(np.random.default_rng(world.seed + 99))
+        self._shadow_cache: dict = {}
 
     # -- textures --------------------------------------------------------------------
 
@@ -164,9 +166,11 @@ class Renderer:
         area = self.world.area_at(float(c[0]), float(c[1]))
         self._ground_pass(area, c, D, zbuf, albedo, direct, sun, cond)
         coverage: dict[int, int] = {}
-        quads = self._by_area[area.name] + list(occluders)
-        for q in quads:
-            self._quad_pass(q, pose, c, D, zbuf, albedo, direct, ident, sun, coverage)
+        static = self._geometry[area.name]
+        quads = static.quads + list(occluders)
+        geometry = static if not occluders else _QuadArrays(quads)
+        for i, bbox in geometry.visible(c, R, intr):
+            self._quad_pass(quads[i], geometry.normals[i], bbox, c, D, zbuf, albedo, direct, ident, sun, coverage)
 
         # Sky where nothing was hit.
         sky = ~np.isfinite(zbuf)
@@ -234,17 +238,33 @@ class Renderer:
             col *= (1 - 0.25 * cond.rain * (material == 0))[:, None]
         albedo[idx] = col
         zbuf[idx] = th
-        shadow = self._shadow(area, p, c[:2], sun) if cond.sky != "overcast" else 0.0
+        shadow = self._shadow(area, u, v, sun) if cond.sky != "overcast" else 0.0
         direct[idx] = max(float(sun[2]), 0.0) * (1.0 - shadow)
 
-    def _shadow(self, area, ground_xy: np.ndarray, camera_xy: np.ndarray, sun: np.ndarray) -> np.ndarray:
-        """Fraction in shadow for ground points within 60 m of the camera, from the
-        outlines of the casters projected along the sun onto the ground."""
+    def _shadow(self, area, u: np.ndarray, v: np.ndarray, sun: np.ndarray) -> np.ndarray:
+        """Fraction in shadow of ground points (street coordinates u, v), from a shadow
+        map of the area: every caster's outline projected along the sun onto the ground,
+        in the street frame at 0.12 m. Cached per area and sun direction."""
         if sun[2] <= 0.02:
-            return np.ones(len(ground_xy), np.float32)
-        res = 0.12  # metres per shadow-map pixel
-        lo = np.asarray(camera_xy, np.float64) - 60.0
-        size = np.array([1000, 1000])
+            return np.ones(len(u), np.float32)
+        res = 0.12
+        half_u, half_v = area.length_m / 2 + EXTENSION_M + 5, 30.0
+        key = (area.name, tuple(np.round(sun, 4)))
+        mask = self._shadow_cache.get(key)
+        if mask is None:
+            mask = self._shadow_map(area, sun, res, half_u, half_v)
+            if len(self._shadow_cache) > 8:
+                self._shadow_cache.clear()
+            self._shadow_cache[key] = mask
+        iu = ((u + half_u) / res).astype(np.int64)
+        iv = ((v + half_v) / res).astype(np.int64)
+        inside = (iu >= 0) & (iu < mask.shape[1]) & (iv >= 0) & (iv < mask.shape[0])
+        out = np.zeros(len(u), np.float32)
+        out[inside] = mask[iv[inside], iu[inside]] / 255.0
+        return out
+
+    def _shadow_map(self, area, sun, res, half_u, half_v) -> np.ndarray:
+        size = (int(2 * half_u / res) + 1, int(2 * half_v / res) + 1)
         mask = np.zeros((size[1], size[0]), np.uint8)
         flat = sun[:2] / sun[2]
         for q in self._by_area[area.name]:
@@ -252,46 +272,24 @@ class Renderer:
                 continue
             corners = q.corners
             ground = corners[:, :2] - corners[:, 2:3] * flat[None, :]
-            pix = ((ground - lo) / res).astype(np.float32)
-            if (pix[:, 0].max() < 0 or pix[:, 1].max() < 0 or pix[:, 0].min() > size[0]
-                    or pix[:, 1].min() > size[1]):
-                continue
+            gu, gv = area.to_local(ground[:, 0], ground[:, 1])
+            pix = np.stack([(gu + half_u) / res, (gv + half_v) / res], -1).astype(np.float32)
             if q.kind in ("tree", "person"):
                 tex = self._levels(q.texture)[2]
                 th, tw = tex.shape[:2]
                 src = np.float32([[0, th], [tw, th], [tw, 0], [0, 0]])
                 hmat = cv2.getPerspectiveTransform(src, pix)
-                alpha = cv2.warpPerspective(tex[..., 3], hmat, (size[0], size[1]), flags=cv2.INTER_NEAREST)
+                alpha = cv2.warpPerspective(tex[..., 3], hmat, size, flags=cv2.INTER_NEAREST)
                 np.maximum(mask, alpha, out=mask)
             else:
                 cv2.fillConvexPoly(mask, np.round(pix).astype(np.int32), 255)
-        mask = cv2.GaussianBlur(mask, (0, 0), 1.2)
-        ij = ((ground_xy - lo) / res).astype(np.int64)
-        inside = (ij[:, 0] >= 0) & (ij[:, 0] < size[0]) & (ij[:, 1] >= 0) & (ij[:, 1] < size[1])
-        out = np.zeros(len(ground_xy), np.float32)
-        out[inside] = mask[ij[inside, 1], ij[inside, 0]] / 255.0
-        return out
+        return cv2.GaussianBlur(mask, (0, 0), 1.2)
 
-    def _quad_pass(self, q: Quad, pose, c, D, zbuf, albedo, direct, ident, sun, coverage):
+    def _quad_pass(self, q: Quad, n, bbox, c, D, zbuf, albedo, direct, ident, sun, coverage):
         intr = self.intr
-        n = q.normal.astype(np.float32)
         to_cam = c - q.origin.astype(np.float32)
         facing = float(np.dot(n, to_cam))
-        if not q.two_sided and facing <= 0:
-            return
-        corners = q.corners
-        px, depth = project(corners, pose, intr)
-        if np.all(depth < 0.05):
-            return
-        if np.all(depth > 0.05):
-            x0, y0 = np.floor(px.min(axis=0)).astype(int)
-            x1, y1 = np.ceil(px.max(axis=0)).astype(int)
-        else:  # a corner behind the camera: the quad may cover anything
-            x0, y0, x1, y1 = 0, 0, intr.width, intr.height
-        x0, y0 = max(x0, 0), max(y0, 0)
-        x1, y1 = min(x1, intr.width), min(y1, intr.height)
-        if x1 <= x0 or y1 <= y0:
-            return
+        x0, y0, x1, y1 = bbox
         W = intr.width
         rows = np.arange(y0, y1)
         cols = np.arange(x0, x1)
@@ -408,6 +406,41 @@ class Renderer:
         """The landmark's quad facing the camera (two-sided signs have two)."""
         mine = [q for q in self.world.quads if q.landmark == lm_id]
         return max(mine, key=lambda q: float(np.dot(q.normal, pose.position - q.center)))
+
+
+class _QuadArrays:
+    """The geometry of a list of quads as arrays, for culling them all at once."""
+
+    def __init__(self, quads: list[Quad]):
+        self.quads = quads
+        self.corners = np.array([q.corners for q in quads], np.float64).reshape(-1, 4, 3)
+        self.normals = np.array([q.normal for q in quads], np.float32).reshape(-1, 3)
+        self.origins = np.array([q.origin for q in quads], np.float32).reshape(-1, 3)
+        self.one_sided = np.array([not q.two_sided for q in quads], bool)
+
+    def visible(self, c: np.ndarray, R: np.ndarray, intr: Intrinsics):
+        """(index, pixel bbox) of the quads that may show in the image."""
+        if not len(self.quads):
+            return
+        facing = np.einsum("qi,qi->q", self.normals, c[None, :] - self.origins)
+        cam = (self.corners - c[None, None, :]) @ R  # camera frame
+        z = cam[..., 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            px = intr.fx * cam[..., 0] / z + intr.cx
+            py = intr.fy * cam[..., 1] / z + intr.cy
+        ahead = np.all(z > 0.05, axis=1)
+        some = np.any(z > 0.05, axis=1)
+        keep = some & ~(self.one_sided & (facing <= 0))
+        for i in np.nonzero(keep)[0]:
+            if ahead[i]:
+                x0, x1 = int(np.floor(px[i].min())), int(np.ceil(px[i].max()))
+                y0, y1 = int(np.floor(py[i].min())), int(np.ceil(py[i].max()))
+                x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, intr.width), min(y1, intr.height)
+                if x1 <= x0 or y1 <= y0:
+                    continue
+            else:  # a corner behind the camera: the quad may cover anything
+                x0, y0, x1, y1 = 0, 0, intr.width, intr.height
+            yield int(i), (x0, y0, x1, y1)
 
 
 def _markings(u, v, footprint, crossings, beyond, lot) -> np.ndarray:

@@ -72,3 +72,44 @@ def test_gpsd_reports_a_3d_fix_with_our_position_speed_and_track(tmp_path):
         code = serve.wait(10)
     assert code == 0
     assert not link.exists()
+
+
+@pytest.mark.gpsd
+def test_gpsd_gets_a_fix_from_a_simulated_sessions_nmea(tmp_path):
+    require_tools("gpsd", "gpspipe")
+    import os
+
+    from edge.session.channels import nmea_chunks
+    from edge.session.reader import SessionReader
+    from firmware_bridge.nmea_out.sinks import PtySink
+    from sim.session import generate_session
+
+    generate_session(tmp_path / "s.mcap", "clear", 20.0, seed=1, progress=None, camera=False)
+    chunks = nmea_chunks(SessionReader(tmp_path / "s.mcap"))
+    link = tmp_path / "gps"
+    sink = PtySink(link)
+    port = free_port()
+    gpsd = subprocess.Popen(["gpsd", "-N", "-n", "-b", "-S", str(port), str(link)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        time.sleep(1.0)
+        pipe = subprocess.Popen(["gpspipe", "-w", "-n", "12", f"localhost:{port}"], stdout=subprocess.PIPE, text=True)
+        start = time.monotonic()
+        for t, data in chunks:  # replayed at 4x
+            delay = start + t / 4 - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            os.write(sink._master, data)
+        try:
+            out, _ = pipe.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            pipe.kill()
+            out, _ = pipe.communicate()
+    finally:
+        gpsd.terminate()
+        gpsd.wait(10)
+        sink.close()
+    tpv = [json.loads(line) for line in out.splitlines() if '"TPV"' in line and line.endswith("}")]
+    fixed = [m for m in tpv if m.get("mode", 0) >= 2]
+    assert fixed, out[-2000:]
+    assert abs(fixed[-1]["lat"] - 35.71) < 0.003 and abs(fixed[-1]["lon"] - 139.523) < 0.004

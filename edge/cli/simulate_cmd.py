@@ -21,6 +21,10 @@ def register(groups) -> None:
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=cmd_dataset)
 
+    from .session_cmd import register_simulate
+
+    register_simulate(sub)
+
     p = sub.add_parser("map", help="write the surveyed landmark map (JSON)")
     p.add_argument("--out", required=True)
     p.add_argument("--seed", type=int, default=0, help="world seed (default 0)")

@@ -17,7 +17,7 @@ import numpy as np
 from firmware_bridge.compass import make_driver
 from firmware_bridge.compass.emulator import EMULATORS, EmulatedBus, RecordedField, VirtualClock
 from firmware_bridge.compass.reading import MagReading
-from firmware_bridge.compass.recording import load_counts_csv
+from firmware_bridge.compass.recording import CountsRecording, load_counts_csv
 
 from ..angles import circular_mean_deg, circular_std_deg, unwrap_deg
 from .calibration import CompassCalibration
@@ -83,7 +83,7 @@ class CompassReplay:
 
 
 def replay_recording(
-    path: str | os.PathLike,
+    path: str | os.PathLike | CountsRecording,
     chip: str = "hmc5883l",
     calibration: CompassCalibration | None = None,
     orientation: str | None = None,
@@ -94,7 +94,7 @@ def replay_recording(
 ) -> CompassReplay:
     if chip not in EMULATORS:
         raise ValueError(f"unknown chip {chip!r}; choose from {sorted(EMULATORS)}")
-    recording = load_counts_csv(path, lsb_per_gauss)
+    recording = path if isinstance(path, CountsRecording) else load_counts_csv(path, lsb_per_gauss)
     source = RecordedField(recording)
     clock = VirtualClock(source.t_start)
     emulator = EMULATORS[chip](source, clock.now())
@@ -115,7 +115,7 @@ def replay_recording(
     raw = np.array([r.gauss for r in readings]).reshape(-1, 3)
     magnetic = pipeline.magnetic(raw) if len(raw) else np.zeros(0)
     return CompassReplay(
-        file=os.fspath(path),
+        file="(recording)" if isinstance(path, CountsRecording) else os.fspath(path),
         chip=chip,
         rate_hz=rate,
         calibrated=calibration is not None,
