@@ -80,8 +80,10 @@ class SerialGpsReader:
     any thread.
     """
 
-    def __init__(self, config: GpsSerialConfig):
+    def __init__(self, config: GpsSerialConfig, on_data=None):
+        """``on_data(bytes, t_mono)``, if given, sees every chunk read (a recorder's tap)."""
         self.config = config
+        self.on_data = on_data
         self.stats = GpsSerialStats()
         self.reader = NmeaReader(require_checksum=config.require_checksum)
         self._port: serial.Serial | None = None
@@ -103,6 +105,8 @@ class SerialGpsReader:
                     continue
                 now = time.monotonic()
                 if data:
+                    if self.on_data is not None:
+                        self.on_data(data, now)
                     self.stats.bytes += len(data)
                     self.stats.last_data_mono = now
                     yield from self.reader.feed(data, now)
@@ -188,8 +192,11 @@ class SerialGpsReader:
                 self.stats.last_error = str(exc)
                 return False, []
             if data:
+                now = time.monotonic()
+                if self.on_data is not None:
+                    self.on_data(data, now)
                 self.stats.bytes += len(data)
-                held += self.reader.feed(data, time.monotonic())
+                held += self.reader.feed(data, now)
                 if self.reader.stats.valid - valid_before >= self.config.detect_sentences:
                     return True, held + self.reader.take_fixes()
         return False, []

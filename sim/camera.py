@@ -8,18 +8,18 @@ wheelchair rolls. Headings are degrees clockwise from true north.
 
 from __future__ import annotations
 
-import json
 import math
-import os
 from dataclasses import asdict, dataclass
 
 import numpy as np
+
+from edge.jsonfile import JsonFile
 
 C920_HFOV_DEG = 70.0
 
 
 @dataclass(frozen=True)
-class Intrinsics:
+class Intrinsics(JsonFile):
     width: int = 320
     height: int = 240
     fx: float = 160.0 / math.tan(math.radians(C920_HFOV_DEG / 2))
@@ -44,17 +44,6 @@ class Intrinsics:
     def from_json(cls, data: dict) -> "Intrinsics":
         return cls(int(data["width"]), int(data["height"]), float(data["fx"]), float(data["fy"]),
                    float(data["cx"]), float(data["cy"]), tuple(data.get("distortion", (0.0,) * 5)))
-
-    def save(self, path: str | os.PathLike) -> None:
-        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-        with open(path, "w") as handle:
-            json.dump(self.to_json(), handle, indent=2)
-            handle.write("\n")
-
-    @classmethod
-    def load(cls, path: str | os.PathLike) -> "Intrinsics":
-        with open(path) as handle:
-            return cls.from_json(json.load(handle))
 
 
 @dataclass(frozen=True)

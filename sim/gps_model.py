@@ -121,9 +121,10 @@ def schedule(kind: str, duration_s: float, rng: np.random.Generator, facade_norm
     """Degradations for a session scenario (``clear``, ``urban-canyon``, ``outage``,
     ``drift``; others get none)."""
     out: list[Degradation] = []
+    first = min(duration_s, 120.0) * rng.uniform(0.15, 0.3)  # the first span starts early enough to be seen
     if kind == "urban-canyon":
-        t = rng.uniform(20, 40)
-        while t < duration_s - 10:
+        t = first
+        while t < duration_s - 5:
             length = float(rng.uniform(5, 60))
             size = float(rng.uniform(10, 60))
             angle = math.atan2(facade_normal_en[1], facade_normal_en[0]) + rng.normal(0, 0.5)
@@ -132,13 +133,13 @@ def schedule(kind: str, duration_s: float, rng: np.random.Generator, facade_norm
                                    bool(rng.random() < 0.5), (float(offset[0]), float(offset[1]))))
             t += length + rng.uniform(15, 60)
     elif kind == "outage":
-        t = rng.uniform(20, 40)
+        t = first
         while t < duration_s - 10:
             length = float(min(rng.uniform(20, 300), duration_s - t))
             out.append(Degradation("outage", float(t), float(t + length), True))
             t += length + rng.uniform(30, 120)
     elif kind == "drift":
-        t = rng.uniform(20, 40)
+        t = first
         while t < duration_s - 10:
             length = float(rng.uniform(30, 120))
             rate = rng.uniform(0.1, 0.5)

@@ -86,7 +86,9 @@ def world_map(world: World, out_png: str | os.PathLike, tracks: dict[str, np.nda
                        label=lm.cls)
             ax.annotate(f"{lm.id}", (lm.east_m, lm.north_m), fontsize=7, xytext=(3, 3), textcoords="offset points")
         for name, track in (tracks or {}).items():
-            ax.plot(track[:, 0], track[:, 1], lw=1.2, label=name)
+            near = np.linalg.norm(np.asarray(track) - np.asarray(area.center_en), axis=1) < 80
+            if near.any():
+                ax.plot(track[near, 0], track[near, 1], lw=1.2, label=name)
         handles, labels = ax.get_legend_handles_labels()
         unique = dict(zip(labels, handles, strict=True))
         ax.legend(unique.values(), unique.keys(), fontsize=7, loc="upper left")

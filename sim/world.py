@@ -18,7 +18,6 @@ survey that the geometric localizer will use.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from dataclasses import asdict, dataclass, field
@@ -26,6 +25,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from edge.geodesy import Datum, enu_to_geodetic
+from edge.jsonfile import write_json
 
 from . import landmark_art, textures
 from .landmark_art import CLASSES, SIZE_M
@@ -164,10 +164,7 @@ class World:
         }
 
     def write_landmark_map(self, path: str | os.PathLike) -> None:
-        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-        with open(path, "w") as handle:
-            json.dump(self.landmark_map(), handle, indent=1)
-            handle.write("\n")
+        write_json(path, self.landmark_map(), indent=1)
 
 
 # -- construction -----------------------------------------------------------------------

@@ -6,6 +6,9 @@
    serial GPS reader, as an autopilot or gpsd would; compare what came back.
 3. Calibrate a compass from a sphere recording and replay recorded motions through the
    HMC5883L emulator and the real driver to headings.
+4. Simulate an urban-canyon session of the paper's setting (camera, GPS, compass) and
+   read it back as the robot will: GPS error against the truth with the labelled
+   multipath spans, compass heading error; a contact sheet and a map of the world.
 Plots and JSON go to --out.
 """
 
@@ -35,9 +38,10 @@ SAMPLE_NMEA = PROJECT_ROOT / "tests" / "data" / "nmea" / "koganei-walk.nmea"
 
 
 def register(groups) -> None:
-    p = groups.add_parser("demo", help="inspect, re-emit and read back GPS; calibrate and replay a compass")
+    p = groups.add_parser("demo", help="GPS in and out, compass, and a simulated session read back")
     p.add_argument("--out", default="demo-out", help="folder for plots and JSON (default demo-out)")
     p.add_argument("--speed", type=float, default=10.0, help="re-emission speed factor (default 10)")
+    p.add_argument("--session-s", type=float, default=30.0, help="length of the simulated session (default 30 s)")
     p.set_defaults(func=cmd_demo)
 
 
@@ -136,12 +140,68 @@ def demo_compass(out: Path) -> dict:
     return results
 
 
+def demo_session(out: Path, seconds: float) -> dict:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from sim.dataset import generate_dataset
+    from sim.preview import contact_sheet, world_map
+    from sim.session import generate_session
+    from sim.world import build_world
+
+    from ..session.channels import labels, truth
+    from ..session.evaluate import compass_against_truth, gps_against_truth
+    from ..session.reader import SessionReader
+
+    _heading(f"5. simulate a {seconds:g} s urban-canyon session and read it back")
+    path = out / "urban-canyon.mcap"
+    summary = generate_session(path, "urban-canyon", seconds, seed=3, progress=None)
+    reader = SessionReader(path)
+    info = reader.info()
+    for topic, c in info["channels"].items():
+        print(f"  {topic:22s} {c['messages']:6d} messages  {c['rate_hz'] or '-'} Hz")
+    gps = gps_against_truth(reader)
+    t_c, err_c = compass_against_truth(reader)
+    spans = labels(reader)
+    print(f"  GPS error: mean {gps.error_m.mean():.1f} m, max {gps.error_m.max():.1f} m; "
+          f"{len(spans)} labelled spans; compass error mean {err_c.mean():.2f} deg")
+    tr = truth(reader)
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    a1.plot(gps.t_s, gps.error_m, ".-", lw=0.8, label="GPS horizontal error")
+    for s in spans:
+        a1.axvspan(s["start_s"], s["end_s"], color="tab:red", alpha=0.2, label=f"labelled {s['kind']}")
+    a1.set_ylabel("m")
+    a1.legend(fontsize=8)
+    a1.grid(alpha=0.3)
+    a2.plot(t_c, err_c, lw=0.6, color="tab:purple")
+    a2.set_ylabel("compass error (deg)")
+    a2.set_xlabel("time (s)")
+    a2.grid(alpha=0.3)
+    fig.suptitle("simulated urban-canyon session, read back through the NMEA reader and the compass driver")
+    fig.tight_layout()
+    fig.savefig(out / "session-errors.png", dpi=110)
+    plt.close(fig)
+    world = build_world(0)
+    world_map(world, out / "world-map.png", {"truth": np.column_stack([tr["east_m"], tr["north_m"]]),
+                                              "GPS": np.column_stack([gps.east_m, gps.north_m])})
+    data = out / "tiny-dataset"
+    generate_dataset(data, 0, "tiny", progress=None)
+    contact_sheet(data, out / "contact-sheet.png", n=16)
+    print(f"  -> {path}, {out / 'session-errors.png'}, {out / 'world-map.png'}, {out / 'contact-sheet.png'}")
+    return {"session": summary["file"], "frames": summary["frames"], "seconds": summary["seconds"],
+            "gps_mean_error_m": float(gps.error_m.mean()), "gps_max_error_m": float(gps.error_m.max()),
+            "labels": spans, "compass_mean_error_deg": float(err_c.mean())}
+
+
 def cmd_demo(args) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     print(f"edge demo: real recordings from {shared_data_dir()} "
           f"({'present' if shared_data_dir().exists() else 'absent: using project samples'})")
-    report = {"gps": demo_gps(out, args.speed), "compass": demo_compass(out)}
+    report = {"gps": demo_gps(out, args.speed), "compass": demo_compass(out),
+              "session": demo_session(out, args.session_s)}
     (out / "demo.json").write_text(json.dumps(report, indent=2, default=str) + "\n")
     _heading("done")
     print(f"  report {out / 'demo.json'}; plots in {out}/")

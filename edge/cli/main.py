@@ -9,7 +9,7 @@ import argparse
 import logging
 import sys
 
-from . import compass_cmd, demo_cmd, gps_cmd, nmea_cmd, session_cmd, simulate_cmd
+from . import compass_cmd, demo_cmd, gps_cmd, nmea_cmd, record_cmd, session_cmd, simulate_cmd
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -25,6 +25,7 @@ def build_parser() -> argparse.ArgumentParser:
     compass_cmd.register(groups)
     simulate_cmd.register(groups)
     session_cmd.register(groups)
+    record_cmd.register(groups)
     demo_cmd.register(groups)
     return parser
 

@@ -18,12 +18,11 @@ than 4 robust standard deviations off the fitted surface) and report their quali
 from __future__ import annotations
 
 import datetime as dt
-import json
-import os
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..jsonfile import JsonFile
 from .mounting import DEFAULT_ORIENTATION, parse_orientation
 
 PLANAR_RATIO = 0.02
@@ -36,7 +35,7 @@ class CalibrationError(ValueError):
 
 
 @dataclass
-class CompassCalibration:
+class CompassCalibration(JsonFile):
     offset_ga: np.ndarray
     soft_iron: np.ndarray
     field_ga: float
@@ -99,17 +98,6 @@ class CompassCalibration:
             raise CalibrationError("calibration offset must be 3 values and soft_iron 3x3")
         parse_orientation(cal.orientation)
         return cal
-
-    def save(self, path: str | os.PathLike) -> None:
-        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-        with open(path, "w") as handle:
-            json.dump(self.to_json(), handle, indent=2)
-            handle.write("\n")
-
-    @classmethod
-    def load(cls, path: str | os.PathLike) -> "CompassCalibration":
-        with open(path) as handle:
-            return cls.from_json(json.load(handle))
 
 
 def identity_calibration(orientation: str = DEFAULT_ORIENTATION) -> CompassCalibration:

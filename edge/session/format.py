@@ -7,6 +7,7 @@ A session opens in Foxglove Studio: the camera on ``/camera/image``
 bytes stay raw, on channels of their own with JSON messages (and JSON schemas):
 
   /gps/nmea        {"data_b64"}: bytes as they arrived from the receiver's serial line
+  /gps/fix         foxglove.LocationFix: the receiver's fixes, for the map (imports)
   /compass/raw     {"x", "y", "z", "overflow"}: the chip's raw signed counts, chip axes
   /compass/config  {"chip", "address", "lsb_per_gauss", "rate_hz", "registers", "calibration"}
   /truth/state     {"east_m", "north_m", "up_m", "heading_true_deg", "heading_mag_deg",
@@ -33,6 +34,7 @@ TOPIC_NMEA = "/gps/nmea"
 TOPIC_COMPASS = "/compass/raw"
 TOPIC_COMPASS_CONFIG = "/compass/config"
 TOPIC_TRUTH_FIX = "/truth/fix"
+TOPIC_GPS_FIX = "/gps/fix"
 TOPIC_TRUTH_STATE = "/truth/state"
 TOPIC_LABELS = "/labels/degradation"
 
@@ -40,6 +42,7 @@ PROTOBUF_TOPICS = {
     TOPIC_IMAGE: CompressedImage,
     TOPIC_CALIBRATION: CameraCalibration,
     TOPIC_TRUTH_FIX: LocationFix,
+    TOPIC_GPS_FIX: LocationFix,
 }
 PROTOBUF_CLASSES = {cls.DESCRIPTOR.full_name: cls for cls in (CompressedImage, CameraCalibration, LocationFix,
                                                               ImageAnnotations)}
