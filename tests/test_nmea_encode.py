@@ -9,6 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pynmeagps import VALCKSUM, VALMSGID, NMEAReader
 
+from edge.angles import abs_angle_error
 from firmware_bridge.nmea.checksum import MAX_SENTENCE_LEN, frame_sentence, nmea_checksum
 from firmware_bridge.nmea.encode import SENTENCE_ORDER, encode_epoch, validate_sentence_set
 from firmware_bridge.nmea.fix import GpsFix
@@ -68,8 +69,8 @@ def test_our_reader_reads_back_what_we_send(fix):
     assert abs((back.utc - fix.utc).total_seconds()) <= 0.005
     if fix.speed_mps is not None:
         assert back.speed_mps == pytest.approx(fix.speed_mps, abs=1e-3)
-    if fix.heading_deg is not None:
-        assert back.heading_deg == pytest.approx(fix.heading_deg % 360, abs=0.006)
+    if fix.heading_deg is not None:  # 359.996 goes out as 0.00
+        assert abs_angle_error(back.heading_deg, fix.heading_deg) <= 0.006
     assert back.rmc_status == ("A" if fix.quality > 0 else "V")
 
 
