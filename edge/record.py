@@ -112,7 +112,7 @@ def record(out: str | Path, camera: str | None = None, gps_port: str | None = No
 
     def camera_loop():
         fps = capture.get(cv2.CAP_PROP_FPS) or 30.0
-        is_file = camera is not None and not camera.isdigit() and Path(camera).exists()
+        is_file = camera is not None and Path(camera).is_file()  # /dev/video0 is a device, not a file
         next_t = time.monotonic()
         while not stop.is_set():
             ok, frame = capture.read()
@@ -125,6 +125,8 @@ def record(out: str | Path, camera: str | None = None, gps_port: str | None = No
             img = frame if keep_size else to_320x240(frame)
             ok, jpeg = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 90])
             with lock:
+                if writer.closed:
+                    return
                 writer.image(time.time_ns(), jpeg.tobytes())
             stats.frames += 1
             if is_file:  # deliver a file at its own rate, like a live camera
@@ -136,6 +138,8 @@ def record(out: str | Path, camera: str | None = None, gps_port: str | None = No
     def gps_loop():
         def tap(data, _t_mono):
             with lock:
+                if writer.closed:
+                    return
                 writer.nmea(time.time_ns(), data)
             stats.nmea_bytes += len(data)
 
@@ -149,6 +153,8 @@ def record(out: str | Path, camera: str | None = None, gps_port: str | None = No
             stats.compass_health = driver.health.state
             if reading is not None:
                 with lock:
+                    if writer.closed:
+                        return
                     writer.compass(time.time_ns(), reading.counts, reading.overflow)
                 stats.compass_samples += 1
 
@@ -175,8 +181,12 @@ def record(out: str | Path, camera: str | None = None, gps_port: str | None = No
     finally:
         stop.set()
         for t in threads:
-            t.join(timeout=5)
-        if capture is not None:
+            t.join(timeout=15)  # a V4L2 read may take seconds to time out
+        with lock:  # threads still running see the writer closed and stop writing
+            writer.close()
+        camera_alive = any(t.name == "camera_loop" and t.is_alive() for t in threads)
+        if capture is not None and not camera_alive:
             capture.release()
-        writer.close()
+        elif camera_alive:
+            stats.errors.append("camera thread still blocked at exit; capture left open")
     return stats

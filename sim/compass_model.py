@@ -84,10 +84,13 @@ class CompassSimulator:
         return measured
 
     def heading_error_deg(self, heading_true_deg: float, east: float, north: float) -> float:
-        """How far the local disturbance pulls a perfectly calibrated compass (deg)."""
+        """How far the local disturbance moves a perfectly calibrated compass's reading
+        (deg, positive: reads more clockwise). The reading turns opposite to the field:
+        a field swung 5 degrees clockwise reads 5 degrees less."""
         b0 = self.earth_field_enu()
         b = b0 + self.disturbance_enu(east, north)
-        return float((math.degrees(math.atan2(b[0], b[1]) - math.atan2(b0[0], b0[1])) + 180) % 360 - 180)
+        swing = math.degrees(math.atan2(b[0], b[1]) - math.atan2(b0[0], b0[1]))
+        return float(-((swing + 180) % 360 - 180))
 
     def calibration_sweep(self, n: int = 3000) -> np.ndarray:
         """Raw samples (gauss) of the robot turned through all orientations, far from

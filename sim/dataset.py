@@ -71,7 +71,8 @@ def sample_viewpoints(world: World, n: int, rng: np.random.Generator) -> list[Sa
         lms = by_area[area.name]
         if rng.random() < 0.85:
             # The least seen class of this area, one of its instances.
-            present = sorted({lm.cls for lm in lms}, key=lambda c: class_count[c] + rng.random())
+            # sorted() first: a set's order changes between processes, the draws must not.
+            present = sorted(sorted({lm.cls for lm in lms}), key=lambda c: class_count[c] + rng.random())
             cls = present[0]
             lm = rng.choice([x for x in lms if x.cls == cls])
             pose = _view_of(world, area, lm, rng)
@@ -199,8 +200,8 @@ def generate_dataset(out_dir: str | os.PathLike, seed: int = 0, preset: str = "p
     train = sorted(int(i) for i in order[:n_train])
     test = sorted(int(i) for i in order[n_train:])
     summary = _write_annotations(out, world, samples, results, compass, seed, train, test, preset)
+    (out / "dataset.json").write_text(json.dumps(summary, indent=1) + "\n")  # same seed, same bytes
     summary["seconds"] = round(time.monotonic() - started, 1)
-    (out / "dataset.json").write_text(json.dumps(summary, indent=1) + "\n")
     return summary
 
 

@@ -75,7 +75,7 @@ def world_map(world: World, out_png: str | os.PathLike, tracks: dict[str, np.nda
         outline = area.to_enu(np.array([-half, half, half, -half, -half]), np.array([-15, -15, 15, 15, -15]))
         ax.plot(outline[:, 0], outline[:, 1], "k--", lw=0.8, label=f"{area.name} {area.length_m:g} x {area.width_m:g} m")
         for q in world.quads:
-            if getattr(q, "_area", None) == area.name and q.kind == "facade":
+            if q.area == area.name and q.kind == "facade":
                 a, b = q.origin[:2], (q.origin + q.ax)[:2]
                 ax.plot([a[0], b[0]], [a[1], b[1]], color="0.25", lw=1.5)
         for lm in world.landmarks:

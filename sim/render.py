@@ -8,8 +8,8 @@ along the sun onto the ground), haze with distance, rain. Sensor: exposure, whit
 balance, motion blur, noise, JPEG compression.
 
 Ground-truth boxes ([x, y, w, h], pixels, continuous coordinates from the top-left
-corner of the image): the projection of the landmark's whole face, clipped to the
-image. A landmark is labelled only when
+corner of the image): the projection of the landmark's faces that show (a sign's face;
+the whole body of a vending machine), clipped to the image. A landmark is labelled only when
   * at least ``MIN_VISIBLE`` of the pixels its face would cover in the image are
     visible (not hidden by pedestrians, cars, trees, poles or other objects),
   * at least ``MIN_IN_FRAME`` of its projected box lies inside the image, and
@@ -112,7 +112,7 @@ class Frame:
     image: np.ndarray  # RGB uint8, after the sensor model
     jpeg: bytes
     boxes: list[Box]
-    landmark_ids: np.ndarray = field(repr=False)  # (H, W) int16: landmark id, -1 none
+    landmark_ids: np.ndarray = field(repr=False)  # (H, W) int16: landmark id; -1 sky or ground; -2 other objects
 
 
 class Renderer:
@@ -122,10 +122,14 @@ class Renderer:
         self.rays_cam = pixel_rays(self.intr).astype(np.float32)
         self._pyramids: dict[str, list[np.ndarray]] = {}
         self._ground = {k: self._pyramid(v) for k, v in world.ground.items()}
-        self._by_area = {a.name: [q for q in world.quads if getattr(q, "_area", None) == a.name] for a in world.areas}
+        self._by_area = {a.name: [q for q in world.quads if q.area == a.name] for a in world.areas}
         self._geometry = {name: _QuadArrays(quads) for name, quads in self._by_area.items()}
         self._clouds = _cloud_panorama(np.random.default_rng(world.seed + 99))
         self._shadow_cache: dict = {}
+        self._landmark_quads: dict[int, list[Quad]] = {}
+        for q in world.quads:
+            if q.landmark is not None:
+                self._landmark_quads.setdefault(q.landmark, []).append(q)
 
     # -- textures --------------------------------------------------------------------
 
@@ -381,8 +385,9 @@ class Renderer:
             visible = visible_counts[lm_id] / covered
             if visible < MIN_VISIBLE:
                 continue
-            quad = self._front_quad(lm_id, pose)
-            px, depth = project(quad.corners, pose, intr)
+            faces = self._facing_quads(lm_id, pose)
+            corners = np.concatenate([q.corners for q in faces])
+            px, depth = project(corners, pose, intr)
             if np.any(depth <= 0.05):
                 continue
             x0, y0 = px.min(axis=0)
@@ -397,15 +402,18 @@ class Renderer:
             if in_frame < MIN_IN_FRAME:
                 continue
             lm = self.world.landmarks[lm_id]
-            dist = float(np.linalg.norm(quad.center - pose.position))
+            dist = float(np.linalg.norm(faces[0].center - pose.position))
             boxes.append(Box(lm_id, lm.cls, (float(cx0), float(cy0), float(w), float(h)), float(visible),
                              float(in_frame), dist))
         return boxes
 
-    def _front_quad(self, lm_id: int, pose: CameraPose) -> Quad:
-        """The landmark's quad facing the camera (two-sided signs have two)."""
-        mine = [q for q in self.world.quads if q.landmark == lm_id]
-        return max(mine, key=lambda q: float(np.dot(q.normal, pose.position - q.center)))
+    def _facing_quads(self, lm_id: int, pose: CameraPose) -> list[Quad]:
+        """The landmark's faces turned towards the camera: a sign's front (or, for a
+        two-sided sign, whichever side shows), or the sides of a vending machine that
+        show; its box covers them all, as a labeller boxes the whole machine."""
+        mine = self._landmark_quads[lm_id]
+        facing = [q for q in mine if float(np.dot(q.normal, pose.position - q.center)) > 0]
+        return facing or [max(mine, key=lambda q: float(np.dot(q.normal, pose.position - q.center)))]
 
 
 class _QuadArrays:

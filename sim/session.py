@@ -176,7 +176,8 @@ def generate_session(out: str | Path, scenario: str, duration_s: float, seed: in
         events.append((float(t), 1, "compass", c))
     for t in np.arange(0.0, duration_s, 0.1):
         events.append((float(t), 0, "truth", traj.at(float(t))))
-    for t in np.arange(1.0, duration_s, 1.0):
+    gps_times = np.arange(1.0, duration_s, 1.0)
+    for t in gps_times:
         s = traj.at(float(t))
         fix, _ = gps.fix_at(float(t), np.array([s["east"], s["north"], 0.0]), s["heading_deg"], s["speed_mps"])
         arrival = float(t) + 0.05
@@ -229,7 +230,7 @@ def generate_session(out: str | Path, scenario: str, duration_s: float, seed: in
     writer.close()
     return {"file": str(out), "scenario": scenario, "seed": seed, "duration_s": duration_s, "area": area.name,
             "frames": len(frame_t), "camera_hz": camera_hz, "compass_samples": len(tc),
-            "gps_epochs": int(duration_s) - 1, "labels": labels, "boxes": boxes_total, "counts": writer.counts,
+            "gps_epochs": len(gps_times), "labels": labels, "boxes": boxes_total, "counts": writer.counts,
             "seconds": round(time.monotonic() - started, 1)}
 
 

@@ -92,6 +92,7 @@ class Quad:
     two_sided: bool = True
     shadow: bool = False  # casts shadows onto the ground
     metal: bool = False  # disturbs the compass (vending machines, cars)
+    area: str | None = None  # the street it belongs to
 
     @property
     def normal(self) -> np.ndarray:
@@ -150,9 +151,6 @@ class World:
         """The area whose street a point is nearest to."""
         return min(self.areas, key=lambda a: math.dist(a.center_en, (east, north)))
 
-    def quads_near(self, area: Area) -> list[int]:
-        return [i for i, q in enumerate(self.quads) if getattr(q, "_area", None) == area.name]
-
     def landmark_map(self) -> dict:
         return {
             "datum": asdict(self.datum),
@@ -190,7 +188,7 @@ class _Builder:
         return np.array([*(du * a + dv * left), dz])
 
     def add(self, quad: Quad) -> int:
-        quad._area = self.area.name  # type: ignore[attr-defined]
+        quad.area = self.area.name
         self.w.quads.append(quad)
         return len(self.w.quads) - 1
 
@@ -607,10 +605,10 @@ def build_world(seed: int = 0) -> World:
             u = end * (half + EXTENSION_M + 2)
             tex = b.tex("facade", _facade_texture(b, 2 * FACADE_M + 6, 10.0, _WALL_STYLES[2], False))
             vv = FACADE_M + 3
-            if end > 0:
-                b.vertical(u, -vv, u, vv, 0.0, 10.0, tex, "facade")
-            else:
+            if end > 0:  # facing back down the street (-u)
                 b.vertical(u, vv, u, -vv, 0.0, 10.0, tex, "facade")
+            else:
+                b.vertical(u, -vv, u, vv, 0.0, 10.0, tex, "facade")
         for cls, u, v, z, (fu, fv), mount, two in layout["landmarks"]:
             if mount == "pole":
                 _sign_pole(b, u, v, z)

@@ -109,10 +109,16 @@ def test_dataset_import_of_real_voc_photos_with_csv_geotags(shared_data, tmp_pat
                              classes=["speedlimit", "crosswalk", "trafficlight", "stop"])
     assert summary["images"] == 600 and summary["geotagged"] == 600 and summary["boxes"] > 800
     coco = json.loads((tmp_path / "rs" / "annotations.json").read_text())
-    sizes = {im["id"]: (im["width"], im["height"]) for im in coco["images"]}
-    for a in coco["annotations"]:
-        x, y, w, h = a["bbox"]
-        assert x >= 0 and y >= 0 and x + w <= sizes[a["image_id"]][0] and y + h <= sizes[a["image_id"]][1]
+    import xml.etree.ElementTree as ET
+
+    by_file = {im["file_name"]: im["id"] for im in coco["images"]}
+    xml = ET.parse(signs / "annotations" / "road100.xml").getroot()
+    image_id = by_file[f"images/{xml.findtext('filename')}"]
+    got = sorted(tuple(a["bbox"]) for a in coco["annotations"] if a["image_id"] == image_id)
+    want = sorted((float(o.findtext("bndbox/xmin")), float(o.findtext("bndbox/ymin")),
+                   float(o.findtext("bndbox/xmax")) - float(o.findtext("bndbox/xmin")),
+                   float(o.findtext("bndbox/ymax")) - float(o.findtext("bndbox/ymin"))) for o in xml.iter("object"))
+    assert got == want
 
 
 def test_record_from_a_video_file_a_pty_gps_and_the_emulated_compass(tmp_path, shared_data_or_none):

@@ -41,8 +41,11 @@ def test_a_session_holds_every_channel_at_its_rate(clear_session):
     assert info["metadata"]["scenario"] == "clear" and info["metadata"]["camera"]["width"] == 320
     first = next(SessionReader(path).messages(["/camera/image"]))
     assert first.data.format == "jpeg" and first.data.data[:2] == b"\xff\xd8"
-    times = [m.log_time_ns for m in SessionReader(path).messages()]
-    assert times == sorted(times)
+    from mcap.stream_reader import StreamReader
+
+    with open(path, "rb") as handle:  # written in time order, as a live recording is
+        times = [r.log_time for r in StreamReader(handle).records if type(r).__name__ == "Message"]
+    assert len(times) > 500 and times == sorted(times)
 
 
 def test_the_nmea_channel_is_what_a_receiver_sends(clear_session):

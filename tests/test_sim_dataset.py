@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import csv
 import json
+import math
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -17,8 +21,12 @@ def tiny(tmp_path_factory):
     a = tmp_path_factory.mktemp("a")
     b = tmp_path_factory.mktemp("b")
     sa = generate_dataset(a, seed=7, preset="tiny", workers=2, progress=None)
-    sb = generate_dataset(b, seed=7, preset="tiny", workers=1, progress=None)
-    return a, b, sa, sb
+    # The same seed in another process, with another hash seed and one worker.
+    code = f"from sim.dataset import generate_dataset; generate_dataset({str(b)!r}, seed=7, preset='tiny', " \
+           "workers=1, progress=None)"
+    subprocess.run([sys.executable, "-c", code], check=True, env={**os.environ, "PYTHONHASHSEED": "123"},
+                   timeout=300)
+    return a, b, sa, json.loads((b / "dataset.json").read_text())
 
 
 def test_layout_and_counts(tiny):
@@ -40,7 +48,7 @@ def test_layout_and_counts(tiny):
 
 def test_same_seed_same_data_whatever_the_workers(tiny):
     a, b, _, _ = tiny
-    for name in ("annotations.json", "geotags.csv", "splits/train.txt"):
+    for name in ("annotations.json", "geotags.csv", "splits/train.txt", "dataset.json", "landmarks.json"):
         assert (a / name).read_bytes() == (b / name).read_bytes(), name
     for img in sorted((a / "images").glob("*.jpg")):
         assert img.read_bytes() == (b / "images" / img.name).read_bytes()
@@ -55,4 +63,11 @@ def test_geotags_are_sensor_readings_beside_the_truth(tiny):
         assert 0 <= float(r["compass"]) < 360 and 0 <= float(r["heading_true_deg"]) < 360
         gap = (float(r["heading_mag_deg"]) - float(r["heading_true_deg"])) % 360
         assert gap == pytest.approx(7.6, abs=0.02)  # magnetic = true + 7.6 at Koganei
-    assert np.mean([float(r["gps_error_m"]) for r in rows]) < 15
+    from edge.geodesy import haversine_m
+
+    for r in rows:  # the geotag is the truth moved by the recorded GPS error
+        moved = haversine_m(float(r["latitude"]), float(r["longitude"]), float(r["true_latitude"]),
+                            float(r["true_longitude"]), radius_m=6371008.8)
+        assert moved == pytest.approx(float(r["gps_error_m"]), abs=0.05)
+    assert 1.0 < np.mean([float(r["gps_error_m"]) for r in rows]) < 10.0
+    assert math.isfinite(np.mean([float(r["compass_error_deg"]) for r in rows]))

@@ -155,5 +155,26 @@ def test_compass_model_magnetic_heading_and_metal():
 
     near = CompassSimulator(np.random.default_rng(0), metal=[MetalObject(1.0, 0.0, 0.03)])  # a vending machine
     assert abs(near.heading_error_deg(0.0, 0.0, 0.0)) > 3 and abs(near.heading_error_deg(0.0, 0.0, 10.0)) < 0.5
+    for true in (0.0, 90.0, 200.0):  # the predicted pull is what the chip's field shows
+        shown = magnetic_heading_deg(near.field_chip(true, 0.0, 0.0, noise=False))
+        clean = magnetic_heading_deg(sim.field_chip(true, 0.0, 0.0, noise=False))
+        pull = (shown - clean + 180) % 360 - 180
+        assert pull == pytest.approx(near.heading_error_deg(true, 0.0, 0.0), abs=1e-6)
     counts = to_hmc_counts(np.array([[0.2, -0.1, 2.5]]))
     assert counts.tolist() == [[218, -109, -4096]]
+
+
+def test_every_box_covers_the_pixels_its_landmark_shows(world, renderer):
+    from sim.dataset import occluders, sample_viewpoints
+
+    samples = sample_viewpoints(world, 40, np.random.default_rng(12))
+    checked = 0
+    for sample in samples:
+        frame = renderer.render(sample.pose, sample.conditions, occluders(world, sample), np.random.default_rng(1))
+        for b in frame.boxes:
+            ys, xs = np.nonzero(frame.landmark_ids == b.landmark)
+            x, y, w, h = b.xywh
+            inside = (xs + 0.5 >= x - 1) & (xs + 0.5 <= x + w + 1) & (ys + 0.5 >= y - 1) & (ys + 0.5 <= y + h + 1)
+            assert inside.mean() >= 0.97, (b.cls, b.xywh, inside.mean())
+            checked += 1
+    assert checked > 40

@@ -27,7 +27,10 @@ IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png"}
 
 
 def read_voc(folder: Path) -> dict[str, list[tuple[str, list[float]]]]:
-    """{image file name: [(class, [x, y, w, h]), ...]} from Pascal VOC XML files."""
+    """{image file name (or, without <filename>, the XML's stem): [(class, [x, y, w, h])]}
+    from Pascal VOC XML files. Coordinates are taken as the tools that write them today
+    (LabelImg, CVAT) mean them: pixel positions of the box's corners, x = xmin,
+    w = xmax - xmin."""
     out: dict[str, list] = {}
     for xml in sorted(folder.glob("*.xml")):
         root = ET.parse(xml).getroot()
@@ -111,7 +114,7 @@ def import_dataset(images: str | os.PathLike, boxes: str | os.PathLike, out: str
         with Image.open(path) as img:
             w, h = img.size
         coco_images.append({"id": k + 1, "file_name": f"images/{path.name}", "width": w, "height": h})
-        for cls, (x, y, bw, bh) in labelled.get(path.name, []):
+        for cls, (x, y, bw, bh) in labelled.get(path.name, labelled.get(path.stem, [])):
             x0, y0 = max(x, 0.0), max(y, 0.0)
             x1, y1 = min(x + bw, float(w)), min(y + bh, float(h))
             if x1 - x0 < 1 or y1 - y0 < 1:

@@ -18,6 +18,7 @@ import numpy as np
 
 _TYPES = {b"b": "b", b"B": "B", b"s": "h", b"S": "H", b"l": "i", b"L": "I", b"f": "f", b"d": "d", b"j": "q",
           b"J": "Q", b"q": "i", b"Q": "q"}
+_FIXED_POINT = {b"q": 2.0**16, b"Q": 2.0**32}  # Q15.16 and Q31.32
 
 
 @dataclass
@@ -39,6 +40,8 @@ class Item:
             return np.frombuffer(self.payload, np.uint8)
         n = self.size // struct.calcsize(code)
         flat = np.array(struct.unpack(f">{n * self.repeat}{code}", self.payload[: self.size * self.repeat]))
+        if self.type in _FIXED_POINT:
+            flat = flat / _FIXED_POINT[self.type]
         return flat.reshape(self.repeat, n) if n > 1 else flat
 
 

@@ -33,6 +33,14 @@ class SessionMessage:
 
 
 def _decode(topic: str, schema_name: str | None, encoding: str, raw: bytes):
+    """The message decoded; None if its bytes are damaged (the raw bytes stay)."""
+    try:
+        return _decode_or_raise(topic, schema_name, encoding, raw)
+    except Exception:  # a flipped bit inside an otherwise readable chunk
+        return None
+
+
+def _decode_or_raise(topic: str, schema_name: str | None, encoding: str, raw: bytes):
     if encoding == "json":
         data = json.loads(raw)
         if topic == fmt.TOPIC_NMEA:

@@ -74,8 +74,14 @@ class SessionWriter:
         self._channels[topic] = channel
         return channel
 
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
     def write(self, topic: str, t_ns: int, message) -> None:
         """Write a protobuf message or a JSON-able dict on ``topic`` at ``t_ns``."""
+        if self._closed:
+            raise ValueError(f"session {self.path} is closed")
         data = message.SerializeToString() if hasattr(message, "SerializeToString") else json.dumps(message).encode()
         seq = self._sequence.get(topic, 0)
         self._sequence[topic] = seq + 1
