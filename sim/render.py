@@ -170,11 +170,11 @@ class Renderer:
         area = self.world.area_at(float(c[0]), float(c[1]))
         self._ground_pass(area, c, D, zbuf, albedo, direct, sun, cond)
         coverage: dict[int, int] = {}
-        static = self._geometry[area.name]
-        quads = static.quads + list(occluders)
-        geometry = static if not occluders else _QuadArrays(quads)
-        for i, bbox in geometry.visible(c, R, intr):
-            self._quad_pass(quads[i], geometry.normals[i], bbox, c, D, zbuf, albedo, direct, ident, sun, coverage)
+        # The world's geometry is prepared once; only the frame's occluders are new.
+        for geometry in (self._geometry[area.name], _QuadArrays(list(occluders))):
+            for i, bbox in geometry.visible(c, R, intr):
+                self._quad_pass(geometry.quads[i], geometry.normals[i], bbox, c, D, zbuf, albedo, direct, ident,
+                                sun, coverage)
 
         # Sky where nothing was hit.
         sky = ~np.isfinite(zbuf)

@@ -14,10 +14,8 @@ import numpy as np
 import pytest
 from pynmeagps import VALCKSUM, VALMSGID, NMEAReader
 
-from edge.angles import abs_angle_error, unwrap_deg, wrap_360
-from edge.compass.calibration import CompassCalibration
-from edge.compass.replay import replay_recording
-from edge.session.channels import compass_recording, labels, nmea_chunks, truth
+from edge.session.channels import compass_recording, labels, nmea_chunks
+from edge.session.evaluate import compass_against_truth
 from edge.session.reader import SessionReader
 from firmware_bridge.nmea.reader import NmeaReader
 from sim.session import generate_session
@@ -70,13 +68,7 @@ def test_the_compass_channel_replays_to_the_true_heading(clear_session):
     reader = SessionReader(path)
     recording, config = compass_recording(reader)
     assert config["chip"] == "hmc5883l" and config["lsb_per_gauss"] == 1090
-    replay = replay_recording(recording, "hmc5883l", CompassCalibration.from_json(config["calibration"]),
-                              declination_deg=config["declination_deg"])
-    tr = truth(reader)
-    tt = (tr["t_ns"] - tr["t_ns"][0]) / 1e9
-    t = np.array([r.t for r in replay.readings]) - recording.t_s[0]
-    expected = wrap_360(np.interp(t, tt, unwrap_deg(tr["heading_true_deg"])))
-    err = abs_angle_error(replay.heading_true_deg, expected)
+    _, err = compass_against_truth(reader)  # counts through the HMC5883L emulator and driver
     assert len(err) > 500 and err.mean() < 3.0
 
 

@@ -11,7 +11,7 @@ import sys
 
 import numpy as np
 import pytest
-from PIL import Image  # noqa: F401  (matplotlib brings Pillow)
+from PIL import Image
 
 from sim.dataset import generate_dataset
 

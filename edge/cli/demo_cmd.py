@@ -32,7 +32,7 @@ from ..compass.calibration import fit_calibration
 from ..compass.replay import replay_recording
 from ..geodesy import haversine_m
 from ..paths import PROJECT_ROOT, shared_data_dir
-from .nmea_cmd import _table, inspect_file
+from .nmea_cmd import inspection_table, inspect_file
 
 SAMPLE_NMEA = PROJECT_ROOT / "tests" / "data" / "nmea" / "koganei-walk.nmea"
 
@@ -53,7 +53,7 @@ def demo_gps(out: Path, speed: float) -> dict:
     data = shared_data_dir() / "nmea" / "gpsd" / "bu353s4.log"
     log_path = data if data.exists() else SAMPLE_NMEA
     _heading(f"1. inspect {log_path.name}")
-    print(_table(inspect_file(str(log_path))))
+    print(inspection_table(inspect_file(str(log_path))))
     sent_fixes = [f for f in read_nmea_file(log_path).fixes if f.has_fix]
 
     _heading(f"2. re-emit {len(sent_fixes)} fixes on a pseudo-terminal at {speed:g}x and read them back")

@@ -76,7 +76,7 @@ def inspect_file(path: str, **reader_options) -> dict:
     return row
 
 
-def _table(row: dict) -> str:
+def inspection_table(row: dict) -> str:
     lines = [row["file"]]
     lines.append(
         f"  sentences {row['sentences']}  valid {row['valid']}  bad checksum {row['bad_checksum']}  "
@@ -109,7 +109,7 @@ def cmd_inspect(args) -> int:
         if args.json:
             print_json(row)
         else:
-            print(_table(row))
+            print(inspection_table(row))
     return status
 
 
