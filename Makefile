@@ -1,4 +1,5 @@
-# make test  - create .venv if missing, install the project with its test tools, run the tests
+# make test  - create .venv if missing, install the project with its test tools and the train
+#              extra (torch CPU, for the ONNX parity tests), run the tests
 # make demo  - create .venv if missing, install the project, run the main job (edge demo)
 PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV   ?= .venv
@@ -10,7 +11,7 @@ STAMP  := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[dev]'
+	$(PY) -m pip install --quiet -e '.[dev,train]'
 	touch $(STAMP)
 
 test: $(STAMP)

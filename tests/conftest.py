@@ -46,3 +46,27 @@ def require_tools(*names: str) -> None:
         if os.environ.get("EDGE_REQUIRE_GPSD") == "1":
             pytest.fail(message)
         pytest.skip(message)
+
+
+@pytest.fixture(scope="session")
+def road_signs(shared_data) -> Path:
+    path = shared_data / "road-signs"
+    if not (path / "annotations").is_dir():
+        pytest.skip(f"no road-sign photos at {path}")
+    return path
+
+
+@pytest.fixture(scope="session")
+def tiny_sim_dataset(tmp_path_factory) -> Path:
+    """A 16-image simulated data set (about 3 s to render), shared by the detector tests."""
+    from sim.dataset import generate_dataset
+
+    out = tmp_path_factory.mktemp("sim-tiny")
+    generate_dataset(out, seed=3, preset="tiny", workers=1)
+    return out
+
+
+@pytest.fixture(scope="session")
+def road_signs_or_none() -> Path | None:
+    path = shared_data_dir() / "road-signs"
+    return path if (path / "annotations").is_dir() else None

@@ -9,7 +9,7 @@ import argparse
 import logging
 import sys
 
-from . import compass_cmd, demo_cmd, gps_cmd, nmea_cmd, record_cmd, session_cmd, simulate_cmd
+from . import compass_cmd, demo_cmd, detector_cmd, gps_cmd, nmea_cmd, record_cmd, session_cmd, simulate_cmd
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -27,6 +27,11 @@ def build_parser() -> argparse.ArgumentParser:
     session_cmd.register(groups)
     record_cmd.register(groups)
     demo_cmd.register(groups)
+    train = groups.add_parser("train", help="train models (needs the train extra)")
+    evaluate = groups.add_parser("eval", help="evaluate shipped or trained models")
+    bench = groups.add_parser("bench", help="time models per frame")
+    detector_cmd.register(*(g.add_subparsers(dest="command", metavar="MODEL", required=True)
+                            for g in (train, evaluate, bench)))
     return parser
 
 

@@ -1,0 +1,102 @@
+"""``edge eval detector`` and ``edge bench detector`` on the shipped models, and the data set
+readers on the real road-sign photos."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from edge.detection.datasets import hash_split, load_detection_set
+
+MODELS = Path(__file__).parents[1] / "models"
+SIM_INT8 = MODELS / "detector-edge-sim.int8.onnx"
+ROAD_INT8 = MODELS / "detector-edge-road-signs.int8.onnx"
+needs_sim_model = pytest.mark.skipif(not SIM_INT8.is_file(), reason="the edge-sim detector is not shipped yet")
+needs_road_model = pytest.mark.skipif(not ROAD_INT8.is_file(), reason="the road-sign detector is not shipped yet")
+
+
+def edge_cli(*args, timeout=300):
+    return subprocess.run([sys.executable, "-m", "edge.cli.main", *args], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def test_voc_reader_on_the_real_road_signs(road_signs):
+    ds = load_detection_set(road_signs, "all")
+    assert ds.kind == "voc" and len(ds) == 600
+    assert ds.classes == ["speedlimit", "crosswalk", "trafficlight", "stop"]
+    assert ds.boxes_per_class() == {"speedlimit": 540, "crosswalk": 142, "trafficlight": 103, "stop": 60}
+    test = load_detection_set(road_signs, "test", split_file=MODELS / "road-signs-split.json")
+    train = load_detection_set(road_signs, "train", split_file=MODELS / "road-signs-split.json")
+    assert len(test) + len(train) == 600
+    assert not {s.image.name for s in test.samples} & {s.image.name for s in train.samples}
+    assert all(hash_split(s.image.name) == "test" for s in test.samples)
+
+
+def test_sim_reader_uses_the_data_set_splits(tiny_sim_dataset):
+    train = load_detection_set(tiny_sim_dataset, "train")
+    test = load_detection_set(tiny_sim_dataset, "test")
+    assert (len(train), len(test)) == (12, 4)
+    assert train.classes[0] == "FamilyMart" and len(train.classes) == 9
+    for s in train.samples:
+        assert s.boxes.shape == (len(s.labels), 4)
+        assert (s.boxes[:, 2:] > s.boxes[:, :2]).all() and ((s.labels >= 1) & (s.labels <= 9)).all()
+
+
+@needs_sim_model
+def test_eval_detector_json_and_plots(tiny_sim_dataset, tmp_path):
+    r = edge_cli("eval", "detector", "--data", str(tiny_sim_dataset), "--model", str(SIM_INT8),
+                 "--split", "all", "--json", "--plots", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout)
+    for key in ("ap50", "ap70", "map50", "map70", "images", "model"):
+        assert key in res
+    assert res["images"] == 16 and len(res["ap50"]) == 9
+    assert 0.0 <= res["map70"] <= res["map50"] <= 1.0
+    for png in ("pr-curves.png", "examples.png"):
+        assert (tmp_path / png).stat().st_size > 10_000
+    table = edge_cli("eval", "detector", "--data", str(tiny_sim_dataset), "--model", str(SIM_INT8),
+                     "--split", "all", "--plots", str(tmp_path))
+    assert "paper@0.5" in table.stdout and "0.8280" in table.stdout
+
+
+@needs_road_model
+def test_road_sign_detector_on_its_held_out_photos(road_signs, tmp_path):
+    """The issue's target for real photos, measured on the split the model was not trained on
+    (the split file is found through the manifest)."""
+    r = edge_cli("eval", "detector", "--data", str(road_signs), "--model", str(ROAD_INT8), "--json",
+                 "--plots", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout)
+    assert res["split_file"].endswith("road-signs-split.json")
+    assert res["images"] == len(load_detection_set(road_signs, "test", split_file=MODELS / "road-signs-split.json"))
+    assert res["map50"] >= 0.80
+
+
+@needs_sim_model
+def test_bench_reports_macs_and_all_three_times():
+    r = edge_cli("bench", "detector", "--model", str(SIM_INT8), "--frames", "10", "--json")
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout)
+    assert res["macs"]["conv"] > 1e8
+    expected = {"int8", "fp32"} | ({"torch"} if _has_torch() else set())
+    assert expected <= set(res["models"])
+    assert all(v["median_ms"] > 0 for v in res["models"].values())
+
+
+def _has_torch() -> bool:
+    try:
+        import torch  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def test_eval_refuses_a_model_outside_the_manifest(tmp_path, tiny_sim_dataset):
+    stray = tmp_path / "stray.onnx"
+    stray.write_bytes(b"x")
+    r = edge_cli("eval", "detector", "--data", str(tiny_sim_dataset), "--model", str(stray))
+    assert r.returncode == 2 and "not listed" in r.stderr
