@@ -122,10 +122,10 @@ def test_batched_nms_keeps_overlapping_boxes_of_different_classes():
 
 
 def bilinear(feat, x, y):
-    """Reference bilinear sample of feat (C, H, W) at continuous (x, y) (cell centres at i + 0.5),
-    zero outside."""
+    """Reference bilinear sample of feat (C, H, W) at continuous (x, y) in cells (cell centres at
+    i + 0.5), outside the map clamped to the border (grid_sample's padding_mode="border")."""
     c, h, w = feat.shape
-    u, v = x - 0.5, y - 0.5
+    u, v = np.clip(x - 0.5, 0, w - 1), np.clip(y - 0.5, 0, h - 1)
     x0, y0 = int(np.floor(u)), int(np.floor(v))
     out = np.zeros(c)
     for yy, wy in ((y0, 1 - (v - y0)), (y0 + 1, v - y0)):
@@ -136,14 +136,18 @@ def bilinear(feat, x, y):
 
 
 @pytest.mark.parametrize("pool", ["align", "max"])
-def test_roi_ops_against_a_direct_reference(pool):
+@pytest.mark.parametrize("offset", [None, 0.5])
+def test_roi_ops_against_a_direct_reference(pool, offset):
     rng = np.random.default_rng(0)
     feat = rng.normal(size=(3, 12, 16)).astype(np.float32)
-    rois = np.array([[8.0, 4.0, 40.0, 30.0], [0.0, 0.0, 64.0, 48.0], [20.5, 10.25, 27.0, 19.0]], np.float32)
+    rois = np.array([[8.0, 4.0, 40.0, 30.0], [0.0, 0.0, 64.0, 48.0], [20.5, 10.25, 27.0, 19.0],
+                     [-6.0, 40.0, 10.0, 60.0]], np.float32)
     scale, out_size, s = 0.25, 3, 2
     fn = roi_align if pool == "align" else roi_pool
-    got = fn(torch.from_numpy(feat)[None], torch.from_numpy(rois), out_size, s, scale).numpy()
-    for r, (x1, y1, x2, y2) in enumerate(rois * scale):
+    got = fn(torch.from_numpy(feat)[None], torch.from_numpy(rois), out_size, s, scale, offset).numpy()
+    # pixel p -> cells with centres at j + 0.5: (p - offset) * scale + 0.5 (offset: cell 0's centre, px)
+    shift = 0.0 if offset is None else (0.5 - offset * scale)
+    for r, (x1, y1, x2, y2) in enumerate(rois * scale + shift):
         bw, bh = (x2 - x1) / out_size, (y2 - y1) / out_size
         for i in range(out_size):
             for j in range(out_size):

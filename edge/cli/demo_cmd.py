@@ -9,6 +9,8 @@
 4. Simulate an urban-canyon session of the paper's setting (camera, GPS, compass) and
    read it back as the robot will: GPS error against the truth with the labelled
    multipath spans, compass heading error; a contact sheet and a map of the world.
+5. Detect landmarks with the shipped int8 detectors (edge, and paper when shipped) in
+   freshly simulated images they were not trained on, and print Table 1 beside the paper's.
 Plots and JSON go to --out.
 """
 
@@ -195,13 +197,44 @@ def demo_session(out: Path, seconds: float) -> dict:
             "labels": spans, "compass_mean_error_deg": float(err_c.mean())}
 
 
+def demo_detector(out: Path, images: int = 120) -> dict:
+    from sim.dataset import generate_dataset
+
+    from ..detection.datasets import load_detection_set
+    from ..detection.evaluation import PAPER_TABLE1, evaluate_detector, format_table1
+    from ..detection.report import draw_examples, plot_pr_curves
+    from ..detection.runtime import Detector
+
+    models = PROJECT_ROOT / "models"
+    shipped = [m for m in ("edge-sim", "paper-sim") if (models / f"detector-{m}.int8.onnx").is_file()]
+    _heading(f"6. detect landmarks in {images} new simulated images with the shipped int8 detectors")
+    if not shipped:
+        print("  no shipped detectors in models/ (edge train detector makes them)")
+        return {}
+    data = out / "detector-check"
+    generate_dataset(data, 101, "small", progress=None)      # a seed the models never saw
+    ds = load_detection_set(data, "all")
+    report = {}
+    for name in shipped:
+        det = Detector(models / f"detector-{name}.int8.onnx", threads=2)
+        res = evaluate_detector(det, ds, keep=True)
+        gts, dets = res.pop("_gts"), res.pop("_dets")
+        print(f"  {name} (int8), {res['images']} images, {res['ms_per_image']:.1f} ms per image:")
+        print("    " + format_table1(res, PAPER_TABLE1).replace("\n", "\n    "))
+        plot_pr_curves(gts, dets, det.classes, out / f"detector-{name}-pr.png", title=f"{name} int8, new images")
+        draw_examples(ds, gts, dets, det.classes, out / f"detector-{name}-examples.png", n=8)
+        report[name] = {k: res[k] for k in ("map50", "map70", "images", "ms_per_image")}
+    print(f"  -> {out}/detector-*-pr.png, {out}/detector-*-examples.png")
+    return report
+
+
 def cmd_demo(args) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     print(f"edge demo: real recordings from {shared_data_dir()} "
           f"({'present' if shared_data_dir().exists() else 'absent: using project samples'})")
     report = {"gps": demo_gps(out, args.speed), "compass": demo_compass(out),
-              "session": demo_session(out, args.session_s)}
+              "session": demo_session(out, args.session_s), "detector": demo_detector(out)}
     (out / "demo.json").write_text(json.dumps(report, indent=2, default=str) + "\n")
     _heading("done")
     print(f"  report {out / 'demo.json'}; plots in {out}/")

@@ -87,7 +87,10 @@ def _split_file_for(model_path: Path, entry: dict, data: str) -> str | None:
     if trained_on and Path(data).resolve().name != trained_on:
         return None
     candidate = model_path.resolve().parent / Path(name).name
-    return str(candidate) if candidate.is_file() else None
+    if not candidate.is_file():
+        raise FileNotFoundError(f"{candidate}: the split the model was trained with is missing "
+                                "(pass --split-file to evaluate on another split)")
+    return str(candidate)
 
 
 def cmd_eval(args) -> int:
@@ -107,7 +110,8 @@ def cmd_eval(args) -> int:
     plots = Path(args.plots or f"out/eval/{Path(args.model).stem}")
     plots.mkdir(parents=True, exist_ok=True)
     res["plots"] = [str(plot_pr_curves(gts, dets, detector.classes, plots / "pr-curves.png",
-                                       title=f"{Path(args.model).name} on {dataset.root.name} ({args.split})")),
+                                       title=f"{Path(args.model).name} on {dataset.root.name} ({args.split})",
+                                       method=args.method)),
                     str(draw_examples(dataset, gts, dets, detector.classes, plots / "examples.png"))]
     if args.json:
         print_json(res)
@@ -176,7 +180,10 @@ def _bench_frames(data, width, height, n):
         from edge.detection.datasets import load_detection_set
 
         ds = load_detection_set(data, "test")
-        return [cv2.imread(str(s.image), cv2.IMREAD_COLOR) for s in ds.samples[:n]]
+        frames = [cv2.imread(str(s.image), cv2.IMREAD_COLOR) for s in ds.samples[:n]]
+        if any(f is None for f in frames):
+            raise OSError(f"{data}: some images cannot be read")
+        return frames
     rng = np.random.default_rng(0)
     return [rng.integers(0, 256, (height, width, 3), dtype=np.uint8) for _ in range(n)]
 
@@ -184,6 +191,8 @@ def _bench_frames(data, width, height, n):
 def _time(fn, frames, total, graph=None, pre=None) -> dict:
     import numpy as np
 
+    if not frames:
+        raise ValueError("no frames to time")
     for f in frames[:5]:
         fn(f)
     ts = []

@@ -62,6 +62,6 @@ def postprocess(rois: np.ndarray, probs: np.ndarray, deltas: np.ndarray, width: 
     boxes, scores, labels = boxes[ok], scores[ok], labels[ok]
     kept = [np.nonzero(labels == c)[0][nms(boxes[labels == c], scores[labels == c], nms_threshold)]
             for c in np.unique(labels)]
-    idx = np.concatenate(kept) if kept else np.zeros(0, np.int64)
-    idx = idx[np.argsort(-scores[idx], kind="stable")][:max_detections]
+    idx = np.sort(np.concatenate(kept)) if kept else np.zeros(0, np.int64)
+    idx = idx[np.argsort(-scores[idx], kind="stable")][:max_detections]      # ties in index order
     return boxes[idx], scores[idx], labels[idx].astype(np.int64)

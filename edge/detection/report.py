@@ -10,7 +10,8 @@ import numpy as np
 from .metrics import class_curves
 
 
-def plot_pr_curves(gts, dets, classes: list[str], path, thresholds=(0.5, 0.7), title: str = "") -> Path:
+def plot_pr_curves(gts, dets, classes: list[str], path, thresholds=(0.5, 0.7), title: str = "",
+                   method: str = "all-point") -> Path:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -23,7 +24,7 @@ def plot_pr_curves(gts, dets, classes: list[str], path, thresholds=(0.5, 0.7), t
             r, p = cu.recall, cu.precision
             env = np.maximum.accumulate(p[::-1])[::-1] if len(p) else p
             ax.plot(np.concatenate(([0], r)), np.concatenate(([1], env)), lw=1.2,
-                    label=f"{c} ({cu.ap():.3f})")
+                    label=f"{c} ({cu.ap(method):.3f})")
         ax.set_xlim(0, 1.01)
         ax.set_ylim(0, 1.01)
         ax.set_xlabel("recall")
@@ -48,6 +49,8 @@ def draw_examples(dataset, gts, dets, classes: list[str], path, n: int = 12, sco
     tiles = []
     for i in idx:
         img = cv2.imread(str(dataset.samples[i].image), cv2.IMREAD_COLOR)
+        if img is None:
+            raise OSError(f"{dataset.samples[i].image}: cannot read the image")
         scale = 320 / max(img.shape[1], 1)
         img = cv2.resize(img, (320, round(img.shape[0] * scale)))
         canvas = np.full((320, 320, 3), 255, np.uint8)

@@ -34,10 +34,11 @@ def conv_bn(cin: int, cout: int, stride: int = 1) -> nn.Sequential:
 
 class EdgeBackbone(nn.Module):
     """A strided backbone down to 1/16 with a top-down path back to 1/4 (as in a feature
-    pyramid, one level): deep context for large landmarks, 4 px cells for small ones."""
+    pyramid, one level): deep context for large landmarks, 4 px cells for small ones. Two
+    3x3 stride-2 convolutions with padding 1 centre cell j on pixel 4j (continuous 4j + 0.5)."""
 
     stride = 4
-    anchor_offset = 2.0
+    anchor_offset = 0.5
 
     def __init__(self, width: int = 64):
         super().__init__()

@@ -29,6 +29,8 @@ def evaluate_model(model: FasterRCNN, dataset: DetectionSet) -> dict:
     gts, dets = [], []
     for s in dataset.samples:
         bgr = cv2.imread(str(s.image), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise OSError(f"{s.image}: cannot read the image")
         dets.append(detect_image(model, bgr))
         gts.append((s.boxes, s.labels))
     model.train(was)

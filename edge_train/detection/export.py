@@ -86,6 +86,8 @@ class _Calibration:
         if self.i >= len(self.images):
             return None
         bgr = cv2.imread(str(self.images[self.i]), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise OSError(f"{self.images[self.i]}: cannot read the calibration image")
         self.i += 1
         rgb, _ = letterbox(bgr, self.config.width, self.config.height)
         return {INPUT: normalise(rgb, self.config.mean, self.config.std)}

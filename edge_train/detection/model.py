@@ -63,7 +63,7 @@ class FasterRCNN(nn.Module):
                                          post_nms_train=config.post_nms_train,
                                          pre_nms_test=config.pre_nms_test, post_nms_test=config.post_nms_test)
         self.roi_heads = RoIHeads(self.backbone.out_channels, len(config.classes), 1.0 / stride,
-                                  pooling=config.pooling, fc=config.fc)
+                                  offset=self.backbone.anchor_offset, pooling=config.pooling, fc=config.fc)
 
     @property
     def image_size(self) -> tuple[int, int]:

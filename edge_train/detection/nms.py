@@ -52,8 +52,15 @@ def nms(boxes: torch.Tensor, scores: torch.Tensor, iou_threshold: float, max_kee
 
 def batched_nms(boxes: torch.Tensor, scores: torch.Tensor, classes: torch.Tensor,
                 iou_threshold: float, max_keep: int) -> torch.Tensor:
-    """NMS within each class: boxes of different classes never suppress each other."""
+    """NMS within each class (boxes of different classes never suppress each other); the kept
+    indices in decreasing score, ties in index order, at most ``max_keep``. Eager only (the
+    final post-processing runs in the runtime, which mirrors this)."""
     if boxes.shape[0] == 0:
         return torch.zeros(0, dtype=torch.int64)
-    offsets = classes.to(boxes.dtype)[:, None] * (boxes.max() + 1.0)
-    return nms(boxes + offsets, scores, iou_threshold, max_keep)
+    kept = []
+    for c in torch.unique(classes):
+        idx = torch.nonzero(classes == c).flatten()
+        kept.append(idx[_nms_eager(boxes[idx], scores[idx], iou_threshold, idx.numel())])
+    keep = torch.sort(torch.cat(kept)).values
+    order = torch.argsort(scores[keep], descending=True, stable=True)
+    return keep[order][:max_keep]

@@ -86,8 +86,12 @@ def run(cfg: TrainConfig, models_dir, name: str, calibration_images: int = 100, 
         entries.append(e)
     test = load_detection_set(cfg.data, "test", classes=model.config.classes, split_file=cfg.split_file)
     report = parity_report(model, Detector(fp32), [s.image for s in test.samples[:8]])
-    progress(f"parity torch vs onnxruntime fp32 on 8 test images: max box {report['max_box_px']:.2e} px, "
-             f"max score {report['max_score']:.2e}")
+    progress(f"parity torch vs onnxruntime fp32 on {report['images']} test images: {report['detections']} detections, "
+             f"max box {report['max_box_px']:.2e} px, max score {report['max_score']:.2e}, "
+             f"{report['mismatched_images']} images with other detections")
+    if not report["same_detections"] or report["max_box_px"] > 1e-3 or report["max_score"] > 1e-4:
+        progress("WARNING: the fp32 ONNX model does not reproduce the torch model within 1e-3 px / 1e-4; "
+                 "see metrics.parity_vs_torch in the manifest")
     for e, path in zip(entries, (fp32, int8)):
         res = evaluate_detector(Detector(path), test, progress=progress)
         e["metrics"] = {"test": {k: res[k] for k in ("images", "map50", "map70", "ap50", "ap70", "method")},

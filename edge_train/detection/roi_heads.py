@@ -17,7 +17,8 @@ from .roi_ops import roi_align, roi_pool
 class RoIHeads(nn.Module):
     """``pooling`` is "align" (average of bilinear samples) or "max" (RoI pooling)."""
 
-    def __init__(self, in_channels: int, num_classes: int, spatial_scale: float, *, pooling="align",
+    def __init__(self, in_channels: int, num_classes: int, spatial_scale: float, *, offset: float = 0.5,
+                 pooling="align",
                  output_size=7, sampling=2, fc=256, batch_per_image=128, positive_fraction=0.25,
                  fg_iou=0.5, score_threshold=0.05, nms_threshold=0.5, max_detections=100):
         super().__init__()
@@ -25,6 +26,7 @@ class RoIHeads(nn.Module):
             raise ValueError(f"pooling must be 'align' or 'max', not {pooling!r}")
         self.num_classes = num_classes
         self.spatial_scale = spatial_scale
+        self.offset = offset                     # px, the centre of feature cell 0
         self.pooling, self.output_size, self.sampling = pooling, output_size, sampling
         self.fc1 = nn.Linear(in_channels * output_size * output_size, fc)
         self.fc2 = nn.Linear(fc, fc)
@@ -42,7 +44,7 @@ class RoIHeads(nn.Module):
     def head(self, features: torch.Tensor, rois: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Class logits (N, K+1) and deltas (N, 4K) for ``rois`` (N, 4) of one image (1, C, h, w)."""
         pool = roi_align if self.pooling == "align" else roi_pool
-        x = pool(features, rois, self.output_size, self.sampling, self.spatial_scale).flatten(1)
+        x = pool(features, rois, self.output_size, self.sampling, self.spatial_scale, self.offset).flatten(1)
         x = F.relu(self.fc1(x))
         x = F.relu(self.fc2(x))
         return self.cls_score(x), self.bbox_pred(x)
@@ -86,6 +88,5 @@ class RoIHeads(nn.Module):
         wh = boxes[:, 2:] - boxes[:, :2]
         keep &= (wh > 1e-2).all(dim=1)
         boxes, scores, labels = boxes[keep], scores[keep], labels[keep]
-        kept = batched_nms(boxes, scores, labels, self.nms_threshold, boxes.shape[0])
-        kept = kept[: self.max_detections]
+        kept = batched_nms(boxes, scores, labels, self.nms_threshold, self.max_detections)
         return {"boxes": boxes[kept], "scores": scores[kept], "labels": labels[kept]}

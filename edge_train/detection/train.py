@@ -33,6 +33,11 @@ STEPS = (
 )
 
 
+# A run resumes only with the settings it started with (threads and stop_after may change).
+RESUME_MUST_MATCH = ("preset", "data", "schedule", "epochs", "step_epochs", "lr", "batch_size", "seed", "limit",
+                     "split_file", "width", "height", "zoom")
+
+
 @dataclass
 class TrainConfig:
     preset: str = "edge"
@@ -126,7 +131,7 @@ class Trainer:
     def _begin_stage(self, index: int):
         name, which, what, epochs = self.stages()[index]
         model = self.models[which]
-        if name == "3-rpn-shared":        # the RPN's own layers continue from step 1
+        if name == "3-rpn-shared" and self.epoch == 0:   # the RPN's own layers continue from step 1
             model.rpn.load_state_dict(self.models["A"].rpn.state_dict())
         for p in model.parameters():
             p.requires_grad_(False)
@@ -258,8 +263,13 @@ class Trainer:
         if not path.is_file():
             return
         state = torch.load(path, map_location="cpu", weights_only=False)
-        if state["train"]["preset"] != self.cfg.preset or state["detector"]["classes"] != self.classes:
-            raise ValueError(f"{path}: a checkpoint of another preset or class list; use another --out")
+        if state["detector"]["classes"] != self.classes:
+            raise ValueError(f"{path}: a checkpoint of another class list; use another --work folder")
+        changed = [k for k in RESUME_MUST_MATCH if state["train"].get(k) != getattr(self.cfg, k)]
+        if changed:
+            raise ValueError(f"{path}: the checkpoint was trained with other settings ("
+                             + ", ".join(f"{k} {state['train'].get(k)!r} != {getattr(self.cfg, k)!r}" for k in changed)
+                             + "); use the same options to resume, or another --work folder")
         for k, m in self.models.items():
             m.load_state_dict(state["models"][k])
         self.stage, self.epoch = state["stage"], state["epoch"]
