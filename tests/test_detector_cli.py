@@ -100,3 +100,51 @@ def test_eval_refuses_a_model_outside_the_manifest(tmp_path, tiny_sim_dataset):
     stray.write_bytes(b"x")
     r = edge_cli("eval", "detector", "--data", str(tiny_sim_dataset), "--model", str(stray))
     assert r.returncode == 2 and "not listed" in r.stderr
+
+
+def write_voc(folder: Path, dataset) -> None:
+    """Pascal VOC XML files for a loaded data set (LabelImg's layout)."""
+    (folder / "annotations").mkdir(parents=True)
+    (folder / "images").mkdir()
+    import shutil
+    for s in dataset.samples:
+        shutil.copy(s.image, folder / "images" / s.image.name)
+        objects = "".join(
+            f"<object><name>{dataset.classes[int(l) - 1]}</name><bndbox><xmin>{b[0]}</xmin><ymin>{b[1]}</ymin>"
+            f"<xmax>{b[2]}</xmax><ymax>{b[3]}</ymax></bndbox></object>" for b, l in zip(s.boxes, s.labels))
+        (folder / "annotations" / f"{s.image.stem}.xml").write_text(
+            f"<annotation><filename>{s.image.name}</filename><size><width>320</width><height>240</height>"
+            f"<depth>3</depth></size>{objects}</annotation>")
+
+
+@needs_sim_model
+def test_a_voc_copy_scores_as_the_original_and_is_evaluated_whole(tiny_sim_dataset, tmp_path):
+    ds = load_detection_set(tiny_sim_dataset, "all")
+    voc = tmp_path / "sim-as-voc"
+    write_voc(voc, ds)
+    a = json.loads(edge_cli("eval", "detector", "--data", str(tiny_sim_dataset), "--model", str(SIM_INT8),
+                            "--split", "all", "--json", "--plots", str(tmp_path / "a")).stdout)
+    r = edge_cli("eval", "detector", "--data", str(voc), "--model", str(SIM_INT8), "--json",
+                 "--plots", str(tmp_path / "b"))
+    assert r.returncode == 0, r.stderr
+    b = json.loads(r.stdout)
+    assert b["split"] == "all" and b["images"] == 16 and "not trained on" in r.stderr
+    assert b["ap50"] == pytest.approx(a["ap50"]) and b["map70"] == pytest.approx(a["map70"])
+
+
+@needs_road_model
+def test_new_road_sign_photos_are_evaluated_whole(road_signs, tmp_path):
+    """Photos from elsewhere (here: a handful copied to a new folder of the same name) are all
+    new to the model: no split applies."""
+    import shutil
+    new = tmp_path / "road-signs"
+    (new / "annotations").mkdir(parents=True)
+    (new / "images").mkdir()
+    for stem in ("road0", "road1", "road10", "road100", "road101"):
+        shutil.copy(road_signs / "images" / f"{stem}.jpg", new / "images")
+        shutil.copy(road_signs / "annotations" / f"{stem}.xml", new / "annotations")
+    r = edge_cli("eval", "detector", "--data", str(new), "--model", str(ROAD_INT8), "--json",
+                 "--plots", str(tmp_path / "plots"))
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout)
+    assert res["images"] == 5 and res["split"] == "all" and res["split_file"] is None

@@ -81,6 +81,10 @@ def test_train_resume_export_quantise_and_ship(tiny_sim_dataset, tmp_path):
     assert {"QuantizeLinear", "DequantizeLinear", "NonMaxSuppression", "GridSample"} <= ops
     det = Detector(models / "detector-tiny.int8.onnx", threads=1)
     assert det.detect(images[0]).boxes.shape[1:] == (4,)
+    # a resume with other settings is refused rather than mixing two schedules
+    changed = [a if a != "2" else "3" for a in common]
+    third = edge_cli(*changed)
+    assert third.returncode == 2 and "other settings (epochs 2 != 3)" in third.stderr
 
 
 def test_paper_preset_exports_with_roi_pooling(tmp_path, tiny_sim_dataset):

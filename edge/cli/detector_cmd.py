@@ -29,6 +29,7 @@ def register(train_sub, eval_sub, bench_sub) -> None:
     p.add_argument("--width", type=int, default=320, help="network input width, px (default 320)")
     p.add_argument("--height", type=int, default=240, help="network input height, px (default 240)")
     p.add_argument("--split-file", help="VOC: JSON {train: [...], test: [...]} (default: splits/ or a hash split)")
+    p.add_argument("--flip", action="store_true", help="augment with left-right mirrors (real photos)")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--stop-after", type=int, default=0, metavar="EPOCHS",
@@ -71,7 +72,8 @@ def cmd_train(args) -> int:
     cfg = TrainConfig(preset=args.preset, data=args.data, out=args.work or f"out/train/{args.name}",
                       schedule=args.schedule or "", epochs=args.epochs, lr=args.lr, batch_size=args.batch_size,
                       seed=args.seed, threads=args.threads, limit=args.limit, split_file=args.split_file,
-                      width=args.width, height=args.height, step_epochs=steps, stop_after=args.stop_after)
+                      width=args.width, height=args.height, step_epochs=steps, stop_after=args.stop_after,
+                      flip=args.flip)
     entries = run(cfg, args.models, args.name, progress=eprint)
     for e in entries:
         m = e["metrics"]["test"]
@@ -80,17 +82,36 @@ def cmd_train(args) -> int:
 
 
 def _split_file_for(model_path: Path, entry: dict, data: str) -> str | None:
+    """The split file the model was trained with, when ``data`` is that data set (it holds every
+    image the split lists); None for any other folder."""
     name = (entry.get("training") or {}).get("split_file")
     if not name:
-        return None
-    trained_on = Path(entry["training"].get("data", "")).name
-    if trained_on and Path(data).resolve().name != trained_on:
         return None
     candidate = model_path.resolve().parent / Path(name).name
     if not candidate.is_file():
         raise FileNotFoundError(f"{candidate}: the split the model was trained with is missing "
                                 "(pass --split-file to evaluate on another split)")
-    return str(candidate)
+    listed = json.loads(candidate.read_text())
+    root = Path(data)
+    images = root / "images" if (root / "images").is_dir() else root
+    names = [n for part in ("train", "test") for n in listed.get(part, [])]
+    if names and all((images / Path(n).name).is_file() for n in names):
+        return str(candidate)
+    return None
+
+
+def _resolve_split(args, detector) -> tuple[str, str | None, str]:
+    """(split, split file, a note): a folder other than the model's training data, with no
+    splits of its own, is new to the model, so all of its images are evaluated."""
+    from edge.detection.datasets import has_own_splits
+
+    split_file = args.split_file or _split_file_for(Path(args.model), detector.entry, args.data)
+    if split_file or has_own_splits(args.data) or args.split != "test":
+        return args.split, split_file, ""
+    trained_on = (detector.entry.get("training") or {}).get("data")
+    if trained_on and Path(trained_on).resolve() == Path(args.data).resolve():
+        return args.split, None, ""
+    return "all", None, " (a folder the model was not trained on, without splits: all of its images)"
 
 
 def cmd_eval(args) -> int:
@@ -100,17 +121,17 @@ def cmd_eval(args) -> int:
     from edge.detection.runtime import Detector
 
     detector = Detector(args.model, threads=args.threads)
-    split_file = args.split_file or _split_file_for(Path(args.model), detector.entry, args.data)
-    dataset = load_detection_set(args.data, args.split, classes=detector.classes, split_file=split_file)
-    eprint(f"evaluating {args.model} on {len(dataset)} {args.split} images of {args.data}"
-           + (f" (split {split_file})" if split_file else ""))
+    split, split_file, note = _resolve_split(args, detector)
+    dataset = load_detection_set(args.data, split, classes=detector.classes, split_file=split_file)
+    eprint(f"evaluating {args.model} on {len(dataset)} {split} images of {args.data}"
+           + (f" (split {split_file})" if split_file else "") + note)
     res = evaluate_detector(detector, dataset, method=args.method, progress=eprint, keep=True)
     gts, dets = res.pop("_gts"), res.pop("_dets")
     res["split_file"] = split_file
     plots = Path(args.plots or f"out/eval/{Path(args.model).stem}")
     plots.mkdir(parents=True, exist_ok=True)
     res["plots"] = [str(plot_pr_curves(gts, dets, detector.classes, plots / "pr-curves.png",
-                                       title=f"{Path(args.model).name} on {dataset.root.name} ({args.split})",
+                                       title=f"{Path(args.model).name} on {dataset.root.name} ({split})",
                                        method=args.method)),
                     str(draw_examples(dataset, gts, dets, detector.classes, plots / "examples.png"))]
     if args.json:

@@ -93,6 +93,11 @@ def load_detection_set(root, split: str = "test", classes: list[str] | None = No
     return ds
 
 
+def has_own_splits(root) -> bool:
+    """Whether a data set folder defines its own train/test split (``splits/*.txt``)."""
+    return (Path(root) / "splits" / "train.txt").is_file() or (Path(root) / "splits" / "test.txt").is_file()
+
+
 def _split_names(root: Path, split: str, split_file, names: list[str]) -> list[str]:
     if split_file is not None:
         listed = json.loads(Path(split_file).read_text())[split]

@@ -34,10 +34,14 @@ class CachedImages:
 
 
 def jitter(rgb: np.ndarray, boxes: np.ndarray, labels: np.ndarray, rng: np.random.Generator,
-           zoom: float = 0.25):
-    """A photometric jitter (brightness, contrast, saturation) and, half the time, a zoom by
-    up to ``zoom`` with a random shift; returns the image, boxes and labels."""
+           zoom: float = 0.25, flip: bool = False):
+    """A photometric jitter (brightness, contrast, saturation), half the time a zoom by up to
+    ``zoom`` with a random shift, and with ``flip`` half the time a left-right mirror; returns
+    the image, boxes and labels."""
     h, w = rgb.shape[:2]
+    if flip and rng.random() < 0.5:
+        rgb = rgb[:, ::-1]
+        boxes = np.stack((w - boxes[:, 2], boxes[:, 1], w - boxes[:, 0], boxes[:, 3]), axis=1).astype(np.float32)
     img = rgb.astype(np.float32)
     img = img * rng.uniform(0.7, 1.3) + rng.uniform(-25, 25)
     grey = img.mean(axis=2, keepdims=True)
@@ -60,7 +64,7 @@ def jitter(rgb: np.ndarray, boxes: np.ndarray, labels: np.ndarray, rng: np.rando
 
 
 def batches(cache: CachedImages, batch_size: int, mean, std, rng: np.random.Generator, augment: bool = True,
-            zoom: float = 0.25):
+            zoom: float = 0.25, flip: bool = False):
     """One epoch of (images (B, 3, H, W), targets) in a random order."""
     order = rng.permutation(len(cache))
     for start in range(0, len(order), batch_size):
@@ -68,7 +72,7 @@ def batches(cache: CachedImages, batch_size: int, mean, std, rng: np.random.Gene
         for i in order[start:start + batch_size]:
             rgb, boxes, labels = cache.images[i], cache.boxes[i], cache.labels[i]
             if augment:
-                rgb, boxes, labels = jitter(rgb, boxes, labels, rng, zoom)
+                rgb, boxes, labels = jitter(rgb, boxes, labels, rng, zoom, flip)
             imgs.append(normalise(rgb, mean, std)[0])
             targets.append({"boxes": torch.from_numpy(np.asarray(boxes, np.float32).reshape(-1, 4)),
                             "labels": torch.from_numpy(np.asarray(labels, np.int64))})

@@ -35,7 +35,7 @@ STEPS = (
 
 # A run resumes only with the settings it started with (threads and stop_after may change).
 RESUME_MUST_MATCH = ("preset", "data", "schedule", "epochs", "step_epochs", "lr", "batch_size", "seed", "limit",
-                     "split_file", "width", "height", "zoom")
+                     "split_file", "width", "height", "zoom", "flip")
 
 
 @dataclass
@@ -54,6 +54,7 @@ class TrainConfig:
     width: int = 0                     # input size; 0: the preset's 320 x 240
     height: int = 0
     zoom: float = 0.25
+    flip: bool = False                 # left-right mirrors (not for the simulator's text and logos)
     eval_images: int = 100             # held-out images scored after each epoch (monitoring only)
     step_epochs: list[int] = field(default_factory=list)
     stop_after: int = 0                # end this run after N epochs (0: train to the end); rerun resumes
@@ -192,7 +193,8 @@ class Trainer:
                 t0 = time.time()
                 sums: dict[str, float] = {}
                 for i, (images, targets) in enumerate(batches(self.cache, self.cfg.batch_size, self.det_cfg.mean,
-                                                              self.det_cfg.std, self.rng, zoom=self.cfg.zoom)):
+                                                              self.det_cfg.std, self.rng, zoom=self.cfg.zoom,
+                                                              flip=self.cfg.flip)):
                     lr = self._lr(epochs, self.epoch * per_epoch + i, per_epoch)
                     for g in self.optimizer.param_groups:
                         g["lr"] = lr
@@ -265,10 +267,12 @@ class Trainer:
         state = torch.load(path, map_location="cpu", weights_only=False)
         if state["detector"]["classes"] != self.classes:
             raise ValueError(f"{path}: a checkpoint of another class list; use another --work folder")
-        changed = [k for k in RESUME_MUST_MATCH if state["train"].get(k) != getattr(self.cfg, k)]
+        defaults = TrainConfig()
+        saved = {k: state["train"].get(k, getattr(defaults, k)) for k in RESUME_MUST_MATCH}
+        changed = [k for k in RESUME_MUST_MATCH if saved[k] != getattr(self.cfg, k)]
         if changed:
             raise ValueError(f"{path}: the checkpoint was trained with other settings ("
-                             + ", ".join(f"{k} {state['train'].get(k)!r} != {getattr(self.cfg, k)!r}" for k in changed)
+                             + ", ".join(f"{k} {saved[k]!r} != {getattr(self.cfg, k)!r}" for k in changed)
                              + "); use the same options to resume, or another --work folder")
         for k, m in self.models.items():
             m.load_state_dict(state["models"][k])

@@ -1,0 +1,1 @@
+"""Training of the localizers (issue 5): the paper's FFNN with Bayesian regularisation, ..."""
