@@ -1,0 +1,1 @@
+"""Localization from images (issue 5): the geometric localizer, ..."""
