@@ -60,7 +60,10 @@ def test_eval_detector_json_and_plots(tiny_sim_dataset, tmp_path):
         assert (tmp_path / png).stat().st_size > 10_000
     table = edge_cli("eval", "detector", "--data", str(tiny_sim_dataset), "--model", str(SIM_INT8),
                      "--split", "all", "--plots", str(tmp_path))
-    assert "paper@0.5" in table.stdout and "0.8280" in table.stdout
+    assert table.returncode == 0, table.stderr
+    assert "paper@0.5" in table.stdout and "0.8280" in table.stdout        # the paper's column
+    mean_row = [line for line in table.stdout.splitlines() if line.startswith("mean")][0]
+    assert mean_row.split()[1:3] == [f"{res['map50']:.4f}", f"{res['map70']:.4f}"]   # ours
 
 
 @needs_road_model
@@ -122,8 +125,10 @@ def test_a_voc_copy_scores_as_the_original_and_is_evaluated_whole(tiny_sim_datas
     ds = load_detection_set(tiny_sim_dataset, "all")
     voc = tmp_path / "sim-as-voc"
     write_voc(voc, ds)
-    a = json.loads(edge_cli("eval", "detector", "--data", str(tiny_sim_dataset), "--model", str(SIM_INT8),
-                            "--split", "all", "--json", "--plots", str(tmp_path / "a")).stdout)
+    ra = edge_cli("eval", "detector", "--data", str(tiny_sim_dataset), "--model", str(SIM_INT8),
+                  "--split", "all", "--json", "--plots", str(tmp_path / "a"))
+    assert ra.returncode == 0, ra.stderr
+    a = json.loads(ra.stdout)
     r = edge_cli("eval", "detector", "--data", str(voc), "--model", str(SIM_INT8), "--json",
                  "--plots", str(tmp_path / "b"))
     assert r.returncode == 0, r.stderr

@@ -108,7 +108,10 @@ def test_shipped_models_match_their_manifest():
 def test_detector_loads_only_after_the_check_and_honours_threads(tmp_path):
     from edge.detection.runtime import Detector
 
-    src = [p for p in SHIPPED if p.name.endswith(".int8.onnx")][0]
+    int8 = [p for p in SHIPPED if p.name.endswith(".int8.onnx")]
+    if not int8:
+        pytest.skip("no int8 detector shipped")
+    src = int8[0]
     model = tmp_path / src.name
     shutil.copy(src, model)
     manifest = json.loads((src.parent / "manifest.json").read_text())

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,9 +15,10 @@ from edge.angles import wrap_180
 from edge.localization.geometric import GeometricConfig, Observation, load_landmark_map, locate
 from sim.camera import CameraPose, Intrinsics, project
 
-MAP = load_landmark_map("sim/data/landmarks-seed0.json")
-CFG = GeometricConfig.from_intrinsics("calib/camera-c920-320x240.json")
-INTR = Intrinsics.from_json(__import__("json").load(open("calib/camera-c920-320x240.json")))
+ROOT = Path(__file__).parents[1]
+MAP = load_landmark_map(ROOT / "sim" / "data" / "landmarks-seed0.json")
+CFG = GeometricConfig.from_intrinsics(ROOT / "calib" / "camera-c920-320x240.json")
+INTR = Intrinsics.from_json(json.loads((ROOT / "calib" / "camera-c920-320x240.json").read_text()))
 
 
 def observe(pose: CameraPose, noise_px: float = 0.0, rng=None, log_height_noise: float = 0.05):
@@ -40,13 +43,16 @@ def observe(pose: CameraPose, noise_px: float = 0.0, rng=None, log_height_noise:
     return obs
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=25, deadline=None, derandomize=True)
 @given(st.floats(-25, 25), st.floats(-12, 12), st.floats(0, 360))
 def test_exact_views_give_the_pose_back(e, n, heading):
     pose = CameraPose(e, n, 1.0, heading)
     obs = observe(pose)
     assume(len(obs) >= 2)
     fix = locate(obs, MAP, CFG)
+    if all(o.cls == "BicycleLane" for o in obs) and len(obs) < 3:
+        assert fix is None                 # bearings alone: 2 equations, 3 unknowns
+        return
     assert fix is not None
     err = math.hypot(fix.east_m - e, fix.north_m - n)
     if fix.ambiguous:                      # said so, and the covariance spans the rival
@@ -65,7 +71,18 @@ def test_one_landmark_needs_the_compass_and_a_prior_picks_the_place():
     assert alone is not None and alone.used_compass
     assert alone.ambiguous                  # every class stands in both areas
     fix = locate(one, MAP, CFG, compass_deg=0.0, prior=(1.0, -4.0, 3.0))
+    assert fix is not None
     assert math.hypot(fix.east_m - 0.0, fix.north_m + 5.0) < 0.5      # the prior pulls a little
+
+
+def test_bearings_alone_from_ground_markings_do_not_fix_a_pose():
+    pose = CameraPose(-6.5, -10.0, 1.0, 20.0)
+    ground = [o for o in observe(pose) if o.cls == "BicycleLane"]
+    bearings_only = [Observation(o.cls, o.u_px, 8.0) for o in ground][:2]
+    if len(bearings_only) == 2:
+        assert locate(bearings_only, MAP, CFG) is None
+    two = [Observation("BicycleLane", 100.0, 8.0), Observation("BicycleLane", 220.0, 8.0)]
+    assert locate(two, MAP, CFG) is None          # 2 bearings, 3 unknowns
 
 
 def test_noisy_views_are_within_their_stated_uncertainty():

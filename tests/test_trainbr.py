@@ -48,7 +48,7 @@ def test_weak_signal_leaves_few_effective_parameters():
     x = rng.normal(size=(40, 20))
     t = x @ rng.normal(scale=0.15, size=20) + rng.normal(scale=1.0, size=40)
     st = trainbr(lambda w: (x @ w - t, x), rng.normal(size=20))
-    assert st.stop
+    assert st.stop in ("minimum gradient reached", "maximum mu reached")
     w, alpha, beta, gamma = mackay_fixed_point(x, t)
     assert st.gamma == pytest.approx(gamma, rel=1e-3)
     assert st.gamma < 10

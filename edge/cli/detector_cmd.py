@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import time
 from pathlib import Path
 
@@ -39,7 +40,8 @@ def register(train_sub, eval_sub, bench_sub) -> None:
     p = eval_sub.add_parser("detector", help="Table 1: AP per class at IoU 0.5 and 0.7 of an ONNX detector")
     p.add_argument("--data", required=True, help="a simulated data set or a Pascal VOC folder")
     p.add_argument("--model", required=True, help="an ONNX detector listed in its folder's manifest")
-    p.add_argument("--split", choices=("train", "test", "all"), default="test")
+    p.add_argument("--split", choices=("train", "test", "all"),
+                   help="default test; a folder the model was not trained on, without splits: all")
     p.add_argument("--split-file", help="VOC split JSON (default: the one the model was trained with, if any)")
     p.add_argument("--method", choices=("all-point", "coco101"), default="all-point",
                    help="AP interpolation (default all-point, as Pascal VOC 2010+)")
@@ -88,9 +90,12 @@ def _split_file_for(model_path: Path, entry: dict, data: str) -> str | None:
     if not name:
         return None
     candidate = model_path.resolve().parent / Path(name).name
+    trained_on = Path((entry.get("training") or {}).get("data", "")).name
     if not candidate.is_file():
-        raise FileNotFoundError(f"{candidate}: the split the model was trained with is missing "
-                                "(pass --split-file to evaluate on another split)")
+        if trained_on and Path(data).resolve().name == trained_on:
+            raise FileNotFoundError(f"{candidate}: the split the model was trained with is missing "
+                                    "(pass --split-file to evaluate on another split)")
+        return None
     listed = json.loads(candidate.read_text())
     root = Path(data)
     images = root / "images" if (root / "images").is_dir() else root
@@ -106,11 +111,12 @@ def _resolve_split(args, detector) -> tuple[str, str | None, str]:
     from edge.detection.datasets import has_own_splits
 
     split_file = args.split_file or _split_file_for(Path(args.model), detector.entry, args.data)
-    if split_file or has_own_splits(args.data) or args.split != "test":
-        return args.split, split_file, ""
-    trained_on = (detector.entry.get("training") or {}).get("data")
-    if trained_on and Path(trained_on).resolve() == Path(args.data).resolve():
-        return args.split, None, ""
+    if split_file or has_own_splits(args.data) or args.split is not None:
+        return args.split or "test", split_file, ""
+    training = detector.entry.get("training") or {}
+    trained_on = Path(training.get("data", "")).name
+    if trained_on and not training.get("split_file") and Path(args.data).resolve().name == trained_on:
+        return "test", None, ""              # trained on this folder's hash split
     return "all", None, " (a folder the model was not trained on, without splits: all of its images)"
 
 
@@ -148,14 +154,19 @@ def cmd_bench(args) -> int:
     from edge.detection.runtime import Detector
 
     model = Path(args.model)
+    if args.fp32 and not Path(args.fp32).is_file():
+        raise FileNotFoundError(f"{args.fp32}: no such model file")
     fp32 = Path(args.fp32) if args.fp32 else model.with_name(model.name.replace(".int8.onnx", ".fp32.onnx"))
     int8 = Detector(model, threads=args.threads)
     frames = _bench_frames(args.data, int8.width, int8.height, min(args.frames, 50))
-    out = {"threads": args.threads, "frames": args.frames, "input": [int8.width, int8.height],
+    out = {"cpu": _cpu_name(), "cores": os.cpu_count(), "threads": args.threads, "frames": args.frames,
+           "input": [int8.width, int8.height],
            "macs": int8.entry.get("macs"), "models": {}}
-    runners = {"int8": int8}
+    runners = {int8.entry.get("precision", "model"): int8}
     if fp32.is_file() and fp32 != model:
         runners["fp32"] = Detector(fp32, threads=args.threads)
+    elif "fp32" not in runners:
+        out["fp32"] = f"not measured: {fp32.name} not found (pass --fp32)"
     for name, det in runners.items():
         out["models"][name] = _time(lambda f, d=det: d.detect(f), frames, args.frames, graph=lambda x, d=det: d.run_graph(x),
                                     pre=det.preprocess)
@@ -178,12 +189,25 @@ def cmd_bench(args) -> int:
         print_json(out)
     else:
         macs = out["macs"] or {}
+        print(f"{out['cpu']}, {out['cores']} cores")
         print(f"{model.name}: {macs.get('total_at_max_proposals', 0) / 1e6:.0f} M MACs per frame "
               f"({macs.get('conv', 0) / 1e6:.0f} M in convolutions), {args.threads} threads, {args.frames} frames")
         for name, r in out["models"].items():
             extra = f", graph alone {r['graph_median_ms']:.2f} ms" if "graph_median_ms" in r else ""
             print(f"  {name:<6} median {r['median_ms']:.2f} ms, p90 {r['p90_ms']:.2f} ms per frame{extra}")
     return 0
+
+
+def _cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    import platform
+
+    return platform.processor() or platform.machine()
 
 
 def _manifest_checkpoint(model: Path, entry: dict) -> str | None:
@@ -200,7 +224,7 @@ def _bench_frames(data, width, height, n):
     if data:
         from edge.detection.datasets import load_detection_set
 
-        ds = load_detection_set(data, "test")
+        ds = load_detection_set(data, "all")
         frames = [cv2.imread(str(s.image), cv2.IMREAD_COLOR) for s in ds.samples[:n]]
         if any(f is None for f in frames):
             raise OSError(f"{data}: some images cannot be read")

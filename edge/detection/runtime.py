@@ -46,6 +46,9 @@ class Detector:
 
         self.path = Path(model_path)
         self.entry = entry_for(self.path, manifest)
+        missing = [k for k in ("input", "normalisation", "classes") if not self.entry.get(k)]
+        if missing:
+            raise ValueError(f"{self.path}: its manifest entry lacks {', '.join(missing)}")
         spec = self.entry["input"]
         self.width, self.height = int(spec["width"]), int(spec["height"])
         norm = self.entry["normalisation"]

@@ -74,6 +74,7 @@ class GeometricFix:
     cost: float = 0.0
     used_compass: bool = False
     ambiguous: bool = False           # another place explains the view almost as well
+    truncated: bool = False           # more associations than max_hypotheses: not all were tried
 
     @property
     def sigma_m(self) -> float:
@@ -192,18 +193,20 @@ def locate(observations: list[Observation], landmarks: list[MapLandmark], cfg: G
     offsets = [bearing_offset_deg(o.u_px, cfg.fx, cfg.cx) for o in obs]
     solutions = []
     candidates = [by_cls[o.cls] for o in obs]
+    truncated = False
     for k, combo in enumerate(itertools.product(*candidates)):
         if k >= cfg.max_hypotheses:
+            truncated = True
             break
         if len({lm.id for lm in combo}) < len(combo):
             continue                                   # two detections, one landmark
         ranges = [None if lm.ground else cfg.fy * lm.height_m / o.height_px / math.cos(math.radians(off))
                   for o, lm, off in zip(obs, combo, offsets)]
         distinct = len({lm.id for lm in combo})
-        if distinct < 2 and compass_deg is None:
-            continue
-        if distinct < 2 and ranges[0] is None:
-            continue
+        constraints = len(combo) + sum(r is not None for r in ranges) + (compass_deg is not None) + \
+            (2 if prior is not None else 0)
+        if constraints < 3 or (distinct < 2 and compass_deg is None and prior is None):
+            continue                                   # the pose would not be determined
         starts = [compass_deg] if compass_deg is not None else list(np.arange(0.0, 360.0, 45.0))
         for psi0 in starts:
             i0 = next((i for i, r in enumerate(ranges) if r is not None), 0)
@@ -233,7 +236,8 @@ def locate(observations: list[Observation], landmarks: list[MapLandmark], cfg: G
     for rival in rivals:                     # widen to cover the places that explain the view as well
         d = np.array([rival[1][0] - x[0], rival[1][1] - x[1], wrap_180(rival[1][2] - x[2])])
         cov = cov + np.outer(d, d)
-    if not np.all(np.isfinite(cov)):
-        return None
+    if not np.all(np.isfinite(cov)) or np.linalg.eigvalsh(0.5 * (cov + cov.T)).min() <= 0:
+        return None                                    # not positive definite: the pose is not fixed
     return GeometricFix(float(x[0]), float(x[1]), float(x[2]), cov,
-                        [(i, lm.id) for i, lm in enumerate(combo)], cost, compass_deg is not None, bool(rivals))
+                        [(i, lm.id) for i, lm in enumerate(combo)], cost, compass_deg is not None, bool(rivals),
+                        truncated)
