@@ -100,3 +100,25 @@ def test_ffnn_with_trainbr_learns_a_piecewise_linear_map():
     assert rmse < 0.6 * linear_rmse
     assert 5 < st.gamma < net.n_params
     assert st.history[-1]["sse"] < st.history[0]["sse"] / 10
+
+
+def test_ffnn_onnx_graph_equals_numpy(tmp_path):
+    pytest.importorskip("onnx", reason="the train extra (onnx) is not installed")
+    import onnxruntime as ort
+
+    from edge_train.localization.ffnn import FFNN, MapMinMax
+    from edge_train.localization.ffnn_onnx import export_ffnn
+
+    rng = np.random.default_rng(4)
+    raw_x = rng.uniform(0, 320, (50, 72))
+    raw_x[:, 5] = 0.0                                          # a class never seen: constant row
+    raw_t = np.column_stack((rng.uniform(35.70, 35.72, 50), rng.uniform(139.52, 139.53, 50), rng.uniform(0, 360, 50)))
+    xs, ts = MapMinMax.fit(raw_x), MapMinMax.fit(raw_t)
+    net = FFNN()
+    net.init_nguyen_widrow(rng)
+    path = export_ffnn(net, xs, ts, tmp_path / "ffnn.onnx")
+    got = ort.InferenceSession(str(path)).run(None, {"boxes": raw_x.astype(np.float32)})[0]
+    want = ts.reverse(net.forward(xs.apply(raw_x)))
+    # float32 in the graph: latitude to ~1e-5 deg is what float32 resolves near 35.7 deg
+    np.testing.assert_allclose(got[:, :2], want[:, :2], atol=2e-5)
+    np.testing.assert_allclose(got[:, 2], want[:, 2], atol=1e-3)
