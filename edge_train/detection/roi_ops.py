@@ -29,10 +29,14 @@ def _sample(features: torch.Tensor, rois: torch.Tensor, output: int, sampling: i
     # grid_sample(align_corners=False): cell j's centre is at (2j + 1) / W - 1.
     gx = (2.0 * xs + 1.0) / w - 1.0
     gy = (2.0 * ys + 1.0) / h - 1.0
+    # Border padding, written as a clamp to the edge cells' centres and zero padding: the same
+    # values, and onnxruntime's GridSample is several times faster with zeros than with border.
+    gx = gx.clamp(-1.0 + 1.0 / w, 1.0 - 1.0 / w)
+    gy = gy.clamp(-1.0 + 1.0 / h, 1.0 - 1.0 / h)
     ps = output * sampling
     grid = torch.stack((gx[:, None, :].expand(n, ps, ps), gy[:, :, None].expand(n, ps, ps)), dim=-1)
     grid = grid.reshape(1, n * ps, ps, 2)
-    out = F.grid_sample(features, grid, mode="bilinear", padding_mode="border", align_corners=False)
+    out = F.grid_sample(features, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
     return out.reshape(c, n, output, sampling, output, sampling).permute(1, 0, 2, 3, 4, 5)
 
 

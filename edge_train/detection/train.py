@@ -283,7 +283,11 @@ class Trainer:
         torch.set_rng_state(state["torch_rng"])
         if self.stage < len(self.stages()) and self.epoch > 0:
             self._pending_optimizer = state["optimizer"]
-        _log(self.out, f"resumed from {path}: stage {self.stage + 1}, {self.epoch} epochs done")
+        if self.stage >= len(self.stages()):
+            _log(self.out, f"resumed from {path}: training already finished")
+        else:
+            _log(self.out, f"resumed from {path}: stage {self.stage + 1} of {len(self.stages())}, "
+                           f"{self.epoch} epochs of it done")
 
     def write_curves(self):
         with open(self.out / "history.csv", "w", newline="") as fh:
