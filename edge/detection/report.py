@@ -46,15 +46,18 @@ def draw_examples(dataset, gts, dets, classes: list[str], path, n: int = 12, sco
     red with class and score."""
     rng = np.random.default_rng(seed)
     idx = sorted(rng.choice(len(dataset.samples), min(n, len(dataset.samples)), replace=False))
-    tiles = []
+    scaled = []
     for i in idx:
         img = cv2.imread(str(dataset.samples[i].image), cv2.IMREAD_COLOR)
         if img is None:
             raise OSError(f"{dataset.samples[i].image}: cannot read the image")
         scale = 320 / max(img.shape[1], 1)
-        img = cv2.resize(img, (320, round(img.shape[0] * scale)))
-        canvas = np.full((320, 320, 3), 255, np.uint8)
-        canvas[: min(320, img.shape[0])] = img[:320]
+        scaled.append((i, scale, cv2.resize(img, (320, max(1, round(img.shape[0] * scale))))))
+    tile_h = min(480, max(im.shape[0] for _, _, im in scaled))
+    tiles = []
+    for i, scale, img in scaled:
+        canvas = np.full((tile_h, 320, 3), 255, np.uint8)
+        canvas[: min(tile_h, img.shape[0])] = img[:tile_h]
         for b in np.asarray(gts[i][0]).reshape(-1, 4) * scale:
             cv2.rectangle(canvas, (int(b[0]), int(b[1])), (int(b[2]), int(b[3])), (0, 200, 0), 1)
         boxes, scores, labels = dets[i]
@@ -66,7 +69,7 @@ def draw_examples(dataset, gts, dets, classes: list[str], path, n: int = 12, sco
                         cv2.FONT_HERSHEY_SIMPLEX, 0.33, (0, 0, 230), 1, cv2.LINE_AA)
         tiles.append(canvas)
     while len(tiles) % 4:
-        tiles.append(np.full((320, 320, 3), 255, np.uint8))
+        tiles.append(np.full((tile_h, 320, 3), 255, np.uint8))
     rows = [np.hstack(tiles[r:r + 4]) for r in range(0, len(tiles), 4)]
     cv2.imwrite(str(path), np.vstack(rows))
     return Path(path)
