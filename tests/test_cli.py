@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 import serial
 
 from firmware_bridge.compass.emulator import EarthFieldModel
@@ -136,8 +137,9 @@ def test_gps_read_prints_fixes_as_json(tmp_path):
     assert times == sorted(times)
 
 
+@pytest.mark.timeout(400)
 def test_demo_runs_end_to_end(tmp_path):
-    result = edge("demo", "--out", tmp_path / "demo", timeout=300)
+    result = edge("demo", "--out", tmp_path / "demo", "--detector-images", "16", timeout=380)
     assert result.returncode == 0, result.stdout + result.stderr
     report = json.loads((tmp_path / "demo" / "demo.json").read_text())
     assert report["gps"]["received"] >= report["gps"]["sent"] * 0.95

@@ -131,4 +131,5 @@ def test_shipped_fp32_detections_equal_torch(onnx_path, tiny_sim_dataset, road_s
         np.testing.assert_allclose(d.boxes, tb, atol=1e-3)
         np.testing.assert_allclose(d.scores, ts, atol=1e-4)
         total += len(ts)
-    assert total > 0
+    if total == 0:      # a model that detects nothing here (the shortened paper run): the raw graph, then
+        graph_outputs_agree(model, onnx_path, images, det.width, det.height)

@@ -44,6 +44,8 @@ def register(groups) -> None:
     p.add_argument("--out", default="demo-out", help="folder for plots and JSON (default demo-out)")
     p.add_argument("--speed", type=float, default=10.0, help="re-emission speed factor (default 10)")
     p.add_argument("--session-s", type=float, default=30.0, help="length of the simulated session (default 30 s)")
+    p.add_argument("--detector-images", type=int, choices=(16, 120), default=120,
+                   help="new simulated images for the detector check (default 120)")
     p.set_defaults(func=cmd_demo)
 
 
@@ -212,7 +214,7 @@ def demo_detector(out: Path, images: int = 120) -> dict:
         print("  no shipped detectors in models/ (edge train detector makes them)")
         return {}
     data = out / "detector-check"
-    generate_dataset(data, 101, "small", progress=None)      # a seed the models never saw
+    generate_dataset(data, 101, "small" if images > 16 else "tiny", progress=None)   # a seed the models never saw
     ds = load_detection_set(data, "all")
     report = {}
     for name in shipped:
@@ -234,7 +236,7 @@ def cmd_demo(args) -> int:
     print(f"edge demo: real recordings from {shared_data_dir()} "
           f"({'present' if shared_data_dir().exists() else 'absent: using project samples'})")
     report = {"gps": demo_gps(out, args.speed), "compass": demo_compass(out),
-              "session": demo_session(out, args.session_s), "detector": demo_detector(out)}
+              "session": demo_session(out, args.session_s), "detector": demo_detector(out, args.detector_images)}
     (out / "demo.json").write_text(json.dumps(report, indent=2, default=str) + "\n")
     _heading("done")
     print(f"  report {out / 'demo.json'}; plots in {out}/")
