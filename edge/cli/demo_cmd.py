@@ -209,12 +209,14 @@ def demo_detector(out: Path, images: int = 120) -> dict:
 
     models = PROJECT_ROOT / "models"
     shipped = [m for m in ("edge-sim", "paper-sim") if (models / f"detector-{m}.int8.onnx").is_file()]
-    _heading(f"6. detect landmarks in {images} new simulated images with the shipped int8 detectors")
+    _heading(f"6. detect landmarks in {images} images of another simulated world with the shipped int8 detectors")
     if not shipped:
         print("  no shipped detectors in models/ (edge train detector makes them)")
         return {}
     data = out / "detector-check"
-    generate_dataset(data, 101, "small" if images > 16 else "tiny", progress=None)   # a seed the models never saw
+    # World seed 101: another street (facades, textures, landmark placements) than the
+    # seed-0 world the detectors were trained in, so this measures how far they generalise.
+    generate_dataset(data, 101, "small" if images > 16 else "tiny", progress=None)
     ds = load_detection_set(data, "all")
     report = {}
     for name in shipped:
