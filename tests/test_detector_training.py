@@ -112,7 +112,7 @@ SHIPPED = [p for p in sorted(MODELS.glob("detector-*.fp32.onnx"))
 @pytest.mark.parametrize("onnx_path", SHIPPED, ids=[p.name for p in SHIPPED])
 def test_shipped_fp32_detections_equal_torch(onnx_path, tiny_sim_dataset, road_signs_or_none):
     """The parity check of the issue: same boxes within 1e-3 px, scores within 1e-4."""
-    from edge_train.detection.evaluate import detect_image
+    from edge_train.detection.parity import parity_report
 
     name = onnx_path.name.split("detector-")[1].split(".fp32")[0]
     model = load_checkpoint(MODELS / "checkpoints" / f"{name}.pt")
@@ -120,16 +120,11 @@ def test_shipped_fp32_detections_equal_torch(onnx_path, tiny_sim_dataset, road_s
     if "road-signs" in name:
         if road_signs_or_none is None:
             pytest.skip("road-sign photos not available")
-        images = [cv2.imread(str(p)) for p in sorted((road_signs_or_none / "images").glob("*.jpg"))[:6]]
+        paths = sorted((road_signs_or_none / "images").glob("*.jpg"))[:6]
     else:
-        images = [cv2.imread(str(s.image)) for s in load_detection_set(tiny_sim_dataset, "all").samples[:6]]
-    total = 0
-    for bgr in images:
-        tb, ts, tl = detect_image(model, bgr)
-        d = det.detect(bgr)
-        assert tl.tolist() == d.labels.tolist()
-        np.testing.assert_allclose(d.boxes, tb, atol=1e-3)
-        np.testing.assert_allclose(d.scores, ts, atol=1e-4)
-        total += len(ts)
-    if total == 0:      # a model that detects nothing here (the shortened paper run): the raw graph, then
-        graph_outputs_agree(model, onnx_path, images, det.width, det.height)
+        paths = [s.image for s in load_detection_set(tiny_sim_dataset, "all").samples[:6]]
+    report = parity_report(model, det, paths)
+    assert report["same_detections"], report
+    assert report["max_box_px"] <= 1e-3 and report["max_score"] <= 1e-4, report
+    if report["detections"] == 0:   # a model that detects nothing here (the shortened paper run): the raw graph, then
+        graph_outputs_agree(model, onnx_path, [cv2.imread(str(p)) for p in paths], det.width, det.height)

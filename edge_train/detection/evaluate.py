@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-import cv2
 import torch
 
 from edge.detection.datasets import DetectionSet
+from edge.detection.evaluation import run_detector
 from edge.detection.metrics import table1
 from edge.detection.preprocess import letterbox, normalise
+from edge.detection.runtime import Detections
 
 from .model import FasterRCNN
 
@@ -23,15 +24,23 @@ def detect_image(model: FasterRCNN, bgr) -> tuple:
     return boxes, d["scores"].numpy(), d["labels"].numpy()
 
 
+class TorchDetector:
+    """A torch model behind the runtime Detector's interface (``classes``, ``detect``), so
+    that the runtime's evaluation scores it."""
+
+    def __init__(self, model: FasterRCNN):
+        self.model = model
+        self.classes = list(model.config.classes)
+
+    def detect(self, bgr) -> Detections:
+        return Detections(*detect_image(self.model, bgr), self.classes)
+
+
 def evaluate_model(model: FasterRCNN, dataset: DetectionSet) -> dict:
     was = model.training
     model.eval()
-    gts, dets = [], []
-    for s in dataset.samples:
-        bgr = cv2.imread(str(s.image), cv2.IMREAD_COLOR)
-        if bgr is None:
-            raise OSError(f"{s.image}: cannot read the image")
-        dets.append(detect_image(model, bgr))
-        gts.append((s.boxes, s.labels))
-    model.train(was)
+    try:
+        gts, dets, _ = run_detector(TorchDetector(model), dataset)
+    finally:
+        model.train(was)
     return table1(gts, dets, dataset.classes)

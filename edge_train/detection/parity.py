@@ -15,6 +15,8 @@ def parity_report(model, detector, images) -> dict:
     max_box, max_score, mismatched, n = 0.0, 0.0, 0, 0
     for path in images:
         bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise OSError(f"{path}: cannot read the image")
         tb, ts, tl = detect_image(model, bgr)
         d = detector.detect(bgr)
         if len(ts) != len(d.scores) or not np.array_equal(tl, d.labels):

@@ -162,13 +162,11 @@ class Trainer:
             proposals, rpn_losses = model.rpn(features, size, targets)
             losses.update(rpn_losses)
         if what in ("all", "roi", "roi-head"):
-            if name == "2-fast-rcnn":
+            if what == "roi":                  # step 2: the detector learns on step 1's proposals
                 proposals = self.models["A"].propose(images)
             elif what == "roi-head":
                 with torch.no_grad():
                     proposals = model.rpn(features, size)[0]
-            elif what == "roi":
-                proposals = model.rpn(features.detach(), size)[0]
             losses.update(model.roi_heads.loss(features, proposals, targets))
         return losses
 
