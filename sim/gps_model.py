@@ -117,9 +117,10 @@ class GpsSimulator:
         return fix, err
 
 
-def schedule(kind: str, duration_s: float, rng: np.random.Generator, facade_normal_en=(0.0, 1.0)) -> list[Degradation]:
+def schedule(kind: str, duration_s: float, rng: np.random.Generator, facade_normal_en=(0.0, 1.0),
+             outage_s: float | None = None) -> list[Degradation]:
     """Degradations for a session scenario (``clear``, ``urban-canyon``, ``outage``,
-    ``drift``; others get none)."""
+    ``drift``; others get none). ``outage_s`` fixes the length of the first outage (s)."""
     out: list[Degradation] = []
     first = min(duration_s, 120.0) * rng.uniform(0.15, 0.3)  # the first span starts early enough to be seen
     if kind == "urban-canyon":
@@ -136,6 +137,10 @@ def schedule(kind: str, duration_s: float, rng: np.random.Generator, facade_norm
         t = first
         while t < duration_s - 10:
             length = float(min(rng.uniform(20, 300), duration_s - t))
+            if outage_s is not None and not out:
+                if t + outage_s > duration_s:
+                    raise ValueError(f"an outage of {outage_s:g} s from {t:.0f} s does not fit in {duration_s:g} s")
+                length = float(outage_s)
             out.append(Degradation("outage", float(t), float(t + length), True))
             t += length + rng.uniform(30, 120)
     elif kind == "drift":

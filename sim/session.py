@@ -110,8 +110,9 @@ def _compass_spans(t, errors) -> list[dict]:
 
 
 def generate_session(out: str | Path, scenario: str, duration_s: float, seed: int, camera_hz: float = 10.0,
-                     workers: int = 2, progress=print, camera: bool = True) -> dict:
-    """Write a session; ``camera=False`` leaves the camera out (sensor studies only)."""
+                     workers: int = 2, progress=print, camera: bool = True, outage_s: float | None = None) -> dict:
+    """Write a session; ``camera=False`` leaves the camera out (sensor studies only);
+    ``outage_s`` fixes the length of the first GPS outage (scenario ``outage``)."""
     if scenario not in SCENARIOS:
         raise ValueError(f"unknown scenario {scenario!r}; choose from {', '.join(SCENARIOS)}")
     if not 10 <= camera_hz <= 30:
@@ -131,7 +132,9 @@ def generate_session(out: str | Path, scenario: str, duration_s: float, seed: in
         return t0_ns + int(round(t * 1e9))
 
     # Sensors.
-    gps_spans = schedule(scenario, duration_s, np.random.default_rng(seed + 2), tuple(area.left))
+    if outage_s is not None and scenario != "outage":
+        raise ValueError("--outage-s belongs to the outage scenario")
+    gps_spans = schedule(scenario, duration_s, np.random.default_rng(seed + 2), tuple(area.left), outage_s)
     gps = GpsSimulator(world.datum, start_utc, np.random.default_rng(seed + 3), gps_spans)
     metal = metal_from_quads(world.quads)
     if scenario == "magnetic-disturbance":

@@ -139,9 +139,15 @@ def test_gps_read_prints_fixes_as_json(tmp_path):
 
 @pytest.mark.timeout(400)
 def test_demo_runs_end_to_end(tmp_path):
-    result = edge("demo", "--out", tmp_path / "demo", "--detector-images", "16", timeout=380)
+    result = edge("demo", "--out", tmp_path / "demo", "--session-s", "20", "--detector", "--detector-images", "16",
+                  timeout=380)
     assert result.returncode == 0, result.stdout + result.stderr
     report = json.loads((tmp_path / "demo" / "demo.json").read_text())
+    replay = report["replay"]
+    assert replay["fused"]["position_error_m"]["mean"] < replay["gps"]["position_error_m"]["mean"]
+    assert "fused" in result.stdout and "GPS alone" in result.stdout
+    for name in ("replay-map.png", "replay-error.png", "replay-cdf.png", "urban-canyon-out.mcap"):
+        assert (tmp_path / "demo" / name).is_file()
     assert report["gps"]["received"] >= report["gps"]["sent"] * 0.95
     assert report["gps"]["max_position_difference_m"] < 0.01
     assert list((tmp_path / "demo").glob("*.png"))

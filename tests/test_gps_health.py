@@ -39,21 +39,24 @@ def _ok_monitor():
 
 def test_worse_is_at_once_better_is_after_recover_s():
     h = _ok_monitor()
-    h.assess(GpsEpoch(4.0, 1, satellites=9, hdop=7.0), nis_failed=False)
+    h.assess(GpsEpoch(4.0, 1, satellites=9, hdop=7.0), nis=1.0)
     assert h.state == DEGRADED and "HDOP 7.0" in h.transitions[-1].reason
     for t in (5.0, 6.0, 7.0):
-        h.assess(good(t), nis_failed=False)
+        h.assess(good(t), nis=1.0)
         assert h.state == DEGRADED            # hysteresis
-    h.assess(good(8.0), nis_failed=False)
+    h.assess(good(8.0), nis=1.0)
     assert h.state == OK
 
 
 def test_filter_innovations_and_vision_degrade_it():
     h = _ok_monitor()
-    h.assess(good(4.0), nis_failed=True)
-    assert h.state == SUSPECT
-    h.assess(good(5.0), nis_failed=True)
-    assert h.state == DEGRADED and "gate" in h.transitions[-1].reason
+    h.assess(good(4.0), nis=12.0)           # past the 99 % gate: one in a hundred good fixes
+    assert h.state == OK
+    h.assess(good(5.0), nis=12.5)           # and again: 24.5 over two fixes, past 99.99 % of chi2(4)
+    assert h.state == DEGRADED and "inconsistent" in h.transitions[-1].reason
+    h1 = _ok_monitor()
+    h1.assess(good(4.0), nis=30.0)          # a large jump shows at once
+    assert h1.state == DEGRADED
     h2 = _ok_monitor()
     h2.assess(good(4.0), vision_disagreement_sigma=6.0)
     assert h2.state == DEGRADED and "vision" in h2.transitions[-1].reason
@@ -76,5 +79,5 @@ def test_no_fix_dead_reckoning_and_silence_are_lost():
 def test_good_data_never_raises_an_alarm(epochs):
     h = GpsHealth(HealthConfig(recover_s=0.0))
     for k, (sats, hdop, sigma) in enumerate(epochs):
-        h.assess(GpsEpoch(float(k), 1, sats, hdop, sigma, True), nis_failed=False)
+        h.assess(GpsEpoch(float(k), 1, sats, hdop, sigma, True), nis=1.0)
         assert h.state == OK

@@ -1,4 +1,10 @@
-"""``edge demo``: the most complete job this version can do, start to finish.
+"""``edge demo``: the product, start to finish, then its hardware-facing parts.
+
+The main job: simulate an urban-canyon session of the paper's setting (camera, a GPS whose fixes
+jump 10-60 m near facades, an HMC5883L compass) and replay it through the loop with the shipped
+models, as ``edge replay`` does: GPS alone, each vision method and the fused fix against the
+truth, the health monitor against the labelled jumps, the plots and an output session for
+Foxglove. Then:
 
 1. Inspect a real GPS recording (the paper's receiver, a GlobalSat BU-353-S4, when
    ../shared/data is present; otherwise the project's own sample recording).
@@ -6,11 +12,8 @@
    serial GPS reader, as an autopilot or gpsd would; compare what came back.
 3. Calibrate a compass from a sphere recording and replay recorded motions through the
    HMC5883L emulator and the real driver to headings.
-4. Simulate an urban-canyon session of the paper's setting (camera, GPS, compass) and
-   read it back as the robot will: GPS error against the truth with the labelled
-   multipath spans, compass heading error; a contact sheet and a map of the world.
-5. Detect landmarks with the shipped int8 detectors (edge, and paper when shipped) in
-   freshly simulated images they were not trained on, and print Table 1 beside the paper's.
+4. (``--detector``) Detect landmarks with the shipped int8 detectors in freshly simulated
+   images of another street, and print Table 1 beside the paper's.
 Plots and JSON go to --out.
 """
 
@@ -40,10 +43,14 @@ SAMPLE_NMEA = PROJECT_ROOT / "tests" / "data" / "nmea" / "koganei-walk.nmea"
 
 
 def register(groups) -> None:
-    p = groups.add_parser("demo", help="GPS in and out, compass, and a simulated session read back")
+    p = groups.add_parser("demo", help="simulate an urban-canyon drive and replay it through the loop; "
+                                       "then GPS in and out, the compass")
     p.add_argument("--out", default="demo-out", help="folder for plots and JSON (default demo-out)")
-    p.add_argument("--speed", type=float, default=10.0, help="re-emission speed factor (default 10)")
-    p.add_argument("--session-s", type=float, default=30.0, help="length of the simulated session (default 30 s)")
+    p.add_argument("--speed", type=float, default=10.0, help="GPS re-emission speed factor (default 10)")
+    p.add_argument("--session-s", type=float, default=120.0, help="length of the simulated session (default 120 s)")
+    p.add_argument("--seed", type=int, default=42, help="the session's seed (default 42)")
+    p.add_argument("--models", default=str(PROJECT_ROOT / "models"), help="models folder (default: the shipped)")
+    p.add_argument("--detector", action="store_true", help="also check the detectors on images of another street")
     p.add_argument("--detector-images", type=int, choices=(16, 120), default=120,
                    help="new simulated images for the detector check (default 120)")
     p.set_defaults(func=cmd_demo)
@@ -56,7 +63,7 @@ def _heading(title: str) -> None:
 def demo_gps(out: Path, speed: float) -> dict:
     data = shared_data_dir() / "nmea" / "gpsd" / "bu353s4.log"
     log_path = data if data.exists() else SAMPLE_NMEA
-    _heading(f"1. inspect {log_path.name}")
+    _heading(f"then, the hardware-facing parts. 1. inspect {log_path.name}")
     print(inspection_table(inspect_file(str(log_path))))
     sent_fixes = [f for f in read_nmea_file(log_path).fixes if f.has_fix]
 
@@ -130,7 +137,7 @@ def demo_compass(out: Path) -> dict:
     print(f"  {cal.method} fit: offset {np.round(cal.offset_ga * 100, 2)} uT, field {cal.field_ga * 100:.1f} uT, "
           f"residual {cal.residual_rms * 100:.2f}%, coverage {cal.coverage * 100:.0f}%")
     results = {"calibration": cal.to_json(), "replays": []}
-    _heading("4. replay recorded motions through the HMC5883L emulator and driver")
+    _heading("3b. replay recorded motions through the HMC5883L emulator and driver")
     for motion in motions:
         replay = replay_recording(motion, "hmc5883l", cal)
         s = replay.summary()
@@ -144,59 +151,27 @@ def demo_compass(out: Path) -> dict:
     return results
 
 
-def demo_session(out: Path, seconds: float) -> dict:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from sim.dataset import generate_dataset
-    from sim.preview import contact_sheet, world_map
+def demo_replay(out: Path, seconds: float, seed: int, models: str) -> dict:
     from sim.session import generate_session
-    from sim.world import build_world
 
-    from ..session.channels import labels, truth
-    from ..session.evaluate import compass_against_truth, gps_against_truth
-    from ..session.reader import SessionReader
+    from ..loop.replay import replay_session
+    from ..loop.report import build_report, comparison_table, save_report, write_plots
 
-    _heading(f"5. simulate a {seconds:g} s urban-canyon session and read it back")
     path = out / "urban-canyon.mcap"
-    summary = generate_session(path, "urban-canyon", seconds, seed=3, progress=None)
-    reader = SessionReader(path)
-    info = reader.info()
-    for topic, c in info["channels"].items():
-        print(f"  {topic:22s} {c['messages']:6d} messages  {c['rate_hz'] or '-'} Hz")
-    gps = gps_against_truth(reader)
-    t_c, err_c = compass_against_truth(reader)
-    spans = labels(reader)
-    print(f"  GPS error: mean {gps.error_m.mean():.1f} m, max {gps.error_m.max():.1f} m; "
-          f"{len(spans)} labelled spans; compass error mean {err_c.mean():.2f} deg")
-    tr = truth(reader)
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
-    a1.plot(gps.t_s, gps.error_m, ".-", lw=0.8, label="GPS horizontal error")
-    for s in spans:
-        a1.axvspan(s["start_s"], s["end_s"], color="tab:red", alpha=0.2, label=f"labelled {s['kind']}")
-    a1.set_ylabel("m")
-    a1.legend(fontsize=8)
-    a1.grid(alpha=0.3)
-    a2.plot(t_c, err_c, lw=0.6, color="tab:purple")
-    a2.set_ylabel("compass error (deg)")
-    a2.set_xlabel("time (s)")
-    a2.grid(alpha=0.3)
-    fig.suptitle("simulated urban-canyon session, read back through the NMEA reader and the compass driver")
-    fig.tight_layout()
-    fig.savefig(out / "session-errors.png", dpi=110)
-    plt.close(fig)
-    world = build_world(0)
-    world_map(world, out / "world-map.png", {"truth": np.column_stack([tr["east_m"], tr["north_m"]]),
-                                              "GPS": np.column_stack([gps.east_m, gps.north_m])})
-    data = out / "tiny-dataset"
-    generate_dataset(data, 0, "tiny", progress=None)
-    contact_sheet(data, out / "contact-sheet.png", n=16)
-    print(f"  -> {path}, {out / 'session-errors.png'}, {out / 'world-map.png'}, {out / 'contact-sheet.png'}")
-    return {"session": summary["file"], "frames": summary["frames"], "seconds": summary["seconds"],
-            "gps_mean_error_m": float(gps.error_m.mean()), "gps_max_error_m": float(gps.error_m.max()),
-            "labels": spans, "compass_mean_error_deg": float(err_c.mean())}
+    _heading(f"the product: simulate a {seconds:g} s urban-canyon session (seed {seed})")
+    summary = generate_session(path, "urban-canyon", seconds, seed=seed, progress=print)
+    for span in summary["labels"]:
+        extra = f", jump {np.hypot(*span['offset_en']):.0f} m" if span.get("offset_en") else ""
+        print(f"  labelled: {span['sensor']} {span['kind']} {span['start_s']:.1f}-{span['end_s']:.1f} s{extra}")
+    _heading("replay it through the loop with the shipped models (edge replay --fast)")
+    run = replay_session(path, models_dir=models, out_mcap=out / "urban-canyon-out.mcap")
+    report = build_report(run)
+    save_report(report, out)
+    files = write_plots(run, report, out)
+    print(comparison_table(report))
+    print(f"  -> {', '.join(str(f) for f in files)}, {out / 'replay.json'}")
+    print(f"  Foxglove: open {path} and {out / 'urban-canyon-out.mcap'} together")
+    return {k: report[k] for k in ("fused", "gps", "vision", "degradation", "realtime_factor", "latency_ms")}
 
 
 def demo_detector(out: Path, images: int = 120) -> dict:
@@ -209,7 +184,7 @@ def demo_detector(out: Path, images: int = 120) -> dict:
 
     models = PROJECT_ROOT / "models"
     shipped = [m for m in ("edge-sim", "paper-sim") if (models / f"detector-{m}.int8.onnx").is_file()]
-    _heading(f"6. detect landmarks in {images} images of another simulated world with the shipped int8 detectors")
+    _heading(f"4. detect landmarks in {images} images of another simulated world with the shipped int8 detectors")
     if not shipped:
         print("  no shipped detectors in models/ (edge train detector makes them)")
         return {}
@@ -237,8 +212,10 @@ def cmd_demo(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     print(f"edge demo: real recordings from {shared_data_dir()} "
           f"({'present' if shared_data_dir().exists() else 'absent: using project samples'})")
-    report = {"gps": demo_gps(out, args.speed), "compass": demo_compass(out),
-              "session": demo_session(out, args.session_s), "detector": demo_detector(out, args.detector_images)}
+    report = {"replay": demo_replay(out, args.session_s, args.seed, args.models),
+              "gps": demo_gps(out, args.speed), "compass": demo_compass(out)}
+    if args.detector:
+        report["detector"] = demo_detector(out, args.detector_images)
     (out / "demo.json").write_text(json.dumps(report, indent=2, default=str) + "\n")
     _heading("done")
     print(f"  report {out / 'demo.json'}; plots in {out}/")

@@ -17,6 +17,8 @@ from . import (
     localization_cmd,
     nmea_cmd,
     record_cmd,
+    replay_cmd,
+    run_cmd,
     session_cmd,
     simulate_cmd,
 )
@@ -26,7 +28,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="edge",
         description="Camera-based localization for outdoor robots: GPS in, NMEA out, "
-        "I2C compass, and (later) vision, fusion and replay.",
+        "I2C compass, vision, fusion, replay and the service.",
     )
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (repeatable)")
     groups = parser.add_subparsers(dest="group", metavar="COMMAND", required=True)
@@ -37,12 +39,15 @@ def build_parser() -> argparse.ArgumentParser:
     session_cmd.register(groups)
     record_cmd.register(groups)
     demo_cmd.register(groups)
+    replay_cmd.register(groups)
+    run_cmd.register(groups)
     train = groups.add_parser("train", help="train models (needs the train extra)")
     evaluate = groups.add_parser("eval", help="evaluate shipped or trained models")
     bench = groups.add_parser("bench", help="time models per frame")
     subs = [g.add_subparsers(dest="command", metavar="MODEL", required=True) for g in (train, evaluate, bench)]
     detector_cmd.register(*subs)
     localization_cmd.register(*subs)
+    run_cmd.register_bench(subs[2])
     return parser
 
 

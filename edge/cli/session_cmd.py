@@ -24,6 +24,7 @@ def register_simulate(sub) -> None:
     p.add_argument("--out", required=True, metavar="FILE.mcap")
     p.add_argument("--camera-hz", type=float, default=10.0, help="camera frames per second, 10-30 (default 10)")
     p.add_argument("--workers", type=int, default=2, help="rendering processes (default 2)")
+    p.add_argument("--outage-s", type=float, help="outage scenario: the first outage lasts this long (s)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_simulate_session)
 
@@ -33,7 +34,7 @@ def cmd_simulate_session(args) -> int:
 
     eprint(f"edge simulate session: {args.scenario}, {args.duration:g} s, seed {args.seed} -> {args.out}")
     summary = generate_session(args.out, args.scenario, args.duration, args.seed, args.camera_hz, args.workers,
-                               progress=eprint)
+                               progress=eprint, outage_s=args.outage_s)
     if args.json:
         print_json(summary)
     else:

@@ -1,6 +1,13 @@
 """GPS health: ok, suspect, degraded or lost, from the receiver's own indicators, from the
 consistency of its innovations in the filter, and from disagreement with confident vision.
 
+Innovation consistency: each fix's normalised innovation squared (NIS, 2 degrees of freedom)
+against the filter, before it is applied. One NIS past the filter's 99 % gate happens once in a
+hundred good fixes, far too often for an alarm; GPS is degraded when the last NIS, or the sum of
+the last two, passes the 99.99 % quantile of its chi-square (2 or 4 degrees of freedom): a jump
+shows at once when large, over two fixes when moderate, and good fixes raise a flag about once
+in 5000 epochs (under one an hour at 1 Hz) where the filter's covariance is honest.
+
 Worse states are entered at once; better ones only after ``recover_s`` seconds of good data
 without a break (hysteresis in the manner of ArduPilot's EKF3, which wants seconds of good
 GPS before it trusts it again). Every transition is kept with its time and reason.
@@ -24,8 +31,8 @@ class HealthConfig:
     hdop_suspect: float = 2.5
     sigma_degraded_m: float = 15.0    # GST horizontal sigma
     sigma_suspect_m: float = 8.0
-    nis_window: int = 5               # innovations looked at
-    nis_fail_degraded: int = 2        # failed gates in the window that make it degraded
+    nis_one_degraded: float = 18.42   # the last NIS above this (chi-square, 2 dof, 99.99 %): degraded
+    nis_two_degraded: float = 23.51   # the last two NIS summed above this (4 dof, 99.99 %): degraded
     vision_disagree_sigma: float = 4.0  # |gps - vision| / combined sigma above this: degraded
     recover_s: float = 5.0
 
@@ -68,17 +75,18 @@ class GpsHealth:
     def __post_init__(self):
         self.state = LOST
         self.transitions: list[Transition] = []
-        self._nis_failed: deque = deque(maxlen=self.config.nis_window)
+        self._nis: deque = deque(maxlen=2)
         self._good_since: float | None = None
         self._last_t: float | None = None
 
-    def assess(self, epoch: GpsEpoch, nis_failed: bool | None = None,
+    def assess(self, epoch: GpsEpoch, nis: float | None = None,
                vision_disagreement_sigma: float | None = None) -> str:
-        """The state after ``epoch``; ``nis_failed``: whether the filter's gate refused this
-        fix; ``vision_disagreement_sigma``: |GPS - vision| over their combined sigma, when a
+        """The state after ``epoch``; ``nis``: the fix's normalised innovation squared against the
+        filter (2 degrees of freedom), None where the filter could not test it;
+        ``vision_disagreement_sigma``: |GPS - vision| over their combined sigma, when a
         confident vision fix is at hand."""
-        if nis_failed is not None:
-            self._nis_failed.append(bool(nis_failed))
+        if nis is not None:
+            self._nis.append(float(nis))
         verdict, reason = self._verdict(epoch, vision_disagreement_sigma)
         self._last_t = epoch.t
         return self._move(epoch.t, verdict, reason)
@@ -96,13 +104,13 @@ class GpsHealth:
         bad = _receiver(e, c.min_satellites, c.hdop_degraded, c.sigma_degraded_m)
         if bad:
             return DEGRADED, bad
-        fails = sum(self._nis_failed)
-        if fails >= c.nis_fail_degraded:
-            return DEGRADED, f"{fails} of the last {len(self._nis_failed)} fixes failed the filter's gate"
+        recent = list(self._nis)
+        for k, limit in ((1, c.nis_one_degraded), (2, c.nis_two_degraded)):
+            if len(recent) >= k and sum(recent[-k:]) > limit:
+                which = "the last fix" if k == 1 else f"the last {k} fixes"
+                return DEGRADED, f"innovations of {which} inconsistent with the filter (NIS {sum(recent[-k:]):.0f})"
         if vision is not None and vision > c.vision_disagree_sigma:
             return DEGRADED, f"{vision:.1f} sigma from confident vision"
-        if fails:
-            return SUSPECT, "a fix failed the filter's gate"
         marginal = _receiver(e, c.suspect_satellites, c.hdop_suspect, c.sigma_suspect_m)
         if marginal:
             return SUSPECT, marginal

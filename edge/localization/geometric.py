@@ -108,6 +108,11 @@ def bearing_offset_deg(u_px: float, fx: float, cx: float) -> float:
     return math.degrees(math.atan2(u_px - cx, fx))
 
 
+def _wrap(deg: float) -> float:
+    """A scalar angle (deg) in [-180, 180): the solver's inner loop, without numpy's overhead."""
+    return (deg + 180.0) % 360.0 - 180.0
+
+
 def _residuals(x, obs, lms, offsets, ranges, cfg: GeometricConfig, compass_deg, prior=None):
     """Normalised residuals and their Jacobian with respect to (east, north, heading_deg)."""
     e, n, psi = x
@@ -118,7 +123,7 @@ def _residuals(x, obs, lms, offsets, ranges, cfg: GeometricConfig, compass_deg, 
         d = math.sqrt(d2)
         pred = math.degrees(math.atan2(de, dn))
         s = cfg.bearing_sigma_deg
-        res.append(wrap_180(pred - psi - off) / s)
+        res.append(_wrap(pred - psi - off) / s)
         k = 180.0 / math.pi / d2
         jac.append([-dn * k / s, de * k / s, -1.0 / s])
         if rng is not None:
@@ -127,7 +132,7 @@ def _residuals(x, obs, lms, offsets, ranges, cfg: GeometricConfig, compass_deg, 
             jac.append([-de / d2 / s, -dn / d2 / s, 0.0])
     if compass_deg is not None:
         s = cfg.compass_sigma_deg
-        res.append(wrap_180(psi - compass_deg) / s)
+        res.append(_wrap(psi - compass_deg) / s)
         jac.append([0.0, 0.0, 1.0 / s])
     if prior is not None:
         pe, pn, ps = prior

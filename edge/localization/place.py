@@ -160,8 +160,9 @@ class PlaceRecognizer:
     of test images, against 90 % for these votes.)"""
 
     def __init__(self, db: PlaceDatabase, *, candidates: int = 6, min_inliers: int = 15, ratio: float = 0.8,
-                 use: int = 3, vote_distance: int = 64, cluster_m: float = 15.0):
+                 use: int = 3, vote_distance: int = 64, cluster_m: float = 15.0, shortlist_candidates: int = 5):
         self.db = db
+        self.shortlist_candidates = shortlist_candidates
         self.extract = ORBFeatures(db.features)
         self.index = cv2.flann_Index(db.descriptors, {"algorithm": 6, "table_number": 6, "key_size": 20,
                                                       "multi_probe_level": 0})
@@ -175,11 +176,13 @@ class PlaceRecognizer:
         self.width = int(c["width"])
 
     def query(self, image_bgr: np.ndarray, exclude: str | None = None,
-              prior: tuple[float, float, float] | None = None) -> PlaceFix | None:
+              prior: tuple[float, float, float] | None = None, shortlist: bool = False) -> PlaceFix | None:
         """The place of an image; ``exclude`` names a database image to leave out (a survey
         image queried against the others, for calibration and tests); ``prior`` (east m,
         north m, sigma m), e.g. the edge CNN's or the filter's estimate, weighs the places
-        that the matches support."""
+        that the matches support. ``shortlist`` (a trusted prior, the filter's): only survey
+        images within 3 sigma + ``cluster_m`` of the prior are candidates, and at most
+        ``shortlist_candidates`` of them are verified (the loop's frame budget)."""
         if image_bgr.shape[1] != self.width:
             h = round(image_bgr.shape[0] * self.width / image_bgr.shape[1])
             image_bgr = cv2.resize(image_bgr, (self.width, h), interpolation=cv2.INTER_AREA)
@@ -196,7 +199,12 @@ class PlaceRecognizer:
         votes = np.bincount(self.db.owner[idx[ok, 0]], minlength=len(self.db))
         if skip >= 0:
             votes[skip] = 0
-        cands = [int(c) for c in np.argsort(-votes, kind="stable")[: self.candidates] if votes[c] > 0]
+        n_cands = self.candidates
+        if shortlist and prior is not None:
+            d = np.hypot(self.db.poses[:, 0] - prior[0], self.db.poses[:, 1] - prior[1])
+            votes[d > 3.0 * prior[2] + self.cluster_m] = 0
+            n_cands = min(n_cands, self.shortlist_candidates)
+        cands = [int(c) for c in np.argsort(-votes, kind="stable")[:n_cands] if votes[c] > 0]
         matches = []
         for c in cands:
             p_db, d_db = self.db.image(c)

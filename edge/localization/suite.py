@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -170,35 +171,57 @@ class LocalizationSuite:
                 for b, k in zip(det.boxes[keep], det.labels[keep])]
 
     def localize(self, image_bgr: np.ndarray, compass_deg: float | None = None,
-                 exclude_survey_image: str | None = None) -> LocalizationResult:
+                 exclude_survey_image: str | None = None, prior: tuple[float, ...] | None = None,
+                 skip: frozenset[str] | set[str] = frozenset(), timings: dict | None = None) -> LocalizationResult:
         """Every configured method on one image. ``compass_deg``: a magnetic compass reading
         (degrees clockwise from magnetic north), used by ``edge_compass`` only.
         ``exclude_survey_image``: leave that image out of the place database (calibration on
-        survey images)."""
+        survey images). ``prior``: (east m, north m, sigma m[, heading deg, heading sigma deg]) in
+        the suite's ENU frame, the fusion filter's state: it shortlists and weighs the places
+        that the matches support, in place of the edge CNN's estimate; with a heading, it is
+        the geometric solve's prior where place recognition finds nothing (and ``edge`` then
+        reports only what the landmarks confirm, never the prior itself). ``skip``: stages to leave out this frame (``edge_cnn``: the
+        scheduler's first degradation). ``timings``: filled with each stage's seconds
+        (``detector``, ``edge_cnn``, ``place``, ``geometric``, ``paper``)."""
+        clock = time.perf_counter
+        spent = timings if timings is not None else {}
         empty = Detections(np.zeros((0, 4), np.float32), np.zeros(0, np.float32), np.zeros(0, np.int64), [])
+        t0 = clock()
         det = self.detector.detect(image_bgr) if self.detector is not None else empty
+        spent["detector"] = clock() - t0
         out = LocalizationResult(det)
         est = out.estimates
         scale = image_bgr.shape[1] / self.camera_width
-        if self.ffnn is not None:
+        t0 = clock()
+        paper = "paper" not in skip
+        if self.ffnn is not None and paper:
             keep = det.scores >= self.score_threshold
             # boxes in the pixels of the 320x240 images the FFNN was trained on
             x = top_two_per_class(det.boxes[keep] / scale, det.scores[keep], det.labels[keep], len(det.classes))
             est["frcnn_ffnn"] = self._from_geodetic("frcnn_ffnn", *self.ffnn.estimate(x))
-        if self.cnn is not None:
+        if self.cnn is not None and paper:
             est["cnn"] = self._from_geodetic("cnn", *self.cnn.estimate(image_bgr))
-        if self.alexnet is not None:
+        if self.alexnet is not None and paper:
             est["alexnet"] = self._from_geodetic("alexnet", *self.alexnet.estimate(image_bgr))
+        if paper and (self.ffnn is not None or self.cnn is not None or self.alexnet is not None):
+            spent["paper"] = clock() - t0
         obs = [Observation(o.cls, o.u_px / scale, o.height_px / scale) for o in self.observations(det)] \
             if self.detector is not None else []
-        c = self.edge_cnn.estimate(image_bgr) if self.edge_cnn is not None else None
+        t0 = clock()
+        c = self.edge_cnn.estimate(image_bgr) if self.edge_cnn is not None and "edge_cnn" not in skip else None
+        if self.edge_cnn is not None and "edge_cnn" not in skip:
+            spent["edge_cnn"] = clock() - t0
         if c is not None and "edge_cnn" in self.methods:
             est["edge_cnn"] = self._from_enu("edge_cnn", c["east_m"], c["north_m"], c["heading_deg"],
                                              c["sigma_m"], c["sigma_heading_deg"], "edge_cnn")
         p = None
-        if self.place is not None:
-            hint = None if c is None else (c["east_m"], c["north_m"], c["sigma_m"])
-            fix = self.place.query(image_bgr, exclude=exclude_survey_image, prior=hint)
+        t0 = clock()
+        if self.place is not None and "place" not in skip:
+            hint = prior[:3] if prior is not None else (None if c is None else (c["east_m"], c["north_m"], c["sigma_m"]))
+            fix = self.place.query(image_bgr, exclude=exclude_survey_image, prior=hint, shortlist=prior is not None)
+            if fix is None and prior is not None:    # nothing near the filter's position: look everywhere
+                hint = None if c is None else (c["east_m"], c["north_m"], c["sigma_m"])
+                fix = self.place.query(image_bgr, exclude=exclude_survey_image, prior=hint)
             if fix is not None:
                 p = {"east_m": fix.east_m, "north_m": fix.north_m, "heading_deg": fix.heading_deg,
                      "support": fix.support, "sigma_m": fix.sigma_m * self.k_place_pos,
@@ -206,6 +229,8 @@ class LocalizationSuite:
                 if "place" in self.methods:
                     est["place"] = self._from_enu("place", p["east_m"], p["north_m"], p["heading_deg"], p["sigma_m"],
                                                   p["sigma_heading_deg"], "place")
+            spent["place"] = clock() - t0
+        t0 = clock()
         if "geometric" in self.methods:
             g = locate(obs, self.landmarks, self.geometric_cfg)
             if g is not None:
@@ -215,14 +240,20 @@ class LocalizationSuite:
         for method, use_compass in (("edge", False), ("edge_compass", True)):
             if method not in self.methods or (use_compass and compass_deg is None):
                 continue
-            prior, source = (p, "place") if p is not None else (c, "edge_cnn")
-            if prior is None:
+            prior_fix, source = (p, "place") if p is not None else (c, "edge_cnn")
+            if p is None and prior is not None and len(prior) == 5:
+                prior_fix, source = {"east_m": prior[0], "north_m": prior[1], "sigma_m": prior[2],
+                                     "heading_deg": prior[3], "sigma_heading_deg": prior[4]}, "filter"
+            if prior_fix is None:
                 continue
-            est[method] = self._fused(method, prior, source, obs, compass_deg if use_compass else None)
+            fused = self._fused(method, prior_fix, source, obs, compass_deg if use_compass else None)
+            if fused is not None:
+                est[method] = fused
+        spent["geometric"] = clock() - t0
         return out
 
     def _fused(self, method: str, prior: dict, source: str, obs: list[Observation],
-               compass_mag: float | None) -> Estimate:
+               compass_mag: float | None) -> Estimate | None:
         """The geometric solve with ``prior`` (a place or edge-CNN fix) and a heading
         measurement (the compass, else the prior's heading); the prior where the geometry
         fails or disagrees."""
@@ -254,6 +285,8 @@ class LocalizationSuite:
             if free is not None and not free.ambiguous and free.cost <= self.free_cost_per_obs * len(obs):
                 return self._from_enu(method, free.east_m, free.north_m, free.heading_deg, free.sigma_m * k_pos,
                                       math.sqrt(free.covariance[2, 2]) * k_head, "geometric")
+        if source == "filter":              # the filter's own state is no measurement of it
+            return None
         if compass_mag is not None:
             h, sh = fuse_headings([prior["heading_deg"], hint], [prior["sigma_heading_deg"], hint_sigma])
         else:

@@ -38,12 +38,31 @@ TOPIC_GPS_FIX = "/gps/fix"
 TOPIC_TRUTH_STATE = "/truth/state"
 TOPIC_LABELS = "/labels/degradation"
 
+# what the loop writes (edge replay --out, edge run output.mcap): the "why" of every fix
+TOPIC_FUSED_FIX = "/edge/fix"            # foxglove.LocationFix: the fused fix
+TOPIC_GPS_INPUT = "/edge/gps"            # foxglove.LocationFix: the receiver's fixes as the loop read them
+TOPIC_VISION_PREFIX = "/edge/vision/"    # + method: foxglove.LocationFix, each vision estimate
+TOPIC_DETECTIONS = "/edge/detections"    # foxglove.ImageAnnotations over /camera/image
+TOPIC_HEALTH = "/edge/health"            # {"sensor", "old", "new", "reason"}: every transition
+TOPIC_STATUS = "/edge/status"            # {"gps", "compass", "mode", "sigma_m", ...}: each output epoch
+TOPIC_NMEA_OUT = "/edge/nmea"            # {"data_b64"}: the NMEA the loop published
+
 PROTOBUF_TOPICS = {
     TOPIC_IMAGE: CompressedImage,
     TOPIC_CALIBRATION: CameraCalibration,
     TOPIC_TRUTH_FIX: LocationFix,
     TOPIC_GPS_FIX: LocationFix,
+    TOPIC_FUSED_FIX: LocationFix,
+    TOPIC_GPS_INPUT: LocationFix,
+    TOPIC_DETECTIONS: ImageAnnotations,
 }
+
+
+def protobuf_class(topic: str):
+    """The protobuf class of a topic (the vision topics are LocationFix), or None for JSON."""
+    if topic.startswith(TOPIC_VISION_PREFIX):
+        return LocationFix
+    return PROTOBUF_TOPICS.get(topic)
 PROTOBUF_CLASSES = {cls.DESCRIPTOR.full_name: cls for cls in (CompressedImage, CameraCalibration, LocationFix,
                                                               ImageAnnotations)}
 
@@ -57,6 +76,11 @@ JSON_SCHEMAS = {
     TOPIC_TRUTH_STATE: ("edge.TruthState", {"type": "object", "properties": {
         k: _NUMBER for k in ("east_m", "north_m", "up_m", "heading_true_deg", "heading_mag_deg", "speed_mps",
                              "yaw_rate_dps")}}),
+    TOPIC_HEALTH: ("edge.HealthTransition", {"type": "object", "properties": {
+        "sensor": {"type": "string"}, "old": {"type": "string"}, "new": {"type": "string"},
+        "reason": {"type": "string"}}}),
+    TOPIC_STATUS: ("edge.LoopStatus", {"type": "object"}),
+    TOPIC_NMEA_OUT: ("edge.NmeaBytes", {"type": "object", "properties": {"data_b64": {"type": "string"}}}),
     TOPIC_LABELS: ("edge.DegradationSpan", {"type": "object", "properties": {
         "sensor": {"type": "string"}, "kind": {"type": "string"}, "start_s": _NUMBER, "end_s": _NUMBER}}),
 }

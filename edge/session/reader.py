@@ -43,7 +43,7 @@ def _decode(topic: str, schema_name: str | None, encoding: str, raw: bytes):
 def _decode_or_raise(topic: str, schema_name: str | None, encoding: str, raw: bytes):
     if encoding == "json":
         data = json.loads(raw)
-        if topic == fmt.TOPIC_NMEA:
+        if isinstance(data, dict) and "data_b64" in data:     # raw bytes: the NMEA in and out
             data["bytes"] = base64.b64decode(data["data_b64"])
         return data
     if encoding == "protobuf" and schema_name in fmt.PROTOBUF_CLASSES:

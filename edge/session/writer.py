@@ -63,8 +63,8 @@ class SessionWriter:
         channel = self._channels.get(topic)
         if channel is not None:
             return channel
-        if topic in fmt.PROTOBUF_TOPICS:
-            cls = fmt.PROTOBUF_TOPICS[topic]
+        cls = fmt.protobuf_class(topic)
+        if cls is not None:
             schema = self._writer.register_schema(cls.DESCRIPTOR.full_name, "protobuf", fmt.file_descriptor_set(cls))
             channel = self._writer.register_channel(topic, "protobuf", schema)
         else:
@@ -106,21 +106,29 @@ class SessionWriter:
         msg.timestamp.FromNanoseconds(int(t_ns))
         self.write(fmt.TOPIC_CALIBRATION, t_ns, msg)
 
-    def nmea(self, t_ns: int, data: bytes) -> None:
-        self.write(fmt.TOPIC_NMEA, t_ns, {"data_b64": base64.b64encode(data).decode()})
+    def nmea(self, t_ns: int, data: bytes, topic: str = fmt.TOPIC_NMEA) -> None:
+        self.write(topic, t_ns, {"data_b64": base64.b64encode(data).decode()})
 
     def compass(self, t_ns: int, counts, overflow: bool = False) -> None:
         x, y, z = (int(c) for c in counts)
         self.write(fmt.TOPIC_COMPASS, t_ns, {"x": x, "y": y, "z": z, "overflow": bool(overflow)})
 
     def location(self, t_ns: int, lat: float, lon: float, alt: float, heading_true_deg: float | None = None,
-                 sigma_m: float | None = None, topic: str = fmt.TOPIC_TRUTH_FIX, frame_id: str = "robot") -> None:
+                 sigma_m: float | None = None, topic: str = fmt.TOPIC_TRUTH_FIX, frame_id: str = "robot",
+                 cov_en=None) -> None:
+        """A LocationFix; ``sigma_m`` (per axis) gives a diagonal covariance, ``cov_en`` (2x2
+        east-north, m^2) a full one (Foxglove's order: east, north, up)."""
         import math
 
         msg = fmt.LocationFix(frame_id=frame_id, latitude=lat, longitude=lon, altitude=alt)
         if heading_true_deg is not None:
             msg.heading = math.radians(heading_true_deg)
-        if sigma_m is not None:
+        if cov_en is not None:
+            (ee, en), (_, nn) = cov_en
+            up = 2.0 * (ee + nn)
+            msg.position_covariance.extend([float(ee), float(en), 0, float(en), float(nn), 0, 0, 0, float(up)])
+            msg.position_covariance_type = fmt.LocationFix.PositionCovarianceType.KNOWN
+        elif sigma_m is not None:
             var = sigma_m * sigma_m
             msg.position_covariance.extend([var, 0, 0, 0, var, 0, 0, 0, 4 * var])
             msg.position_covariance_type = fmt.LocationFix.PositionCovarianceType.DIAGONAL_KNOWN

@@ -1,0 +1,252 @@
+"""The loop's configuration: one TOML file, validated at start with clear errors.
+
+Every key names its unit (``_ms``, ``_s``, ``_hz``, ``_m``, ``_deg``); a key the loop does not
+know is an error that suggests the nearest known one (a ``budget_s`` where ``budget_ms`` is
+meant is caught, not silently ignored). ``edge replay`` uses the same settings, with the
+sources taken from the session instead of devices. Sections and defaults are the dataclasses
+below; ``systemd/edge.toml`` is a complete example.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+
+class ConfigError(ValueError):
+    """A configuration that the loop refuses, with the key and the reason."""
+
+
+@dataclass
+class CameraConfig:
+    source: str = ""            # /dev/videoN, a video file, or "gst:<GStreamer pipeline>"
+    rate_hz: float = 10.0       # frames per second asked of the device; a file plays at this rate
+    loop_file: bool = False     # a video file starts over at its end (bench and tests)
+
+
+@dataclass
+class GpsConfig:
+    port: str = ""              # the receiver's serial device
+    baud: int = 0               # 0: detect
+    latency_s: float = 0.2      # from a fix's time of validity to its first sentence's arrival
+    uere_m: float = 5.8         # range error: sigma = HDOP x UERE / sqrt 2 where no GST is sent
+    min_speed_mps: float = 0.5  # course over ground is used above this speed
+    speed_sigma_mps: float = 0.1
+    course_sigma_deg: float = 5.0
+
+
+@dataclass
+class CompassConfig:
+    chip: str = "hmc5883l"      # hmc5883l or qmc5883l
+    bus: str = "1"              # the I2C bus number (/dev/i2c-N), or "emulated"
+    address: int = 0            # 0: the chip's default
+    rate_hz: float = 75.0       # the chip's output rate
+    calibration: str = ""       # a calibration JSON (edge compass calibrate)
+    declination_deg: float = -7.6   # east positive: true = magnetic + declination
+    sigma_deg: float = 2.0      # one sigma of a calibrated heading
+    update_hz: float = 10.0     # averaged readings enter the filter at this rate
+    field_tolerance: float = 0.12   # a field magnitude this far (fraction) from normal: disturbed
+    recover_s: float = 2.0      # seconds of normal field and consistent headings before it is used again
+    emulated_heading_deg: float = 90.0  # bus "emulated": the magnetic heading the emulated chip sees
+
+
+@dataclass
+class VisionConfig:
+    models: str = "models"
+    precision: str = "int8"
+    threads: int = 2
+    methods: list[str] = field(default_factory=lambda: ["edge_cnn", "place", "edge"])
+    fuse: str = "edge"          # the method whose estimate enters the filter
+    budget_ms: float = 100.0    # the frame budget
+    max_rate_hz: float = 2.0    # vision starts at most this often (on the newest frame)
+    max_sigma_m: float = 5.0    # vision fixes less certain than this do not enter the filter
+    sigma_scale: float = 1.4    # frames half a second apart see the same scene: their errors are
+                                # correlated, so each counts as about half an independent fix
+    min_sigma_m: float = 0.7
+    prior_sigma_floor_m: float = 5.0   # the filter's position as the place shortlist: never tighter
+    use_unverified: bool = False   # fuse fixes no landmark confirmed (place recognition alone)?
+    unverified_sigma_floor_m: float = 6.0   # a fix no landmark confirms (place recognition alone):
+                                # along a street, views 10-20 m apart look alike
+    unverified_below_sigma_m: float = 3.0   # unconfirmed fixes are used only while the filter is less certain
+    reset_after: int = 3        # this many consistent landmark-confirmed fixes that the gate refuses
+    reset_window_s: float = 10.0   # within this time, while GPS is not trusted, move the filter onto vision
+
+
+@dataclass
+class FilterSettings:
+    accel_sigma_mps2: float = 1.0
+    yaw_accel_sigma_radps2: float = 1.0   # a wheelchair turns up to 35 deg/s within half a second
+    gate_probability: float = 0.99
+    max_lag_s: float = 1.5         # later measurements are dropped (counted)
+    gps_bias_sigma_m: float = 3.5
+    gps_bias_tau_s: float = 60.0
+
+
+@dataclass
+class HealthSettings:
+    timeout_s: float = 2.0
+    min_satellites: int = 4
+    suspect_satellites: int = 6
+    hdop_degraded: float = 5.0
+    hdop_suspect: float = 2.0
+    sigma_degraded_m: float = 15.0
+    sigma_suspect_m: float = 8.0
+    nis_one_degraded: float = 18.42     # chi-square 2 dof at 99.99 %
+    nis_two_degraded: float = 23.51     # chi-square 4 dof at 99.99 %
+    vision_disagree_sigma: float = 4.0
+    recover_s: float = 5.0
+
+
+@dataclass
+class OutputConfig:
+    nmea: list[str] = field(default_factory=list)   # "pty:PATH", "serial:DEVICE@BAUD", "tcp:PORT", "file:PATH"
+    rate_hz: float = 5.0
+    talker: str = "GN"
+    sentences: list[str] = field(default_factory=lambda: ["GGA", "RMC", "VTG", "GSA", "GST", "HDT"])
+    vision_quality: int = 1     # GGA quality of a fix without GPS: 1 for ArduPilot, 6 for dead-reckoning-aware consumers
+    vision_satellites: int = 6  # GGA satellites of such a fix (ArduPilot and gpsd want at least 4)
+    max_sigma_m: float = 30.0   # a fused sigma above this is sent as no fix
+    mcap: str = ""              # an output session (fused fix, detections, health)
+
+
+@dataclass
+class LoopConfig:
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    gps: GpsConfig = field(default_factory=GpsConfig)
+    compass: CompassConfig = field(default_factory=CompassConfig)
+    vision: VisionConfig = field(default_factory=VisionConfig)
+    filter: FilterSettings = field(default_factory=FilterSettings)
+    health: HealthSettings = field(default_factory=HealthSettings)
+    output: OutputConfig = field(default_factory=OutputConfig)
+
+    def to_json(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+_RANGES = {
+    "camera.rate_hz": (1, 60), "gps.uere_m": (0.5, 50), "compass.rate_hz": (0.75, 200),
+    "compass.sigma_deg": (0.1, 45), "compass.update_hz": (0.5, 50), "compass.declination_deg": (-60, 60),
+    "compass.field_tolerance": (0.01, 0.9), "vision.budget_ms": (10, 2000), "vision.max_rate_hz": (0.1, 30),
+    "vision.threads": (1, 64), "vision.max_sigma_m": (0.5, 100), "vision.unverified_sigma_floor_m": (0, 100),
+    "vision.sigma_scale": (0.5, 10), "vision.unverified_below_sigma_m": (0, 100), "vision.reset_window_s": (1, 120), "vision.min_sigma_m": (0.0, 20), "vision.prior_sigma_floor_m": (0.5, 50), "filter.gate_probability": (0.95, 0.999),
+    "filter.max_lag_s": (0.0, 5.0), "gps.latency_s": (0.0, 2.0), "health.recover_s": (0, 120), "health.timeout_s": (0.5, 60),
+    "output.rate_hz": (1, 10), "output.max_sigma_m": (1, 1000), "output.vision_satellites": (0, 99),
+    "filter.accel_sigma_mps2": (0.01, 20), "filter.yaw_accel_sigma_radps2": (0.001, 10),
+}
+_CHOICES = {
+    "vision.precision": ("int8", "fp32"), "compass.chip": ("hmc5883l", "qmc5883l"), "output.talker": ("GP", "GN"),
+    "output.vision_quality": (1, 6), "filter.gate_probability": (0.95, 0.99, 0.999),
+}
+
+
+def _check(section: str, key: str, value, default) -> object:
+    name = f"{section}.{key}"
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ConfigError(f"{name}: expected true or false, not {value!r}")
+    elif isinstance(default, int) and not isinstance(default, bool):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{name}: expected a whole number, not {value!r}")
+    elif isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            unit = key.rsplit("_", 1)[-1]
+            raise ConfigError(f"{name}: expected a number (in {unit}), not {value!r}; units go in the key's name")
+        value = float(value)
+    elif isinstance(default, str):
+        if not isinstance(value, str):
+            raise ConfigError(f"{name}: expected a string, not {value!r}")
+    elif isinstance(default, list):
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            raise ConfigError(f"{name}: expected a list of strings, not {value!r}")
+    if name in _RANGES and not isinstance(value, (list, str)):
+        lo, hi = _RANGES[name]
+        if not lo <= value <= hi:
+            raise ConfigError(f"{name} = {value} is outside {lo}..{hi}")
+    if name in _CHOICES and value not in _CHOICES[name]:
+        raise ConfigError(f"{name} = {value!r}: choose one of {', '.join(map(str, _CHOICES[name]))}")
+    return value
+
+
+def config_from_dict(raw: dict, where: str = "configuration") -> LoopConfig:
+    """A validated :class:`LoopConfig` from parsed TOML."""
+    cfg = LoopConfig()
+    sections = {f.name: f for f in dataclasses.fields(LoopConfig)}
+    for section, values in raw.items():
+        if section not in sections:
+            near = difflib.get_close_matches(section, sections, 1)
+            hint = f" (did you mean [{near[0]}]?)" if near else ""
+            raise ConfigError(f"{where}: unknown section [{section}]{hint}; known: {', '.join(sections)}")
+        if not isinstance(values, dict):
+            raise ConfigError(f"{where}: [{section}] must be a table")
+        target = getattr(cfg, section)
+        known = {f.name for f in dataclasses.fields(target)}
+        for key, value in values.items():
+            if key not in known:
+                near = difflib.get_close_matches(key, known, 1, 0.5)
+                hint = f" (did you mean {near[0]}?)" if near else ""
+                raise ConfigError(f"{where}: unknown key {section}.{key}{hint}")
+            setattr(target, key, _check(section, key, value, getattr(target, key)))
+    _cross_checks(cfg, where)
+    return cfg
+
+
+def _cross_checks(cfg: LoopConfig, where: str) -> None:
+    from ..localization.suite import ALL_METHODS
+
+    unknown = [m for m in cfg.vision.methods if m not in ALL_METHODS]
+    if unknown:
+        raise ConfigError(f"{where}: vision.methods: unknown {unknown}; known: {', '.join(ALL_METHODS)}")
+    if cfg.vision.fuse and cfg.vision.fuse not in cfg.vision.methods:
+        cfg.vision.methods.append(cfg.vision.fuse)
+    if cfg.vision.fuse == "edge_compass":
+        raise ConfigError(f"{where}: vision.fuse = edge_compass would count the compass twice; fuse edge")
+    for spec in cfg.output.nmea:
+        kind, _, rest = spec.partition(":")
+        if kind not in ("pty", "serial", "tcp", "file") or not rest:
+            raise ConfigError(f"{where}: output.nmea {spec!r}: expected pty:PATH, serial:DEVICE@BAUD, tcp:PORT "
+                              f"or file:PATH")
+        if kind == "tcp" and not rest.isdigit():
+            raise ConfigError(f"{where}: output.nmea {spec!r}: a TCP port is a number")
+        if kind == "serial" and "@" in rest and not rest.rsplit("@", 1)[1].isdigit():
+            raise ConfigError(f"{where}: output.nmea {spec!r}: the baud after @ is a number")
+
+
+def load_config(path: str | Path) -> LoopConfig:
+    path = Path(path)
+    try:
+        raw = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such configuration file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    return config_from_dict(raw, str(path))
+
+
+def check_devices(cfg: LoopConfig) -> list[str]:
+    """What the service needs and cannot find (for ``edge run``: missing devices are an error
+    at start, not a silent retry)."""
+    problems = []
+    src = cfg.camera.source
+    if not src:
+        problems.append("camera.source is not set")
+    elif not src.startswith("gst:") and not Path(src).exists():
+        problems.append(f"camera.source {src}: no such device or file")
+    if not cfg.gps.port:
+        problems.append("gps.port is not set")
+    elif not Path(cfg.gps.port).exists():
+        problems.append(f"gps.port {cfg.gps.port}: no such device")
+    if cfg.compass.bus != "emulated":
+        if not cfg.compass.bus.isdigit():
+            problems.append(f"compass.bus {cfg.compass.bus!r}: an I2C bus number or \"emulated\"")
+        elif not Path(f"/dev/i2c-{cfg.compass.bus}").exists():
+            problems.append(f"compass.bus {cfg.compass.bus}: no /dev/i2c-{cfg.compass.bus}")
+    if cfg.compass.calibration and not Path(cfg.compass.calibration).is_file():
+        problems.append(f"compass.calibration {cfg.compass.calibration}: no such file")
+    if not Path(cfg.vision.models).is_dir():
+        problems.append(f"vision.models {cfg.vision.models}: no such folder")
+    if not cfg.output.nmea and not cfg.output.mcap:
+        problems.append("output: neither output.nmea nor output.mcap is set: the service would publish nothing")
+    return problems

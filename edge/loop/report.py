@@ -1,0 +1,301 @@
+"""The replay report: GPS alone, each vision method alone and the fused output against the
+truth; time in each health state; degradation detection against the labelled spans; latency.
+
+Errors: horizontal metres in the vision suite's ENU frame; headings absolute degrees against
+the true heading (GPS's is its course over ground, while moving). A labelled GPS span counts
+as detected when the monitor is out of ``ok`` at some moment of it (already, or by a transition);
+its delay runs from the span's onset to that moment. A false alarm is a move from ``ok`` to
+anything worse outside every labelled span (and the ``grace_s`` after it, while the monitor
+recovers).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..geodesy import Datum, enu_to_geodetic, geodetic_to_enu
+from ..session.channels import labels, truth
+from ..session.reader import SessionReader
+from .playback import session_start_ns
+from .replay import ReplayRun
+
+STATES = ("ok", "suspect", "degraded", "lost")
+STATE_COLORS = {"ok": None, "suspect": "#ffe08a", "degraded": "#ffb0a0", "lost": "#c8c8c8"}
+FLAG_WITHIN_S = 2.0
+
+
+def error_stats(values) -> dict:
+    v = np.asarray([x for x in values if np.isfinite(x)], float)
+    if not len(v):
+        return {"mean": None, "median": None, "p95": None, "max": None, "n": 0}
+    return {"mean": float(v.mean()), "median": float(np.median(v)), "p95": float(np.percentile(v, 95)),
+            "max": float(v.max()), "n": len(v)}
+
+
+class Truth:
+    """The session's true track, as functions of time, in the loop's frame."""
+
+    def __init__(self, reader: SessionReader, datum: Datum):
+        tr = truth(reader)
+        self.t = (tr["t_ns"] - session_start_ns(reader)) / 1e9
+        e, n = tr["east_m"], tr["north_m"]
+        sd = reader.metadata.get("datum")
+        if sd and Datum(**sd) != datum:
+            lat, lon, _ = enu_to_geodetic(e, n, 0.0, Datum(**sd))
+            e, n, _ = geodetic_to_enu(lat, lon, datum.alt_m, datum)
+        self.e, self.n = np.asarray(e, float), np.asarray(n, float)
+        self.h = np.unwrap(np.radians(tr["heading_true_deg"]))
+        self.speed = tr["speed_mps"]
+
+    def errors(self, rows) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(t, position error m, heading error deg) of rows (t, e, n, heading, ...)."""
+        a = np.array([r[:4] for r in rows], float).reshape(-1, 4)
+        te, tn = np.interp(a[:, 0], self.t, self.e), np.interp(a[:, 0], self.t, self.n)
+        th = np.degrees(np.interp(a[:, 0], self.t, self.h))
+        d = np.hypot(a[:, 1] - te, a[:, 2] - tn)
+        h = np.abs((a[:, 3] - th + 180.0) % 360.0 - 180.0)
+        return a[:, 0], d, h
+
+
+def _track(truth: Truth, rows) -> dict:
+    t, d, h = truth.errors(rows)
+    return {"position_error_m": error_stats(d), "heading_error_deg": error_stats(h)}
+
+
+def state_timeline(events, sensor: str, initial: str) -> list[tuple[float, str]]:
+    out = [(-math.inf, initial)]
+    for ev in events:
+        if ev.sensor == sensor:
+            out.append((ev.t, ev.new))
+    return out
+
+
+def state_at(timeline, t: float) -> str:
+    state = timeline[0][1]
+    for tt, s in timeline:
+        if tt <= t:
+            state = s
+        else:
+            break
+    return state
+
+
+def degradation(run: ReplayRun, spans: list[dict], grace_s: float | None = None) -> dict:
+    grace = run.core.config.health.recover_s + 5.0 if grace_s is None else grace_s
+    timeline = state_timeline(run.core.events, "gps", "lost")
+    per_span, delays = [], []
+    for s in spans:
+        start, end = float(s["start_s"]), float(s["end_s"])
+        flagged = start if state_at(timeline, start) != "ok" else None
+        if flagged is None:
+            for tt, st in timeline[1:]:
+                if start <= tt <= end and st != "ok":
+                    flagged = tt
+                    break
+        size = math.hypot(*s["offset_en"]) if s.get("kind") == "multipath" and s.get("offset_en") else None
+        entry = {"kind": s.get("kind"), "start_s": start, "end_s": end, "revealed": s.get("revealed"),
+                 "size_m": size, "flagged_s": flagged, "delay_s": None if flagged is None else flagged - start}
+        if flagged is not None:
+            delays.append(flagged - start)
+        per_span.append(entry)
+    windows = [(float(s["start_s"]) - 1.0, float(s["end_s"]) + grace) for s in spans]
+    false_alarms = []
+    prev = "lost"
+    for ev in run.core.events:
+        if ev.sensor != "gps":
+            continue
+        if prev == "ok" and ev.new != "ok" and not any(a <= ev.t <= b for a, b in windows):
+            false_alarms.append({"t": ev.t, "new": ev.new, "reason": ev.reason})
+        prev = ev.new
+    duration = run.trace.duration_s
+    clear_s = max(duration - sum(min(b, duration) - max(a, 0.0) for a, b in windows), 0.0)
+    big = [p for p in per_span if p["size_m"] is not None and p["size_m"] > 10.0]
+    return {
+        "spans": len(spans), "detected": sum(p["flagged_s"] is not None for p in per_span),
+        "missed": sum(p["flagged_s"] is None for p in per_span),
+        "false_alarms": len(false_alarms),
+        "false_alarms_per_hour": len(false_alarms) / (clear_s / 3600.0) if clear_s > 0 else None,
+        "clear_time_s": clear_s,
+        "mean_delay_s": float(np.mean(delays)) if delays else None,
+        "max_delay_s": float(np.max(delays)) if delays else None,
+        "jumps_over_10m": len(big),
+        "jumps_over_10m_flagged_within_2s": sum(p["delay_s"] is not None and p["delay_s"] <= FLAG_WITHIN_S
+                                                for p in big),
+        "per_span": per_span, "false_alarm_events": false_alarms,
+    }
+
+
+def time_in_states(run: ReplayRun) -> dict:
+    period = 1.0 / run.core.config.output.rate_hz
+    out = {"gps": {}, "compass": {}, "mode": {}}
+    for row in run.trace.fused:
+        for key, value in (("gps", row[6]), ("compass", row[7]), ("mode", row[8])):
+            out[key][value] = out[key].get(value, 0.0) + period
+    return out
+
+
+def build_report(run: ReplayRun) -> dict:
+    reader = SessionReader(run.session)
+    tr = Truth(reader, run.datum)
+    spans = [s for s in labels(reader) if s.get("sensor") == "gps"]
+    fused_rows = [r for r in run.trace.fused if np.isfinite(r[1])]
+    gps_rows = run.trace.gps
+    moving = [r for r in gps_rows if np.isfinite(r[3])]
+    gps = {"position_error_m": error_stats(tr.errors(gps_rows)[1]),
+           "heading_error_deg": error_stats(tr.errors(moving)[2]) if moving else error_stats([])}
+    wall = run.trace.wall_s
+    latency = run.vision.scheduler.report()
+    lat = np.asarray(run.trace.latencies, float)
+    latency["total"] = error_stats(1e3 * lat) if len(lat) else error_stats([])
+    t_f, d_f, h_f = tr.errors(fused_rows) if fused_rows else (np.zeros(0),) * 3
+    inside = np.zeros(len(t_f), bool)
+    for s in spans:
+        inside |= (t_f >= s["start_s"]) & (t_f < s["end_s"])
+    return {
+        "session": run.session, "scenario": run.metadata.get("scenario"), "seed": run.metadata.get("seed"),
+        "duration_s": run.trace.duration_s, "wall_s": wall,
+        "realtime_factor": run.trace.duration_s / wall if wall > 0 else None,
+        "fused": _track(tr, fused_rows),
+        "fused_during_gps_degradation": {"position_error_m": error_stats(d_f[inside]),
+                                         "heading_error_deg": error_stats(h_f[inside]),
+                                         "seconds": float(inside.sum() / run.core.config.output.rate_hz)},
+        "gps": gps,
+        "vision": {m: _track(tr, rows) for m, rows in sorted(run.trace.vision.items())},
+        "fused_vision_method": run.core.config.vision.fuse,
+        "degradation": degradation(run, spans),
+        "time_in_state_s": time_in_states(run),
+        "health_events": [e.to_json() for e in run.core.events],
+        "latency_ms": latency,
+        "frames": {"camera": run.trace.frames, "processed": run.trace.frames_taken,
+                   "vision_rate_hz": run.trace.frames_taken / run.trace.duration_s if run.trace.duration_s else None},
+        "counts": {"loop": dict(run.core.counts), "filter": dict(run.core.filter.counts)},
+        "nmea_out": run.emitter_stats,
+    }
+
+
+def _fmt(v, digits=2):
+    return "-" if v is None else f"{v:.{digits}f}"
+
+
+def comparison_table(report: dict) -> str:
+    rows = [("GPS alone", report["gps"])] + [(f"vision: {m}", v) for m, v in report["vision"].items()] + \
+           [("fused", report["fused"])]
+    head = f"{'track':<22}{'mean m':>9}{'median':>9}{'p95':>9}{'max':>9}   {'mean deg':>9}{'median':>8}{'p95':>8}{'max':>8}"
+    lines = [head, "-" * len(head)]
+    for name, r in rows:
+        p, h = r["position_error_m"], r["heading_error_deg"]
+        lines.append(f"{name:<22}{_fmt(p['mean']):>9}{_fmt(p['median']):>9}{_fmt(p['p95']):>9}{_fmt(p['max']):>9}   "
+                     f"{_fmt(h['mean']):>9}{_fmt(h['median']):>8}{_fmt(h['p95']):>8}{_fmt(h['max'], 1):>8}")
+    d = report["degradation"]
+    dd = report["fused_during_gps_degradation"]
+    if dd["position_error_m"]["n"]:
+        p = dd["position_error_m"]
+        lines.append(f"{'fused, GPS degraded':<22}{_fmt(p['mean']):>9}{_fmt(p['median']):>9}{_fmt(p['p95']):>9}"
+                     f"{_fmt(p['max']):>9}   over the {dd['seconds']:.0f} s of labelled GPS spans")
+    lines += ["", f"GPS degradation: {d['detected']}/{d['spans']} labelled spans flagged, {d['missed']} missed, "
+                  f"mean delay {_fmt(d['mean_delay_s'])} s (max {_fmt(d['max_delay_s'])} s); jumps over 10 m flagged "
+                  f"within 2 s: {d['jumps_over_10m_flagged_within_2s']}/{d['jumps_over_10m']}; false alarms "
+                  f"{d['false_alarms']} in {d['clear_time_s'] / 60:.1f} min outside the spans"]
+    ts = report["time_in_state_s"]
+    lines.append("time in GPS states: " + ", ".join(f"{k} {v:.0f} s" for k, v in sorted(ts["gps"].items())) +
+                 "; fix from: " + ", ".join(f"{k} {v:.0f} s" for k, v in sorted(ts["mode"].items())))
+    lat = report["latency_ms"]
+    stages = ", ".join(f"{s} {v['median_ms']:.1f}" for s, v in lat["stages"].items())
+    lines.append(f"vision: {report['frames']['processed']} of {report['frames']['camera']} frames "
+                 f"({_fmt(report['frames']['vision_rate_hz'], 1)} Hz), median ms per stage: {stages}; "
+                 f"{lat['deadline_misses']} deadline misses")
+    lines.append(f"replay: {report['duration_s']:.0f} s of session in {report['wall_s']:.1f} s, "
+                 f"{_fmt(report['realtime_factor'], 1)}x real time")
+    return "\n".join(lines)
+
+
+def write_plots(run: ReplayRun, report: dict, out_dir: str | Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    reader = SessionReader(run.session)
+    tr = Truth(reader, run.datum)
+    spans = [s for s in labels(reader) if s.get("sensor") == "gps"]
+    fused = np.array([r[:6] for r in run.trace.fused if np.isfinite(r[1])], float).reshape(-1, 6)
+    gps = np.array(run.trace.gps, float).reshape(-1, 5)
+    method = run.core.config.vision.fuse
+    vis = np.array(run.trace.vision.get(method, []), float).reshape(-1, 5)
+    files = []
+    title = f"{report.get('scenario') or 'session'} (seed {report.get('seed')})"
+
+    fig, ax = plt.subplots(figsize=(8, 7))
+    ax.plot(tr.e, tr.n, "k-", lw=2, label="truth")
+    ax.plot(gps[:, 1], gps[:, 2], ".", color="tab:red", ms=4, label="GPS")
+    ax.plot(vis[:, 1], vis[:, 2], "x", color="tab:green", ms=3, alpha=0.6, label=f"vision ({method})")
+    ax.plot(fused[:, 1], fused[:, 2], "-", color="tab:blue", lw=1, label="fused")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.set_title(f"tracks, {title}")
+    ax.legend()
+    files.append(out_dir / "replay-map.png")
+    fig.savefig(files[-1], dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+    fig, (ax, axh) = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
+    timeline = state_timeline(run.core.events, "gps", "lost")
+    end = report["duration_s"]
+    for (t0, st), (t1, _) in zip(timeline, timeline[1:] + [(end, "")]):
+        color = STATE_COLORS.get(st)
+        if color:
+            for a in (ax, axh):
+                a.axvspan(max(t0, 0.0), t1, color=color, lw=0)
+    for s in spans:
+        ax.axvspan(s["start_s"], s["end_s"], ymin=0.94, ymax=1.0, color="tab:purple", lw=0)
+    tg, dg, _ = tr.errors(run.trace.gps)
+    ax.plot(tg, dg, ".", color="tab:red", ms=4, label="GPS")
+    if len(vis):
+        tv, dv, hv = tr.errors(vis)
+        ax.plot(tv, dv, "x", color="tab:green", ms=3, alpha=0.5, label=f"vision ({method})")
+    tf, df, hf = tr.errors(fused)
+    ax.plot(tf, df, "-", color="tab:blue", lw=1.2, label="fused")
+    ax.set_ylabel("position error (m)")
+    ax.set_yscale("symlog", linthresh=2.0)
+    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title(f"error over time, {title}; shading: GPS suspect (yellow), degraded (red), lost (grey); "
+                 "purple bar: labelled span", fontsize=9)
+    axh.plot(tf, hf, "-", color="tab:blue", lw=1)
+    axh.set_ylabel("heading error (deg)")
+    axh.set_xlabel("time (s)")
+    files.append(out_dir / "replay-error.png")
+    fig.savefig(files[-1], dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    tracks = [("GPS", dg, "tab:red"), ("fused", df, "tab:blue")]
+    for m, rows in sorted(run.trace.vision.items()):
+        tracks.append((f"vision {m}", tr.errors(rows)[1], None))
+    for name, d, color in tracks:
+        d = np.sort(d[np.isfinite(d)])
+        if len(d):
+            ax.plot(d, np.arange(1, len(d) + 1) / len(d), label=name, color=color)
+    ax.set_xscale("log")
+    ax.set_xlabel("position error (m)")
+    ax.set_ylabel("fraction")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(f"error CDF, {title}")
+    files.append(out_dir / "replay-cdf.png")
+    fig.savefig(files[-1], dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return files
+
+
+def save_report(report: dict, out_dir: str | Path) -> Path:
+    path = Path(out_dir) / "replay.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(report, indent=1, default=float))
+    return path

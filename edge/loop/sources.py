@@ -1,0 +1,179 @@
+"""The live sources, each on its own thread, each stamping its data with the loop's clock
+(``time.monotonic``, seconds):
+
+- :class:`CameraSource`: OpenCV on a V4L2 device (``/dev/videoN``), a GStreamer pipeline
+  (``gst:...``) or a video file (played at ``rate_hz``, optionally looped); every frame goes
+  into a :class:`~edge.loop.scheduler.LatestFrame` slot (never a queue);
+- :class:`GpsSource`: the serial GPS reader of ``firmware_bridge`` (baud detection,
+  reconnects); each completed epoch goes to the loop's queue;
+- :class:`CompassSource`: the HMC5883L/QMC5883L driver on an smbus2 bus (or on the
+  register-level emulator, ``bus = "emulated"``), calibrated to true headings.
+A source that fails keeps retrying and says so in ``error``; the loop goes on without it.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from firmware_bridge.compass import make_driver
+from firmware_bridge.gps_serial import GpsSerialConfig, SerialGpsReader
+
+from ..compass.calibration import CompassCalibration
+from ..compass.heading import CompassHeading
+from .config import CameraConfig, CompassConfig, GpsConfig
+from .scheduler import LatestFrame
+
+log = logging.getLogger(__name__)
+
+
+class _Thread:
+    name = "source"
+
+    def __init__(self):
+        self.error: str | None = None
+        self.count = 0
+        self._thread: threading.Thread | None = None
+
+    def start(self, stop: threading.Event) -> None:
+        self._thread = threading.Thread(target=self._guarded, args=(stop,), name=self.name, daemon=True)
+        self._thread.start()
+
+    def _guarded(self, stop: threading.Event) -> None:
+        while not stop.is_set():
+            try:
+                self.run(stop)
+                return
+            except Exception as exc:      # a source must not take the loop down: say so, retry
+                self.error = f"{type(exc).__name__}: {exc}"
+                log.error("%s failed: %s; retrying in 1 s", self.name, self.error)
+                stop.wait(1.0)
+
+    def run(self, stop: threading.Event) -> None:
+        raise NotImplementedError
+
+    def join(self, timeout: float) -> None:
+        if self._thread is not None:
+            self._thread.join(timeout)
+
+
+def open_capture(source: str, rate_hz: float):
+    import cv2
+
+    if source.startswith("gst:"):
+        cap = cv2.VideoCapture(source[4:], cv2.CAP_GSTREAMER)
+    elif source.startswith("/dev/video"):
+        cap = cv2.VideoCapture(source, cv2.CAP_V4L2)
+        cap.set(cv2.CAP_PROP_FPS, rate_hz)
+        cap.set(cv2.CAP_PROP_BUFFERSIZE, 1)           # the newest frame, not a driver queue
+    else:
+        cap = cv2.VideoCapture(source)
+    if not cap.isOpened():
+        raise OSError(f"camera {source}: cannot open")
+    return cap
+
+
+class CameraSource(_Thread):
+    name = "camera"
+
+    def __init__(self, cfg: CameraConfig, slot: LatestFrame):
+        super().__init__()
+        self.cfg, self.slot = cfg, slot
+        self.is_file = not cfg.source.startswith(("gst:", "/dev/"))
+
+    def run(self, stop: threading.Event) -> None:
+        cap = open_capture(self.cfg.source, self.cfg.rate_hz)
+        period = 1.0 / self.cfg.rate_hz
+        due = time.monotonic()
+        try:
+            while not stop.is_set():
+                ok, frame = cap.read()
+                if not ok:
+                    if self.is_file and self.cfg.loop_file:
+                        cap.release()
+                        cap = open_capture(self.cfg.source, self.cfg.rate_hz)
+                        continue
+                    if self.is_file:
+                        log.warning("camera %s: end of file", self.cfg.source)
+                        return
+                    raise OSError(f"camera {self.cfg.source}: read failed")
+                if self.is_file:                             # a file plays at the camera's rate
+                    due += period
+                    if stop.wait(max(due - time.monotonic(), 0.0)):
+                        break
+                self.slot.put(frame, time.monotonic())
+                self.count += 1
+        finally:
+            cap.release()
+
+
+class GpsSource(_Thread):
+    name = "gps"
+
+    def __init__(self, cfg: GpsConfig, out: queue.Queue):
+        super().__init__()
+        self.cfg, self.out = cfg, out
+        self.reader = SerialGpsReader(GpsSerialConfig(cfg.port, baud=cfg.baud or None))
+
+    def run(self, stop: threading.Event) -> None:
+        for fix in self.reader.fixes(stop):
+            self.out.put(("gps", time.monotonic(), fix))
+            self.count += 1
+
+
+def emulated_bus(cfg: CompassConfig, clock=time.monotonic):
+    """The register-level emulator of the configured chip behind the smbus2 interface, seeing the
+    earth's field at a fixed magnetic heading (no I2C bus here: tests and bench runs)."""
+    from firmware_bridge.compass.emulator import EMULATORS, EarthFieldModel, EmulatedBus
+
+    field = EarthFieldModel(lambda t: cfg.emulated_heading_deg, noise_ga=0.001, seed=1)
+    return EmulatedBus([EMULATORS[cfg.chip](field, clock())], clock)
+
+
+class CompassSource(_Thread):
+    name = "compass"
+
+    def __init__(self, cfg: CompassConfig, out: queue.Queue):
+        super().__init__()
+        self.cfg, self.out = cfg, out
+        cal = None
+        if cfg.calibration:
+            import json
+
+            cal = CompassCalibration.from_json(json.loads(Path(cfg.calibration).read_text()))
+        self.heading = CompassHeading(cal, cfg.declination_deg)
+        self.health: dict = {}
+
+    def _bus(self):
+        if self.cfg.bus == "emulated":
+            return emulated_bus(self.cfg)
+        from smbus2 import SMBus
+
+        return SMBus(int(self.cfg.bus))
+
+    def run(self, stop: threading.Event) -> None:
+        bus = self._bus()
+        options = {"rate_hz": self.cfg.rate_hz}
+        if self.cfg.address:
+            options["address"] = self.cfg.address
+        driver = make_driver(self.cfg.chip, bus, **options)
+        try:
+            driver.start()
+            while not stop.is_set():
+                reading = driver.read()
+                self.health = driver.health.to_json()
+                if reading is None or reading.overflow:
+                    stop.wait(0.01)
+                    continue
+                raw = np.asarray(reading.gauss)
+                true = float(self.heading.true(raw))
+                field_ut = float(np.linalg.norm(self.heading.calibration.apply(raw))) * 100.0
+                self.out.put(("compass", time.monotonic(), (true, field_ut)))
+                self.count += 1
+        finally:
+            bus.close()

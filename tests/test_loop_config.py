@@ -1,0 +1,59 @@
+"""The loop's TOML configuration: refused with the key and the reason, never half-read."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from edge.loop.config import ConfigError, check_devices, config_from_dict, load_config
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_the_shipped_example_is_valid_and_complete():
+    cfg = load_config(ROOT / "systemd" / "edge.toml")
+    assert cfg.vision.budget_ms == 100.0 and cfg.vision.fuse == "edge"
+    assert cfg.output.nmea == ["serial:/dev/ttyS1@9600"] and cfg.compass.declination_deg == -7.6
+
+
+@pytest.mark.parametrize("raw, words", [
+    ({"vision": {"budget_s": 0.1}}, ["unknown key vision.budget_s", "did you mean budget_ms"]),
+    ({"vison": {}}, ["unknown section [vison]", "did you mean [vision]"]),
+    ({"vision": {"budget_ms": "100 ms"}}, ["vision.budget_ms", "units go in the key's name"]),
+    ({"vision": {"budget_ms": 5000}}, ["vision.budget_ms = 5000", "outside"]),
+    ({"output": {"rate_hz": 20}}, ["output.rate_hz = 20"]),
+    ({"output": {"nmea": ["udp:9"]}}, ["udp:9", "pty:PATH"]),
+    ({"output": {"vision_quality": 4}}, ["vision_quality", "1, 6"]),
+    ({"vision": {"methods": ["edge", "sonar"]}}, ["sonar"]),
+    ({"vision": {"fuse": "edge_compass", "methods": ["edge_compass"]}}, ["count the compass twice"]),
+    ({"gps": {"baud": 4800.5}}, ["gps.baud", "whole number"]),
+])
+def test_bad_configurations_are_refused_with_the_reason(raw, words):
+    with pytest.raises(ConfigError) as err:
+        config_from_dict(raw)
+    for w in words:
+        assert w in str(err.value)
+
+
+def test_missing_devices_are_named(tmp_path):
+    cfg = config_from_dict({"camera": {"source": str(tmp_path / "nope.avi")}, "gps": {"port": "/dev/ttyNOPE"},
+                            "compass": {"bus": "7"}, "vision": {"models": str(ROOT / "models")}})
+    problems = " | ".join(check_devices(cfg))
+    assert "nope.avi: no such device or file" in problems and "/dev/ttyNOPE: no such device" in problems
+    assert "/dev/i2c-7" in problems and "publish nothing" in problems
+
+
+def test_edge_run_refuses_a_bad_file_at_start(tmp_path):
+    bad = tmp_path / "edge.toml"
+    bad.write_text('[vision]\nbudget_s = 0.1\n')
+    r = subprocess.run([sys.executable, "-m", "edge.cli.main", "run", "--config", str(bad)],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "did you mean budget_ms" in r.stderr
+    bad.write_text('[camera]\nsource = "/dev/video9"\n[gps]\nport = "/dev/ttyUSB9"\n[compass]\nbus = "emulated"\n'
+                   '[output]\nnmea = ["file:/tmp/x.nmea"]\n')
+    r = subprocess.run([sys.executable, "-m", "edge.cli.main", "run", "--config", str(bad)],
+                       capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert r.returncode == 2 and "/dev/video9: no such device" in r.stderr and "/dev/ttyUSB9" in r.stderr

@@ -1,0 +1,123 @@
+"""The loop's fusion core on synthetic drives: GPS jumps flagged and left out, outages ridden
+on vision, a disturbed compass left out, a lost filter moved back onto vision."""
+
+from __future__ import annotations
+
+import datetime as dt
+import math
+
+import numpy as np
+import pytest
+
+from edge.geodesy import Datum, enu_to_geodetic
+from edge.localization.suite import Estimate
+from edge.loop.config import LoopConfig
+from edge.loop.core import FusionCore
+from firmware_bridge.nmea.fix import GpsFix
+
+DATUM = Datum(35.71, 139.523, 60.0)
+HEADING, SPEED = 60.0, 1.2
+T0 = dt.datetime(2026, 12, 13, 1, 0, tzinfo=dt.UTC)
+
+
+def truth(t):
+    h = math.radians(HEADING)
+    return 10 + SPEED * t * math.sin(h), -20 + SPEED * t * math.cos(h)
+
+
+def gps_fix(t, e, n, hdop=0.95, sats=9, quality=1):
+    lat, lon, _ = enu_to_geodetic(e, n, 0.0, DATUM)
+    return GpsFix(utc=T0 + dt.timedelta(seconds=t), lat_deg=float(lat), lon_deg=float(lon), alt_msl_m=60.0,
+                  quality=quality, satellites=sats, hdop=hdop, rmc_status="A", speed_mps=SPEED, course_deg=HEADING,
+                  t_mono=t + 0.2)
+
+
+def vision(t, rng, sigma=1.0, offset=(0.0, 0.0)):
+    e, n = truth(t)
+    e, n = e + offset[0] + rng.normal(0, sigma), n + offset[1] + rng.normal(0, sigma)
+    return Estimate("edge", 0.0, 0.0, 0.0, e, n, HEADING + rng.normal(0, 1.0), sigma, 1.5, "geometric+place")
+
+
+def drive(core, seconds, rng, gps_error=None, gps_kw=None, vision_on=True, field=None, start=0.0):
+    """Feeds the core as the loop does (compass 75 Hz, GPS 1 Hz arriving 0.8 s late, vision 3 Hz);
+    returns [(t, fused error m, gps state)] at 5 Hz."""
+    bias = rng.normal(0, 3.0, 2)
+    out = []
+    steps = int(seconds * 75)
+    for k in range(1, steps + 1):
+        t = start + k / 75
+        core.on_compass(t, HEADING + rng.normal(0, 0.5), field(t) if field else 46.0 + rng.normal(0, 0.2))
+        if k % 25 == 0 and vision_on:                        # 3 Hz, 0.1 s of latency
+            core.on_vision(t - 0.1, vision(t - 0.1, rng))
+        if k % 75 == 60:                                     # 1 Hz, complete 0.8 s after its time
+            tv = t - 0.8
+            extra = gps_error(tv) if gps_error else None
+            if extra is not False:
+                bias = 0.98 * bias + rng.normal(0, 0.5, 2)
+                e, n = truth(tv)
+                dx = (0.0, 0.0) if extra is None else extra
+                core.on_gps(t, gps_fix(tv, e + bias[0] + dx[0] + rng.normal(0, 1.0),
+                                       n + bias[1] + dx[1] + rng.normal(0, 1.0), **(gps_kw(tv) if gps_kw else {})))
+        if k % 15 == 0:
+            s = core.fused(t)
+            e, n = truth(t)
+            out.append((t, math.hypot(s.east_m - e, s.north_m - n), s.gps_state, s.compass_state, s.mode))
+    return out
+
+
+def test_a_hidden_gps_jump_is_flagged_within_2_s_and_left_out():
+    for seed in range(3):
+        rng = np.random.default_rng(seed)
+        core = FusionCore(DATUM, LoopConfig())
+        trace = drive(core, 90, rng, gps_error=lambda t: (12.0, 8.0) if 40 <= t < 60 else None)
+        flagged = [t for t, _, g, _, _ in trace if 40 <= t and g != "ok"]
+        assert flagged and flagged[0] - 40 <= 2.0, flagged[:3]   # onset, + the fix's arrival
+        during = [d for t, d, *_ in trace if 40 <= t < 60]
+        assert max(during) < 4.0
+        assert trace[-1][2] == "ok"                     # trusted again after seconds of good fixes
+        reasons = [e.reason for e in core.events if e.sensor == "gps" and e.new != "ok"]
+        assert any("inconsistent" in r or "vision" in r for r in reasons)
+
+
+def test_a_revealed_degradation_is_degraded_at_once():
+    rng = np.random.default_rng(4)
+    core = FusionCore(DATUM, LoopConfig())
+    drive(core, 30, rng, gps_kw=lambda t: {"hdop": 6.0, "sats": 4} if t >= 20 else {})
+    ev = [e for e in core.events if e.sensor == "gps" and e.new == "degraded"]
+    # stamped when the loop could know it: the fix valid at 20 s arrived 0.8 s later
+    assert ev and ev[0].t == pytest.approx(20.8, abs=0.1) and "HDOP" in ev[0].reason
+
+
+def test_an_outage_is_lost_and_vision_leads():
+    rng = np.random.default_rng(5)
+    core = FusionCore(DATUM, LoopConfig())
+    trace = drive(core, 120, rng, gps_error=lambda t: False if t >= 30 else None)
+    late = [row for row in trace if row[0] > 35]
+    assert all(g == "lost" for _, _, g, _, _ in late)
+    assert all(m == "vision" for *_, m in late)
+    assert np.mean([d for _, d, *_ in late]) < 1.5
+    lost = [e for e in core.events if e.sensor == "gps" and e.new == "lost"]
+    # the last fix arrived at 29.8 s: lost once 2 s have passed without a newer one (5 Hz ticks)
+    assert lost[-1].t == pytest.approx(29.8 + 2.0, abs=0.25) and "no GPS epoch" in lost[-1].reason
+
+
+def test_a_disturbed_compass_is_left_out_and_trusted_again():
+    rng = np.random.default_rng(6)
+    core = FusionCore(DATUM, LoopConfig())
+    trace = drive(core, 40, rng, field=lambda t: 60.0 if 20 <= t < 25 else 46.0)
+    states = {round(t): c for t, _, _, c, _ in trace}
+    assert states[22] == "disturbed" and states[38] == "ok"
+    assert core.counts["compass_left_out"] > 0
+
+
+def test_a_lost_filter_is_moved_back_onto_vision():
+    rng = np.random.default_rng(7)
+    core = FusionCore(DATUM, LoopConfig())
+    # GPS 40 m off (trusted after 5 s of good-looking fixes, the filter starts on it), then
+    # gone; vision is right all along
+    drive(core, 8, rng, gps_error=lambda t: (40.0, 0.0), vision_on=False)
+    assert core.initialised and core.counts["initialised_by_gps"] == 1
+    trace = drive(core, 20, rng, gps_error=lambda t: False, start=8.0)
+    assert core.counts["vision_resets"] == 1
+    assert trace[-1][1] < 2.0
+    assert any(e.sensor == "filter" and "vision" in e.reason for e in core.events)

@@ -1,0 +1,77 @@
+"""``edge replay`` on a simulated session, through the shipped models: the report's numbers,
+its plots, and an output session that Foxglove can open."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from edge.session import format as fmt
+from edge.session.reader import SessionReader
+from sim.session import generate_session
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def replayed(tmp_path_factory):
+    work = tmp_path_factory.mktemp("replay")
+    session = work / "canyon.mcap"
+    summary = generate_session(session, "urban-canyon", 24.0, seed=21, progress=None)
+    out = work / "out.mcap"
+    r = subprocess.run([sys.executable, "-m", "edge.cli.main", "replay", str(session), "--models",
+                        str(ROOT / "models"), "--fast", "--out", str(out), "--report", str(work / "report"),
+                        "--json", "--quiet"], capture_output=True, text=True, timeout=600, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout), work, summary
+
+
+def test_the_report_compares_gps_vision_and_fused_with_the_truth(replayed):
+    report, _, summary = replayed
+    for track in [report["fused"], report["gps"], *report["vision"].values()]:
+        for key in ("position_error_m", "heading_error_deg"):
+            assert set(track[key]) >= {"mean", "median", "p95", "max"}
+    assert set(report["vision"]) >= {"edge", "place", "edge_cnn"}
+    assert set(report["degradation"]) >= {"detected", "missed", "false_alarms", "mean_delay_s"}
+    assert report["degradation"]["spans"] == len([s for s in summary["labels"] if s["sensor"] == "gps"])
+    assert report["realtime_factor"] > 0 and report["frames"]["camera"] == 240
+    # the filter beats the receiver it distrusts
+    assert report["fused"]["position_error_m"]["mean"] < report["gps"]["position_error_m"]["mean"]
+    assert report["fused"]["heading_error_deg"]["mean"] < 5.0
+    assert sum(report["time_in_state_s"]["gps"].values()) == pytest.approx(24.0, abs=0.5)
+    assert report["latency_ms"]["stages"]["detector"]["frames"] == report["frames"]["processed"]
+
+
+def test_the_plots_and_the_json_are_written(replayed):
+    _, work, _ = replayed
+    for name in ("replay-map.png", "replay-error.png", "replay-cdf.png", "replay.json"):
+        path = work / "report" / name
+        assert path.is_file() and path.stat().st_size > 1000
+
+
+def test_the_output_session_shows_why(replayed):
+    report, work, _ = replayed
+    reader = SessionReader(work / "out.mcap")
+    channels = reader.info()["channels"]
+    for topic in (fmt.TOPIC_FUSED_FIX, fmt.TOPIC_STATUS, fmt.TOPIC_DETECTIONS, fmt.TOPIC_IMAGE, fmt.TOPIC_NMEA_OUT,
+                  fmt.TOPIC_GPS_INPUT, fmt.TOPIC_VISION_PREFIX + "edge"):
+        assert topic in channels, topic
+    assert channels[fmt.TOPIC_DETECTIONS]["messages"] == report["frames"]["processed"]
+    health = [m.data for m in reader.messages([fmt.TOPIC_HEALTH])]
+    assert len(health) == len(report["health_events"]) and all(h["reason"] for h in health)
+    fix = next(reader.messages([fmt.TOPIC_FUSED_FIX])).data
+    assert fix.position_covariance_type == fix.PositionCovarianceType.KNOWN and 35.6 < fix.latitude < 35.8
+    ann = next(m.data for m in reader.messages([fmt.TOPIC_DETECTIONS]) if m.data.points)
+    assert len(ann.points[0].points) == 4 and ann.texts[0].text
+    from firmware_bridge.nmea.reader import NmeaReader
+
+    nmea = NmeaReader()
+    for m in reader.messages([fmt.TOPIC_NMEA_OUT]):
+        nmea.feed(m.data["bytes"])
+    nmea.flush()
+    fixes = [f for f in nmea.take_fixes() if f.has_fix]
+    assert len(fixes) > 50 and all(f.heading_deg is not None and f.semi_major_m is not None for f in fixes)
