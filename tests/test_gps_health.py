@@ -59,6 +59,8 @@ def test_filter_innovations_and_vision_degrade_it():
     assert h1.state == DEGRADED
     h2 = _ok_monitor()
     h2.assess(good(4.0), vision_disagreement_sigma=6.0)
+    assert h2.state == OK                   # one confident vision fix may be the wrong one
+    h2.assess(good(5.0), vision_disagreement_sigma=5.0)
     assert h2.state == DEGRADED and "vision" in h2.transitions[-1].reason
 
 

@@ -30,6 +30,10 @@ def test_the_shipped_example_is_valid_and_complete():
     ({"vision": {"methods": ["edge", "sonar"]}}, ["sonar"]),
     ({"vision": {"fuse": "edge_compass", "methods": ["edge_compass"]}}, ["count the compass twice"]),
     ({"gps": {"baud": 4800.5}}, ["gps.baud", "whole number"]),
+    ({"filter": {"max_lag_s": 0.5}}, ["max_lag_s", "drop every GPS fix"]),
+    ({"filter": {"gps_bias_tau_s": 0}}, ["gps_bias_tau_s"]),
+    ({"vision": {"reset_after": 0}}, ["reset_after"]),
+    ({"vision": {"fuse": "cnn", "methods": ["cnn"]}}, ["states its uncertainty"]),
 ])
 def test_bad_configurations_are_refused_with_the_reason(raw, words):
     with pytest.raises(ConfigError) as err:

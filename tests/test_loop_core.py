@@ -121,3 +121,25 @@ def test_a_lost_filter_is_moved_back_onto_vision():
     assert core.counts["vision_resets"] == 1
     assert trace[-1][1] < 2.0
     assert any(e.sensor == "filter" and "vision" in e.reason for e in core.events)
+
+
+def test_a_gga_goes_in_as_it_arrives_and_its_epoch_only_adds_the_velocity():
+    from firmware_bridge.nmea.encode import encode_epoch
+    from firmware_bridge.nmea.reader import NmeaReader
+    from firmware_bridge.nmea.sentences import GGA
+
+    rng = np.random.default_rng(8)
+    core = FusionCore(DATUM, LoopConfig())
+    drive(core, 30, rng)
+    assert core.gps_health.state == "ok"
+    t = 30.0
+    e, n = truth(t)
+    jumped = gps_fix(t, e + 25.0, n + 10.0)                 # a multipath jump
+    reader = NmeaReader()
+    sentences = reader.feed(b"".join(encode_epoch(jumped, ("GGA", "RMC", "VTG", "GSA"), "GP")), t + 0.2)
+    gga = next(s for s in sentences if isinstance(s, GGA))
+    accepted = core.filter.counts["gps_accepted"]
+    core.on_gga(t + 0.2, gga)                              # 0.2 s after its time, not 0.8
+    assert core.gps_health.state == "degraded" and core.events[-1].t == pytest.approx(t + 0.2)
+    core.on_gps(t + 0.8, jumped)                           # the epoch: nothing counted twice
+    assert core.filter.counts["gps_accepted"] == accepted and core.counts["gps_epochs"] > 0

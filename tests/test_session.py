@@ -108,6 +108,8 @@ def test_a_recording_killed_with_sigkill_keeps_all_but_the_last_chunk(tmp_path):
         written = int(child.stdout.readline())
     os.kill(child.pid, signal.SIGKILL)
     child.wait(10)
+    # the pipe may hold lines the loop above had not read yet: the last one printed counts
+    written = max([written] + [int(line) for line in child.stdout.read().split()])
     reader = SessionReader(path)
     assert reader.recovered and reader.metadata["scenario"] == "kill-test"
     got = [int(m.data["east_m"]) for m in reader.messages(["/truth/state"])]

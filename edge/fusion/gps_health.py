@@ -1,6 +1,9 @@
 """GPS health: ok, suspect, degraded or lost, from the receiver's own indicators, from the
 consistency of its innovations in the filter, and from disagreement with confident vision.
 
+Vision: GPS more than ``vision_disagree_sigma`` from a confident vision fix in two epochs
+running (one confident but wrong vision fix must not condemn a good receiver).
+
 Innovation consistency: each fix's normalised innovation squared (NIS, 2 degrees of freedom)
 against the filter, before it is applied. One NIS past the filter's 99 % gate happens once in a
 hundred good fixes, far too often for an alarm; GPS is degraded when the last NIS, or the sum of
@@ -33,7 +36,7 @@ class HealthConfig:
     sigma_suspect_m: float = 8.0
     nis_one_degraded: float = 18.42   # the last NIS above this (chi-square, 2 dof, 99.99 %): degraded
     nis_two_degraded: float = 23.51   # the last two NIS summed above this (4 dof, 99.99 %): degraded
-    vision_disagree_sigma: float = 4.0  # |gps - vision| / combined sigma above this: degraded
+    vision_disagree_sigma: float = 4.0  # |gps - vision| / combined sigma above this, two fixes running: degraded
     recover_s: float = 5.0
 
 
@@ -76,6 +79,7 @@ class GpsHealth:
         self.state = LOST
         self.transitions: list[Transition] = []
         self._nis: deque = deque(maxlen=2)
+        self._disagree: deque = deque(maxlen=2)     # one wrong but confident vision fix is no proof
         self._good_since: float | None = None
         self._last_t: float | None = None
 
@@ -87,6 +91,7 @@ class GpsHealth:
         confident vision fix is at hand."""
         if nis is not None:
             self._nis.append(float(nis))
+        self._disagree.append(vision_disagreement_sigma)
         verdict, reason = self._verdict(epoch, vision_disagreement_sigma)
         self._last_t = epoch.t
         return self._move(epoch.t, verdict, reason)
@@ -109,8 +114,9 @@ class GpsHealth:
             if len(recent) >= k and sum(recent[-k:]) > limit:
                 which = "the last fix" if k == 1 else f"the last {k} fixes"
                 return DEGRADED, f"innovations of {which} inconsistent with the filter (NIS {sum(recent[-k:]):.0f})"
-        if vision is not None and vision > c.vision_disagree_sigma:
-            return DEGRADED, f"{vision:.1f} sigma from confident vision"
+        limit = c.vision_disagree_sigma
+        if len(self._disagree) == 2 and all(d is not None and d > limit for d in self._disagree):
+            return DEGRADED, f"{vision:.1f} sigma from confident vision, two fixes running"
         marginal = _receiver(e, c.suspect_satellites, c.hdop_suspect, c.sigma_suspect_m)
         if marginal:
             return SUSPECT, marginal

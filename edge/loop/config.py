@@ -32,6 +32,8 @@ class GpsConfig:
     port: str = ""              # the receiver's serial device
     baud: int = 0               # 0: detect
     latency_s: float = 0.2      # from a fix's time of validity to its first sentence's arrival
+    early_gga: bool = True      # use each GGA as it arrives, not when its epoch completes
+                                # (false for a receiver whose GST should set the noise)
     uere_m: float = 5.8         # range error: sigma = HDOP x UERE / sqrt 2 where no GST is sent
     min_speed_mps: float = 0.5  # course over ground is used above this speed
     speed_sigma_mps: float = 0.1
@@ -133,7 +135,10 @@ _RANGES = {
     "vision.threads": (1, 64), "vision.max_sigma_m": (0.5, 100), "vision.unverified_sigma_floor_m": (0, 100),
     "vision.sigma_scale": (0.5, 10), "vision.unverified_below_sigma_m": (0, 100), "vision.reset_window_s": (1, 120), "vision.min_sigma_m": (0.0, 20), "vision.prior_sigma_floor_m": (0.5, 50), "filter.gate_probability": (0.95, 0.999),
     "filter.max_lag_s": (0.0, 5.0), "gps.latency_s": (0.0, 2.0), "health.recover_s": (0, 120), "health.timeout_s": (0.5, 60),
-    "output.rate_hz": (1, 10), "output.max_sigma_m": (1, 1000), "output.vision_satellites": (0, 99),
+    "output.rate_hz": (1, 10), "filter.gps_bias_tau_s": (1, 3600), "filter.gps_bias_sigma_m": (0.1, 100),
+    "gps.speed_sigma_mps": (0.01, 10), "gps.course_sigma_deg": (0.1, 90), "gps.min_speed_mps": (0, 10),
+    "compass.recover_s": (0, 120), "vision.reset_after": (1, 100), "health.nis_one_degraded": (1, 1000),
+    "health.nis_two_degraded": (1, 1000), "output.max_sigma_m": (1, 1000), "output.vision_satellites": (0, 99),
     "filter.accel_sigma_mps2": (0.01, 20), "filter.yaw_accel_sigma_radps2": (0.001, 10),
 }
 _CHOICES = {
@@ -203,6 +208,15 @@ def _cross_checks(cfg: LoopConfig, where: str) -> None:
         cfg.vision.methods.append(cfg.vision.fuse)
     if cfg.vision.fuse == "edge_compass":
         raise ConfigError(f"{where}: vision.fuse = edge_compass would count the compass twice; fuse edge")
+    if cfg.vision.fuse not in ("edge", "place", "geometric", "edge_cnn"):
+        raise ConfigError(f"{where}: vision.fuse = {cfg.vision.fuse!r}: fuse an edge method that states its "
+                          "uncertainty (edge, place, geometric, edge_cnn)")
+    if cfg.filter.max_lag_s < cfg.gps.latency_s + 1.0:
+        raise ConfigError(f"{where}: filter.max_lag_s = {cfg.filter.max_lag_s} would drop every GPS fix: an epoch "
+                          f"completes up to a second after its time, so it must be at least gps.latency_s + 1.0")
+    h = cfg.health
+    if h.hdop_suspect > h.hdop_degraded or h.suspect_satellites < h.min_satellites:
+        raise ConfigError(f"{where}: health: the suspect limits must lie before the degraded ones")
     for spec in cfg.output.nmea:
         kind, _, rest = spec.partition(":")
         if kind not in ("pty", "serial", "tcp", "file") or not rest:

@@ -99,6 +99,8 @@ class FusionCore:
         self.counts: Counter = Counter()
         self.last_update: dict[str, float] = {}
         self.last_gps: GpsFix | None = None
+        self._gga_tod = None                    # the time of day of the last GGA taken early
+        self._gga_accepted = False
         self.last_compass: tuple[float, float] | None = None   # (t, true heading deg) of a trusted reading
         self._compass_buf: list[float] = []
         self._compass_next: float | None = None
@@ -123,11 +125,36 @@ class FusionCore:
         self._seen_compass_transitions = len(self.compass_health.transitions)
 
     # -- GPS ----------------------------------------------------------------------------------
+    def on_gga(self, t_arrival: float, gga) -> None:
+        """A GGA sentence the moment it arrives (``gps.early_gga``): its position and the
+        receiver's indicators go to the monitor and the filter at once, without the rest of the
+        epoch (at 4800 baud the epoch completes about 0.6 s later); the epoch's speed and course
+        follow in :meth:`on_gps`."""
+        fix = GpsFix(time_of_day=gga.time, lat_deg=gga.lat_deg, lon_deg=gga.lon_deg, alt_msl_m=gga.alt_msl_m,
+                     geoid_sep_m=gga.geoid_sep_m, quality=gga.quality, satellites=gga.satellites, hdop=gga.hdop,
+                     t_mono=gga.t_mono, talker=gga.talker, sentence_types=("GGA",))
+        self._gga_tod = gga.time
+        self._gga_accepted = self._position(t_arrival, fix)
+
     def on_gps(self, t_arrival: float, fix: GpsFix) -> None:
         """One receiver epoch that was complete at ``t_arrival`` (the loop's clock). Its time of
         validity is its first sentence's arrival (``fix.t_mono``, same clock) less
-        ``gps.latency_s``; the filter takes it as a late measurement of that time."""
+        ``gps.latency_s``; the filter takes it as a late measurement of that time. Where its GGA
+        went in already (:meth:`on_gga`), only its speed and course are left to use."""
         self.counts["gps_epochs"] += 1
+        early = self.config.gps.early_gga and fix.time_of_day is not None and fix.time_of_day == self._gga_tod
+        if early:
+            if fix.has_fix:
+                self.last_gps = fix
+            accepted = self._gga_accepted
+        else:
+            accepted = self._position(t_arrival, fix)
+        if accepted:
+            self._velocity(t_arrival, fix)
+
+    def _position(self, t_arrival: float, fix: GpsFix) -> bool:
+        """The monitor's verdict on a fix, and its position into the filter where GPS is trusted;
+        whether the filter took it."""
         g = self.config.gps
         t = (fix.t_mono if fix.t_mono is not None else t_arrival) - g.latency_s
         gst = None
@@ -139,7 +166,7 @@ class FusionCore:
         if not fix.has_fix:
             self.gps_health.assess(epoch)
             self._log_transitions()
-            return
+            return False
         self.last_gps = fix
         e, n, _ = geodetic_to_enu(fix.lat_deg, fix.lon_deg, self.datum.alt_m, self.datum)
         e, n = float(e), float(n)
@@ -153,7 +180,7 @@ class FusionCore:
                 self.initialised = True
                 self.heading_known = compass is not None
                 self.counts["initialised_by_gps"] += 1
-            return
+            return False
         test = self.filter.update_gps(t, e, n, sigma, apply=False)
         disagreement = None
         if self._vision_last is not None and t - self._vision_last[0] <= 1.0:
@@ -164,12 +191,19 @@ class FusionCore:
         self._log_transitions()
         if not self.gps_health.trusted:
             self.counts["gps_left_out"] += 1
-            return
-        if self.filter.update_gps(t, e, n, sigma).accepted:
-            self.last_update["gps"] = t
+            return False
+        if not self.filter.update_gps(t, e, n, sigma).accepted:
+            return False                                 # a refused position: its velocity is suspect too
+        self.last_update["gps"] = t
+        return True
+
+    def _velocity(self, t_arrival: float, fix: GpsFix) -> None:
+        g = self.config.gps
+        t = (fix.t_mono if fix.t_mono is not None else t_arrival) - g.latency_s
         if fix.speed_mps is not None and fix.course_deg is not None and fix.speed_mps >= g.min_speed_mps:
-            self.filter.update_velocity(t, fix.speed_mps, fix.course_deg, g.speed_sigma_mps, g.course_sigma_deg)
-            self.heading_known = True
+            if self.filter.update_velocity(t, fix.speed_mps, fix.course_deg, g.speed_sigma_mps,
+                                           g.course_sigma_deg).accepted:
+                self.heading_known = True
         elif fix.speed_mps is not None:                 # slow or stopped: the speed, not the course
             self.filter.update_speed(t, fix.speed_mps, g.speed_sigma_mps)
 
@@ -269,7 +303,7 @@ class FusionCore:
             self._refused.popleft()
         if len(self._refused) >= v.reset_after and not self.gps_health.trusted and self._refused_agree():
             t, e, n, s, h, sh = self._refused[-1]
-            self.filter.initialise(self.filter.t, e, n, s, h, sh)
+            self.filter.initialise(t, e, n, s, h, sh)     # at the fix's own time; predicted on from there
             self.counts["vision_resets"] += 1
             self.events.append(HealthEvent(self.filter.t, "filter", "lost", "vision",
                                            f"{len(self._refused)} consistent vision fixes refused: moved onto vision"))

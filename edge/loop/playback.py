@@ -2,9 +2,10 @@
 
 Each source turns its channel into what its live counterpart produces, stamped on the session's
 clock (seconds from the session's start):
-- GPS: the serial bytes as they arrived, through the project's NMEA reader, epochs closed by
-  the same idle rule as :class:`firmware_bridge.gps_serial.SerialGpsReader` (``t_mono`` of
-  each fix is its first sentence's arrival, as on the robot);
+- GPS: the serial bytes as they arrived, through the project's NMEA reader: each GGA sentence
+  as it arrives (``gga``), and each epoch (``gps``), closed by the same idle rule as
+  :class:`firmware_bridge.gps_serial.SerialGpsReader` (``t_mono`` of each fix is its first
+  sentence's arrival, as on the robot);
 - compass: the raw counts through the chip's register-level emulator and the real driver,
   then the recorded calibration and declination (as :mod:`edge.compass.replay`);
 - camera: the JPEG frames, undecoded (the vision stage decodes the frames it takes).
@@ -22,6 +23,7 @@ import numpy as np
 
 from firmware_bridge.gps_serial import GpsSerialConfig
 from firmware_bridge.nmea.reader import NmeaReader
+from firmware_bridge.nmea.sentences import GGA
 
 from ..compass.calibration import CompassCalibration
 from ..compass.heading import CompassHeading
@@ -61,7 +63,9 @@ def gps_events(reader: SessionReader, t0_ns: int, baud: int | None = None) -> It
                 yield Event(since + idle, "gps", fix)
         if m.data is None:
             continue
-        nmea.feed(m.data["bytes"], t)
+        for sentence in nmea.feed(m.data["bytes"], t):
+            if isinstance(sentence, GGA):           # as the serial reader yields it: at once
+                yield Event(t, "gga", sentence)
         for fix in nmea.take_fixes():
             yield Event(t, "gps", fix)
     nmea.flush()
@@ -94,9 +98,11 @@ def frame_events(reader: SessionReader, t0_ns: int) -> Iterator[Event]:
             yield Event((m.log_time_ns - t0_ns) / 1e9, "frame", m.data.data)
 
 
-def merged(reader: SessionReader, t0_ns: int, camera: bool = True) -> Iterator[Event]:
-    """Every source's events in time order (a stable merge: same-time events keep source order)."""
-    streams = [gps_events(reader, t0_ns), compass_events(reader, t0_ns)]
+def merged(reader: SessionReader, t0_ns: int, camera: bool = True,
+           declination_deg: float | None = None) -> Iterator[Event]:
+    """Every source's events in time order (a stable merge: same-time events keep source order).
+    ``declination_deg``: the loop's (default: the one the session recorded)."""
+    streams = [gps_events(reader, t0_ns), compass_events(reader, t0_ns, declination_deg)]
     if camera:
         streams.append(frame_events(reader, t0_ns))
     return heapq.merge(*streams, key=lambda e: e.t)

@@ -154,7 +154,7 @@ def replay_session(path: str | Path, cfg: LoopConfig | None = None, models_dir: 
                 publish(next_out)
                 next_out += period
 
-    for ev in merged(reader, t0_ns):
+    for ev in merged(reader, t0_ns, declination_deg=cfg.compass.declination_deg):
         if ev.t > duration + 1.0:
             break
         run_until(ev.t)
@@ -169,9 +169,13 @@ def replay_session(path: str | Path, cfg: LoopConfig | None = None, models_dir: 
             pub.gps_input(t_valid, fix)
             if fix.has_fix:
                 e, n, _ = geodetic_to_enu(fix.lat_deg, fix.lon_deg, datum.alt_m, datum)
+                moving = fix.speed_mps is not None and fix.speed_mps >= cfg.gps.min_speed_mps
                 trace.gps.append((t_valid, float(e), float(n),
-                                  fix.course_deg if fix.course_deg is not None else float("nan"),
+                                  fix.course_deg if fix.course_deg is not None and moving else float("nan"),
                                   fix.hdop if fix.hdop is not None else float("nan")))
+        elif ev.kind == "gga":
+            if cfg.gps.early_gga:
+                core.on_gga(ev.t, ev.data)
         elif ev.kind == "compass":
             compass_true, field_ut = ev.data
             core.on_compass(ev.t, compass_true, field_ut)

@@ -90,7 +90,8 @@ def degradation(run: ReplayRun, spans: list[dict], grace_s: float | None = None)
     per_span, delays = [], []
     for s in spans:
         start, end = float(s["start_s"]), float(s["end_s"])
-        flagged = start if state_at(timeline, start) != "ok" else None
+        already = state_at(timeline, start) != "ok"      # still flagged from before (counted apart)
+        flagged = start if already else None
         if flagged is None:
             for tt, st in timeline[1:]:
                 if start <= tt <= end and st != "ok":
@@ -98,7 +99,8 @@ def degradation(run: ReplayRun, spans: list[dict], grace_s: float | None = None)
                     break
         size = math.hypot(*s["offset_en"]) if s.get("kind") == "multipath" and s.get("offset_en") else None
         entry = {"kind": s.get("kind"), "start_s": start, "end_s": end, "revealed": s.get("revealed"),
-                 "size_m": size, "flagged_s": flagged, "delay_s": None if flagged is None else flagged - start}
+                 "size_m": size, "flagged_s": flagged, "delay_s": None if flagged is None else flagged - start,
+                 "already_flagged_at_onset": already}
         if flagged is not None:
             delays.append(flagged - start)
         per_span.append(entry)
@@ -112,7 +114,13 @@ def degradation(run: ReplayRun, spans: list[dict], grace_s: float | None = None)
             false_alarms.append({"t": ev.t, "new": ev.new, "reason": ev.reason})
         prev = ev.new
     duration = run.trace.duration_s
-    clear_s = max(duration - sum(min(b, duration) - max(a, 0.0) for a, b in windows), 0.0)
+    covered, end = 0.0, 0.0                  # the union of the windows inside the session
+    for a, b in sorted((max(a, 0.0), min(b, duration)) for a, b in windows):
+        if b <= a:
+            continue
+        covered += max(b - max(a, end), 0.0)
+        end = max(end, b)
+    clear_s = max(duration - covered, 0.0)
     big = [p for p in per_span if p["size_m"] is not None and p["size_m"] > 10.0]
     return {
         "spans": len(spans), "detected": sum(p["flagged_s"] is not None for p in per_span),
@@ -122,6 +130,7 @@ def degradation(run: ReplayRun, spans: list[dict], grace_s: float | None = None)
         "clear_time_s": clear_s,
         "mean_delay_s": float(np.mean(delays)) if delays else None,
         "max_delay_s": float(np.max(delays)) if delays else None,
+        "already_flagged_at_onset": sum(p["already_flagged_at_onset"] for p in per_span),
         "jumps_over_10m": len(big),
         "jumps_over_10m_flagged_within_2s": sum(p["delay_s"] is not None and p["delay_s"] <= FLAG_WITHIN_S
                                                 for p in big),

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 import socket
+from collections import deque
 
 
 class Notifier:
@@ -15,7 +16,7 @@ class Notifier:
         pid = environ.get("WATCHDOG_PID")
         watched = usec is not None and (pid is None or pid == str(os.getpid()))
         self.watchdog_s = int(usec) / 1e6 if watched and usec.isdigit() else None
-        self.sent: list[str] = []
+        self.sent: deque = deque(maxlen=50)     # the last messages, for tests and status
 
     @property
     def enabled(self) -> bool:

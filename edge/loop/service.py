@@ -87,8 +87,10 @@ class Service:
                 continue
             frame, t_frame = item
             next_start = time.monotonic() + gap
+            true = self.sources[2].last_true_deg        # the compass, for edge_compass (as in replay)
+            magnetic = None if true is None else (true - self.cfg.compass.declination_deg) % 360.0
             try:
-                result = self.vision.process(frame, t_frame, prior=self.prior)
+                result = self.vision.process(frame, t_frame, prior=self.prior, compass_deg=magnetic)
             except Exception as exc:          # a bad frame must not stop vision
                 log.error("vision failed on a frame: %s", exc)
                 continue
@@ -143,16 +145,21 @@ class Service:
             for s in self.sources:
                 s.join(max(deadline - time.monotonic(), 0.0))
             vision.join(max(deadline - time.monotonic(), 0.0))
-            self.emitter.close()
-            if self.session is not None:
-                self.session.close()
+            try:
+                self.emitter.close()
+            finally:
+                if self.session is not None:
+                    self.session.close()
         return self.summary(time.monotonic() - start)
 
     def _dispatch(self, item) -> None:
         kind, t, data = item
-        if kind == "gps":
+        if kind == "gga":
+            if self.cfg.gps.early_gga:
+                self.core.on_gga(t, data)
+        elif kind == "gps":
             self.core.on_gps(t, data)
-            self.publisher.gps_input(t, data)
+            self.publisher.gps_input((data.t_mono or t) - self.cfg.gps.latency_s, data)   # its time of validity
         elif kind == "compass":
             self.core.on_compass(t, *data)
         elif kind == "vision":

@@ -5,7 +5,7 @@
   (``gst:...``) or a video file (played at ``rate_hz``, optionally looped); every frame goes
   into a :class:`~edge.loop.scheduler.LatestFrame` slot (never a queue);
 - :class:`GpsSource`: the serial GPS reader of ``firmware_bridge`` (baud detection,
-  reconnects); each completed epoch goes to the loop's queue;
+  reconnects); each GGA as it arrives and each completed epoch go to the loop's queue;
 - :class:`CompassSource`: the HMC5883L/QMC5883L driver on an smbus2 bus (or on the
   register-level emulator, ``bus = "emulated"``), calibrated to true headings.
 A source that fails keeps retrying and says so in ``error``; the loop goes on without it.
@@ -23,6 +23,8 @@ import numpy as np
 
 from firmware_bridge.compass import make_driver
 from firmware_bridge.gps_serial import GpsSerialConfig, SerialGpsReader
+from firmware_bridge.nmea.fix import GpsFix
+from firmware_bridge.nmea.sentences import GGA
 
 from ..compass.calibration import CompassCalibration
 from ..compass.heading import CompassHeading
@@ -121,9 +123,12 @@ class GpsSource(_Thread):
         self.reader = SerialGpsReader(GpsSerialConfig(cfg.port, baud=cfg.baud or None))
 
     def run(self, stop: threading.Event) -> None:
-        for fix in self.reader.fixes(stop):
-            self.out.put(("gps", time.monotonic(), fix))
-            self.count += 1
+        for event in self.reader.events(stop):
+            if isinstance(event, GGA):
+                self.out.put(("gga", time.monotonic(), event))
+            elif isinstance(event, GpsFix):
+                self.out.put(("gps", time.monotonic(), event))
+                self.count += 1
 
 
 def emulated_bus(cfg: CompassConfig, clock=time.monotonic):
@@ -148,6 +153,7 @@ class CompassSource(_Thread):
             cal = CompassCalibration.from_json(json.loads(Path(cfg.calibration).read_text()))
         self.heading = CompassHeading(cal, cfg.declination_deg)
         self.health: dict = {}
+        self.last_true_deg: float | None = None
 
     def _bus(self):
         if self.cfg.bus == "emulated":
@@ -161,8 +167,8 @@ class CompassSource(_Thread):
         options = {"rate_hz": self.cfg.rate_hz}
         if self.cfg.address:
             options["address"] = self.cfg.address
-        driver = make_driver(self.cfg.chip, bus, **options)
         try:
+            driver = make_driver(self.cfg.chip, bus, **options)
             driver.start()
             while not stop.is_set():
                 reading = driver.read()
@@ -174,6 +180,7 @@ class CompassSource(_Thread):
                 true = float(self.heading.true(raw))
                 field_ut = float(np.linalg.norm(self.heading.calibration.apply(raw))) * 100.0
                 self.out.put(("compass", time.monotonic(), (true, field_ut)))
+                self.last_true_deg = true
                 self.count += 1
         finally:
             bus.close()
