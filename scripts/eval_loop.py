@@ -4,7 +4,7 @@ with ``edge replay --fast`` through the shipped models, and print the targets ta
     .venv/bin/python scripts/eval_loop.py [--sessions data/sessions] [--out out/replay]
         [--set held-out|second|first] [--no-simulate]
 
-``held-out`` (seeds 33, 34, 35) was never replayed before the loop's last change; tuning used
+``held-out`` (seeds 33, 34, 35, 44) was never replayed before the loop's last change; tuning used
 seeds 21, 101, 103, 105 and 106. ``second`` (23, 24, 25) and ``first`` (7, 8, 9, 11) are the
 earlier held-out sets, whose results were seen before later changes (see README, Measured).
 Rendering takes about 30 min on 2 cores; each replay well under a minute.
@@ -20,7 +20,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 SETS = {
-    "held-out": [("urban-canyon", 33, 300, None), ("outage", 34, 420, 300), ("clear", 35, 600, None)],
+    "held-out": [("urban-canyon", 33, 300, None), ("outage", 34, 420, 300), ("clear", 35, 600, None),
+                 ("outage", 44, 420, 300)],
     "second": [("urban-canyon", 23, 300, None), ("outage", 24, 420, 300), ("clear", 25, 600, None)],
     "first": [("urban-canyon", 7, 300, None), ("urban-canyon", 11, 300, None), ("outage", 8, 420, 300),
               ("clear", 9, 600, None)],
