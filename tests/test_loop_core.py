@@ -139,7 +139,9 @@ def test_a_gga_goes_in_as_it_arrives_and_its_epoch_only_adds_the_velocity():
     sentences = reader.feed(b"".join(encode_epoch(jumped, ("GGA", "RMC", "VTG", "GSA"), "GP")), t + 0.2)
     gga = next(s for s in sentences if isinstance(s, GGA))
     accepted = core.filter.counts["gps_accepted"]
+    velocity = core.filter.counts["gps_velocity_accepted"]
     core.on_gga(t + 0.2, gga)                              # 0.2 s after its time, not 0.8
     assert core.gps_health.state == "degraded" and core.events[-1].t == pytest.approx(t + 0.2)
-    core.on_gps(t + 0.8, jumped)                           # the epoch: nothing counted twice
-    assert core.filter.counts["gps_accepted"] == accepted and core.counts["gps_epochs"] > 0
+    core.on_gps(t + 0.8, jumped)     # the epoch: its position not tested again, its velocity left out too
+    assert core.filter.counts["gps_accepted"] == accepted
+    assert core.filter.counts["gps_velocity_accepted"] == velocity

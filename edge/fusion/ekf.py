@@ -56,8 +56,8 @@ def chi2_gate(probability: float, dof: int) -> float:
 
 @dataclass
 class FilterConfig:
-    accel_sigma: float = 0.5              # m/s^2
-    yaw_accel_sigma: float = 0.1          # rad/s^2
+    accel_sigma_mps2: float = 0.5
+    yaw_accel_sigma_radps2: float = 0.1
     gate_probability: float = 0.99        # 0.95, 0.99 or 0.999: the chi-square gate on every NIS
     max_lag_s: float = 1.5
     initial_sigma_m: float = 50.0
@@ -128,7 +128,7 @@ class FusionEKF:
         phi = math.exp(-dt / c.gps_bias_tau_s)
         f[BIAS_EAST, BIAS_EAST] = f[BIAS_NORTH, BIAS_NORTH] = phi
         q = np.zeros((DIM, DIM))
-        q[:m, :m] = process_noise(x[:m], dt, c.accel_sigma, c.yaw_accel_sigma)
+        q[:m, :m] = process_noise(x[:m], dt, c.accel_sigma_mps2, c.yaw_accel_sigma_radps2)
         q[BIAS_EAST, BIAS_EAST] = q[BIAS_NORTH, BIAS_NORTH] = c.gps_bias_sigma_m ** 2 * (1 - phi * phi)
         x[:m] = ctrv(x[:m], dt)
         x[BIAS_EAST:] *= phi
@@ -148,30 +148,32 @@ class FusionEKF:
         back[BIAS_EAST:] = x[BIAS_EAST:] / math.exp(-lag / self.config.gps_bias_tau_s)
         return back
 
-    def _hx(self, h: np.ndarray, t: float) -> np.ndarray:
-        self._lag = 0.0 if self.t is None else max(self.t - t, 0.0)
-        return h @ self._x_at(t)
-
-    def _arrive(self, t: float, kind: str) -> tuple[bool, bool]:
-        """(usable, late) for a measurement stamped ``t``."""
+    def _arrive(self, t: float, kind: str, count: bool = True) -> tuple[bool, bool]:
+        """(usable, late) for a measurement stamped ``t``; a consistency test is not counted."""
         if self.t is not None and t < self.t:
-            if self.t - t > self.config.max_lag_s:
-                self.counts[f"{kind}_late_dropped"] += 1
-                return False, True
-            self.counts[f"{kind}_late_applied"] += 1
-            return True, True
+            usable = self.t - t <= self.config.max_lag_s
+            if count:
+                self.counts[f"{kind}_late_{'applied' if usable else 'dropped'}"] += 1
+            return usable, True
         self.predict_to(t)
         return True, False
 
     # -- the update with its gate ------------------------------------------------------
-    def _update(self, kind: str, z: np.ndarray, h: np.ndarray, hx: np.ndarray, r: np.ndarray,
-                angle_rows: tuple[int, ...], late: bool, apply: bool = True) -> UpdateResult:
+    def _update(self, kind: str, t: float, z: np.ndarray, h: np.ndarray, r: np.ndarray,
+                angle_rows: tuple[int, ...] = (), apply: bool = True) -> UpdateResult:
+        """Measurement ``z = h x + noise(r)`` of time ``t``: arrival (late or dropped), the
+        prediction at ``t`` (the state run back for a late one), the gate, the update."""
+        ok, late = self._arrive(t, kind, count=apply)
+        if not ok:
+            return UpdateResult(False, float("nan"), True, "too late")
+        hx = h @ self._x_at(t)
         y = z - hx
         for i in angle_rows:
             y[i] = wrap_pi(y[i])
-        lag = getattr(self, "_lag", 0.0)
+        lag = self.t - t if late else 0.0
         if lag > 0:                         # what the motion model cannot know over the lag
-            q = process_noise(self.ekf.x[:MOTION_DIM], lag, self.config.accel_sigma, self.config.yaw_accel_sigma)
+            q = process_noise(self.ekf.x[:MOTION_DIM], lag, self.config.accel_sigma_mps2,
+                              self.config.yaw_accel_sigma_radps2)
             hm = h[:, :MOTION_DIM]
             r = r + hm @ q @ hm.T
         s = h @ self.ekf.P @ h.T + r
@@ -207,38 +209,22 @@ class FusionEKF:
     def update_position(self, t: float, east_m: float, north_m: float, sigma_m: float,
                         kind: str = "gps") -> UpdateResult:
         """A position fix (GPS, or vision without heading): sigma per axis, m."""
-        ok, late = self._arrive(t, kind)
-        if not ok:
-            return UpdateResult(False, float("nan"), True, "too late")
         h = np.zeros((2, DIM))
         h[0, EAST] = h[1, NORTH] = 1.0
-        return self._update(kind, np.array([east_m, north_m]), h, self._hx(h, t), np.eye(2) * sigma_m ** 2, (), late)
+        return self._update(kind, t, np.array([east_m, north_m]), h, np.eye(2) * sigma_m ** 2)
 
     def update_gps(self, t: float, east_m: float, north_m: float, sigma_m: float, apply: bool = True) -> UpdateResult:
         """A GPS fix: the receiver's stated sigma per axis (m) covers its bias and its white
         noise; the filter takes the bias as a state and ``gps_white_fraction`` of the sigma (at
         least ``gps_white_floor_m``) as the fix's own noise. (The consumer receivers simulated
-        here: 3.6 m of wandering bias and 1.5 m of white noise per axis, 0.38 of 3.9 m.) ``apply=False``: the gate's verdict
-        and the NIS only, the state untouched."""
-        ok, late = self._arrive(t, "gps" if apply else "gps_test")
-        if not ok:
-            return UpdateResult(False, float("nan"), True, "too late")
+        here: 3.6 m of wandering bias and 1.5 m of white noise per axis, 0.38 of 3.9 m.)
+        ``apply=False``: the gate's verdict and the NIS only, the state untouched."""
         c = self.config
         white = max(c.gps_white_fraction * sigma_m, c.gps_white_floor_m)
         h = np.zeros((2, DIM))
         h[0, EAST] = h[1, NORTH] = 1.0
         h[0, BIAS_EAST] = h[1, BIAS_NORTH] = 1.0
-        return self._update("gps", np.array([east_m, north_m]), h, self._hx(h, t), np.eye(2) * white ** 2, (), late,
-                            apply)
-
-    def innovation_sigma(self, sigma_m: float, gps: bool = False) -> float:
-        """The one-sigma (per axis, m) of a position fix's innovation now: the filter's position
-        uncertainty (and the GPS bias's, for ``gps``) with the fix's own sigma."""
-        p = self.ekf.P
-        var = 0.5 * (p[EAST, EAST] + p[NORTH, NORTH])
-        if gps:
-            var += 0.5 * (p[BIAS_EAST, BIAS_EAST] + p[BIAS_NORTH, BIAS_NORTH])
-        return math.sqrt(var + sigma_m ** 2)
+        return self._update("gps", t, np.array([east_m, north_m]), h, np.eye(2) * white ** 2, apply=apply)
 
     @property
     def position_cov(self) -> np.ndarray:
@@ -249,54 +235,38 @@ class FusionEKF:
     def speed_mps(self) -> float:
         return float(self.ekf.x[SPEED])
 
-    @property
-    def gps_bias_m(self) -> tuple[float, float]:
-        return float(self.ekf.x[BIAS_EAST]), float(self.ekf.x[BIAS_NORTH])
-
     def update_heading(self, t: float, heading_deg: float, sigma_deg: float, kind: str = "compass",
                        apply: bool = True) -> UpdateResult:
         """A true heading, degrees clockwise from north (``apply=False``: the gate's verdict only)."""
-        ok, late = self._arrive(t, kind)
-        if not ok:
-            return UpdateResult(False, float("nan"), True, "too late")
         h = np.zeros((1, DIM))
         h[0, HEADING] = 1.0
-        return self._update(kind, np.array([math.radians(heading_deg)]), h, self._hx(h, t),
-                            np.array([[math.radians(sigma_deg) ** 2]]), (0,), late, apply)
+        return self._update(kind, t, np.array([math.radians(heading_deg)]), h,
+                            np.array([[math.radians(sigma_deg) ** 2]]), (0,), apply)
 
     def update_velocity(self, t: float, speed_mps: float, course_deg: float, speed_sigma: float,
                         course_sigma_deg: float, kind: str = "gps_velocity") -> UpdateResult:
         """GPS speed over ground and course (true), as heading while moving (no side slip)."""
-        ok, late = self._arrive(t, kind)
-        if not ok:
-            return UpdateResult(False, float("nan"), True, "too late")
         h = np.zeros((2, DIM))
         h[0, SPEED] = 1.0
         h[1, HEADING] = 1.0
         r = np.diag([speed_sigma ** 2, math.radians(course_sigma_deg) ** 2])
-        return self._update(kind, np.array([speed_mps, math.radians(course_deg)]), h, self._hx(h, t), r, (1,), late)
+        return self._update(kind, t, np.array([speed_mps, math.radians(course_deg)]), h, r, (1,))
 
     def update_speed(self, t: float, speed_mps: float, speed_sigma: float, kind: str = "gps_speed") -> UpdateResult:
         """GPS speed over ground alone: below walking pace its course is noise, but a robot that
         stopped must be seen to stop."""
-        ok, late = self._arrive(t, kind)
-        if not ok:
-            return UpdateResult(False, float("nan"), True, "too late")
         h = np.zeros((1, DIM))
         h[0, SPEED] = 1.0
-        return self._update(kind, np.array([speed_mps]), h, self._hx(h, t), np.array([[speed_sigma ** 2]]), (), late)
+        return self._update(kind, t, np.array([speed_mps]), h, np.array([[speed_sigma ** 2]]))
 
     def update_pose(self, t: float, east_m: float, north_m: float, heading_deg: float, sigma_m: float,
                     sigma_heading_deg: float, kind: str = "vision", apply: bool = True) -> UpdateResult:
         """A vision fix: position (sigma per axis, m) and true heading (sigma, deg)."""
-        ok, late = self._arrive(t, kind)
-        if not ok:
-            return UpdateResult(False, float("nan"), True, "too late")
         h = np.zeros((3, DIM))
         h[0, EAST] = h[1, NORTH] = h[2, HEADING] = 1.0
         r = np.diag([sigma_m ** 2, sigma_m ** 2, math.radians(sigma_heading_deg) ** 2])
         z = np.array([east_m, north_m, math.radians(heading_deg)])
-        return self._update(kind, z, h, self._hx(h, t), r, (2,), late, apply)
+        return self._update(kind, t, z, h, r, (2,), apply)
 
     # -- read out ----------------------------------------------------------------------
     @property

@@ -15,6 +15,9 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..fusion.ekf import FilterConfig
+from ..fusion.gps_health import HealthConfig
+
 
 class ConfigError(ValueError):
     """A configuration that the loop refuses, with the key and the reason."""
@@ -78,31 +81,6 @@ class VisionConfig:
 
 
 @dataclass
-class FilterSettings:
-    accel_sigma_mps2: float = 1.0
-    yaw_accel_sigma_radps2: float = 1.0   # a wheelchair turns up to 35 deg/s within half a second
-    gate_probability: float = 0.99
-    max_lag_s: float = 1.5         # later measurements are dropped (counted)
-    gps_bias_sigma_m: float = 3.5
-    gps_bias_tau_s: float = 60.0
-
-
-@dataclass
-class HealthSettings:
-    timeout_s: float = 2.0
-    min_satellites: int = 4
-    suspect_satellites: int = 6
-    hdop_degraded: float = 5.0
-    hdop_suspect: float = 2.0
-    sigma_degraded_m: float = 15.0
-    sigma_suspect_m: float = 8.0
-    nis_one_degraded: float = 18.42     # chi-square 2 dof at 99.99 %
-    nis_two_degraded: float = 23.51     # chi-square 4 dof at 99.99 %
-    vision_disagree_sigma: float = 4.0
-    recover_s: float = 5.0
-
-
-@dataclass
 class OutputConfig:
     nmea: list[str] = field(default_factory=list)   # "pty:PATH", "serial:DEVICE@BAUD", "tcp:PORT", "file:PATH"
     rate_hz: float = 5.0
@@ -120,8 +98,10 @@ class LoopConfig:
     gps: GpsConfig = field(default_factory=GpsConfig)
     compass: CompassConfig = field(default_factory=CompassConfig)
     vision: VisionConfig = field(default_factory=VisionConfig)
-    filter: FilterSettings = field(default_factory=FilterSettings)
-    health: HealthSettings = field(default_factory=HealthSettings)
+    # the filter's and the GPS monitor's own settings, with the loop's defaults where they differ
+    filter: FilterConfig = field(default_factory=lambda: FilterConfig(
+        accel_sigma_mps2=1.0, yaw_accel_sigma_radps2=1.0))   # a wheelchair turns 35 deg/s within half a second
+    health: HealthConfig = field(default_factory=lambda: HealthConfig(hdop_suspect=2.0))
     output: OutputConfig = field(default_factory=OutputConfig)
 
     def to_json(self) -> dict:
@@ -152,7 +132,7 @@ def _check(section: str, key: str, value, default) -> object:
     if isinstance(default, bool):
         if not isinstance(value, bool):
             raise ConfigError(f"{name}: expected true or false, not {value!r}")
-    elif isinstance(default, int) and not isinstance(default, bool):
+    elif isinstance(default, int):
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{name}: expected a whole number, not {value!r}")
     elif isinstance(default, float):

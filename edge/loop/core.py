@@ -36,8 +36,8 @@ from firmware_bridge.nmea.fix import GpsFix
 
 from ..angles import circular_mean_deg
 from ..fusion.compass_health import CompassHealth, CompassHealthConfig
-from ..fusion.ekf import FilterConfig, FusionEKF
-from ..fusion.gps_health import GpsEpoch, GpsHealth, HealthConfig
+from ..fusion.ekf import FusionEKF
+from ..fusion.gps_health import GpsEpoch, GpsHealth
 from ..fusion.measurements import gps_sigma_m
 from ..geodesy import Datum, geodetic_to_enu
 from .config import LoopConfig
@@ -84,12 +84,8 @@ class FusionCore:
     config: LoopConfig = field(default_factory=LoopConfig)
 
     def __post_init__(self):
-        f = self.config.filter
-        self.filter = FusionEKF(FilterConfig(accel_sigma=f.accel_sigma_mps2, yaw_accel_sigma=f.yaw_accel_sigma_radps2,
-                                             gate_probability=f.gate_probability, max_lag_s=f.max_lag_s,
-                                             gps_bias_sigma_m=f.gps_bias_sigma_m, gps_bias_tau_s=f.gps_bias_tau_s))
-        h = self.config.health
-        self.gps_health = GpsHealth(HealthConfig(**{k: getattr(h, k) for k in HealthConfig.__dataclass_fields__}))
+        self.filter = FusionEKF(self.config.filter)
+        self.gps_health = GpsHealth(self.config.health)
         c = self.config.compass
         self.compass_health = CompassHealth(CompassHealthConfig(field_tolerance=c.field_tolerance,
                                                                 recover_s=c.recover_s))
@@ -229,7 +225,7 @@ class FusionCore:
         # course, vision) has confirmed the filter's heading lately
         confirmed = any(t - self.last_update.get(k, -1e9) <= CONTRIBUTION_WINDOW_S for k in ("gps", "vision"))
         if self.heading_known and confirmed and self.filter.heading_sigma_deg < 3.0 * c.sigma_deg:
-            test = self.filter.update_heading(t, heading, c.sigma_deg, kind="compass_test", apply=False)
+            test = self.filter.update_heading(t, heading, c.sigma_deg, apply=False)
             self.compass_health.gate(t, not test.accepted)
         self._log_transitions()
         if not self.compass_health.trusted:

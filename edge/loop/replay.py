@@ -53,6 +53,7 @@ class ReplayRun:
     metadata: dict
     session: str
     emitter_stats: dict
+    reference: tuple | None = field(default=None, repr=False)   # (truth, spans): report.reference fills it
 
 
 def _progress(t, duration, wall, core, stream=sys.stderr):
@@ -181,9 +182,7 @@ def replay_session(path: str | Path, cfg: LoopConfig | None = None, models_dir: 
             core.on_compass(ev.t, compass_true, field_ut)
         else:
             trace.frames += 1
-            if latest is not None:
-                vision.scheduler.frames_dropped = getattr(vision.scheduler, "frames_dropped", 0) + 1
-            latest = (ev.t, ev.data)
+            latest = (ev.t, ev.data)         # a frame never taken is simply replaced (frames - frames_taken)
         if progress and ev.t >= next_progress:
             _progress(ev.t, duration, time.perf_counter() - wall0, core)
             next_progress += 30.0

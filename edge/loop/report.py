@@ -23,7 +23,6 @@ from ..session.reader import SessionReader
 from .playback import session_start_ns
 from .replay import ReplayRun
 
-STATES = ("ok", "suspect", "degraded", "lost")
 STATE_COLORS = {"ok": None, "suspect": "#ffe08a", "degraded": "#ffb0a0", "lost": "#c8c8c8"}
 FLAG_WITHIN_S = 2.0
 
@@ -59,6 +58,15 @@ class Truth:
         d = np.hypot(a[:, 1] - te, a[:, 2] - tn)
         h = np.abs((a[:, 3] - th + 180.0) % 360.0 - 180.0)
         return a[:, 0], d, h
+
+
+def reference(run: ReplayRun) -> tuple[Truth, list[dict]]:
+    """The session's truth in the loop's frame and its labelled GPS spans, read once per run
+    (the report and the plots share them)."""
+    if run.reference is None:
+        reader = SessionReader(run.session)
+        run.reference = (Truth(reader, run.datum), [s for s in labels(reader) if s.get("sensor") == "gps"])
+    return run.reference
 
 
 def _track(truth: Truth, rows) -> dict:
@@ -148,9 +156,7 @@ def time_in_states(run: ReplayRun) -> dict:
 
 
 def build_report(run: ReplayRun) -> dict:
-    reader = SessionReader(run.session)
-    tr = Truth(reader, run.datum)
-    spans = [s for s in labels(reader) if s.get("sensor") == "gps"]
+    tr, spans = reference(run)
     fused_rows = [r for r in run.trace.fused if np.isfinite(r[1])]
     gps_rows = run.trace.gps
     moving = [r for r in gps_rows if np.isfinite(r[3])]
@@ -230,9 +236,7 @@ def write_plots(run: ReplayRun, report: dict, out_dir: str | Path) -> list[Path]
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    reader = SessionReader(run.session)
-    tr = Truth(reader, run.datum)
-    spans = [s for s in labels(reader) if s.get("sensor") == "gps"]
+    tr, spans = reference(run)
     fused = np.array([r[:6] for r in run.trace.fused if np.isfinite(r[1])], float).reshape(-1, 6)
     gps = np.array(run.trace.gps, float).reshape(-1, 5)
     method = run.core.config.vision.fuse

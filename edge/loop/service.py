@@ -63,8 +63,8 @@ class Service:
                                                            "datum": self.vision.datum.__dict__}, self.vision.datum)
         self.publisher = Publisher(self.core, cfg, self.emitter, self._utc_of,
                                    lambda t: int(self._wall_of(t) * 1e9), self.session)
-        self.sources = [CameraSource(cfg.camera, self.slot), GpsSource(cfg.gps, self.queue),
-                        CompassSource(cfg.compass, self.queue)]
+        self.compass = CompassSource(cfg.compass, self.queue)
+        self.sources = [CameraSource(cfg.camera, self.slot), GpsSource(cfg.gps, self.queue), self.compass]
         self.prior = None
         self.epochs = 0
         self.vision_frames = 0
@@ -87,7 +87,7 @@ class Service:
                 continue
             frame, t_frame = item
             next_start = time.monotonic() + gap
-            true = self.sources[2].last_true_deg        # the compass, for edge_compass (as in replay)
+            true = self.compass.last_true_deg           # the compass, for edge_compass (as in replay)
             magnetic = None if true is None else (true - self.cfg.compass.declination_deg) % 360.0
             try:
                 result = self.vision.process(frame, t_frame, prior=self.prior, compass_deg=magnetic)

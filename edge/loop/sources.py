@@ -27,7 +27,7 @@ from firmware_bridge.nmea.fix import GpsFix
 from firmware_bridge.nmea.sentences import GGA
 
 from ..compass.calibration import CompassCalibration
-from ..compass.heading import CompassHeading
+from ..compass.heading import CompassHeading, magnetic_heading_deg, true_heading_deg
 from .config import CameraConfig, CompassConfig, GpsConfig
 from .scheduler import LatestFrame
 
@@ -176,9 +176,9 @@ class CompassSource(_Thread):
                 if reading is None or reading.overflow:
                     stop.wait(0.01)
                     continue
-                raw = np.asarray(reading.gauss)
-                true = float(self.heading.true(raw))
-                field_ut = float(np.linalg.norm(self.heading.calibration.apply(raw))) * 100.0
+                field = self.heading.field_robot(np.asarray(reading.gauss))     # calibrated once
+                true = float(true_heading_deg(magnetic_heading_deg(field), self.heading.declination_deg))
+                field_ut = float(np.linalg.norm(field)) * 100.0
                 self.out.put(("compass", time.monotonic(), (true, field_ut)))
                 self.last_true_deg = true
                 self.count += 1
