@@ -48,3 +48,14 @@ def circular_std_deg(deg) -> float:
     rad = np.radians(np.asarray(deg, dtype=float))
     r = np.hypot(np.sin(rad).mean(), np.cos(rad).mean())
     return float(np.degrees(np.sqrt(-2.0 * np.log(min(max(r, 1e-300), 1.0)))))
+
+
+# -- declination: the one rule (east positive; about -7.6 degrees at Koganei, Tokyo) --------
+def true_from_magnetic_deg(magnetic_deg, declination_deg: float):
+    """True heading = magnetic heading + declination (east positive), in [0, 360)."""
+    return wrap_360(np.asarray(magnetic_deg, dtype=float) + declination_deg)
+
+
+def magnetic_from_true_deg(true_deg, declination_deg: float):
+    """Magnetic heading = true heading - declination (east positive), in [0, 360)."""
+    return wrap_360(np.asarray(true_deg, dtype=float) - declination_deg)

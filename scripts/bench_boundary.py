@@ -23,7 +23,7 @@ from pathlib import Path
 
 from edge.compass.calibration import fit_calibration
 from edge.compass.replay import replay_recording
-from edge.paths import shared_data_dir
+from edge_tools.paths import shared_data_dir
 from firmware_bridge.compass.recording import load_counts_csv
 from firmware_bridge.gps_serial import GpsSerialConfig, SerialGpsReader
 from firmware_bridge.nmea.fix import GpsFix

@@ -25,7 +25,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from edge.session.channels import labels  # noqa: E402
-from edge.session.evaluate import compass_against_truth, gps_against_truth  # noqa: E402
+from edge_tools.session.evaluate import compass_against_truth, gps_against_truth  # noqa: E402
 from edge.session.reader import SessionReader  # noqa: E402
 from sim.session import SCENARIOS, generate_session  # noqa: E402
 

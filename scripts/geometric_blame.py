@@ -16,7 +16,7 @@ import cv2
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from edge.localization.dataset import load_geo_set
+from edge_tools.localization.dataset import load_geo_set
 from edge.localization.geometric import Observation, locate
 from edge.localization.suite import LocalizationSuite, find_suite
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from edge.angles import wrap_360
+from edge.angles import magnetic_from_true_deg, wrap_360
 from firmware_bridge.compass.hmc5883l import COUNT_RANGE, OVERFLOW
 
 DECLINATION_DEG = -7.6
@@ -25,7 +25,7 @@ HMC_LSB_PER_GAUSS = 1090.0
 
 
 def magnetic_from_true(true_deg, declination_deg: float = DECLINATION_DEG):
-    return wrap_360(np.asarray(true_deg, float) - declination_deg)
+    return magnetic_from_true_deg(true_deg, declination_deg)
 
 
 @dataclass

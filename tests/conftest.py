@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from edge.paths import SHARED_DATA_ENV, shared_data_dir
+from edge_tools.paths import SHARED_DATA_ENV, shared_data_dir
 
 PROJECT_DATA = Path(__file__).parent / "data"
 
@@ -70,3 +70,19 @@ def tiny_sim_dataset(tmp_path_factory) -> Path:
 def road_signs_or_none() -> Path | None:
     path = shared_data_dir() / "road-signs"
     return path if (path / "annotations").is_dir() else None
+
+
+# Modules whose tests render, train, load the shipped models, replay sessions, read every real
+# recording or start processes: `pytest -m "not slow"` leaves them out (under a minute here).
+SLOW_MODULES = {
+    "test_cli", "test_cli_reference", "test_compass_real", "test_detector_cli", "test_detector_runtime",
+    "test_detector_training", "test_gpsd", "test_layers", "test_localization_suite", "test_localizer_training",
+    "test_loop_core", "test_nmea_output", "test_nmea_recordings", "test_place_recognition", "test_record_import",
+    "test_replay", "test_results_pages", "test_service", "test_session", "test_sim_dataset", "test_sim_world",
+}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.module.__name__.rsplit(".", 1)[-1] in SLOW_MODULES:
+            item.add_marker(pytest.mark.slow)

@@ -27,7 +27,7 @@ PNG = b"\x89PNG\r\n\x1a\n"
 
 
 def edge(*args, timeout=60):
-    return subprocess.run([sys.executable, "-m", "edge.cli.main", *map(str, args)],
+    return subprocess.run([sys.executable, "-m", "edge_cli.main", *map(str, args)],
                           capture_output=True, text=True, timeout=timeout)
 
 
@@ -88,7 +88,7 @@ def test_calibrate_then_replay_a_compass(tmp_path):
 
 def test_nmea_replay_re_emits_a_recording_on_a_pty(tmp_path):
     link = tmp_path / "gps"
-    proc = subprocess.Popen([sys.executable, "-m", "edge.cli.main", "nmea", "replay",
+    proc = subprocess.Popen([sys.executable, "-m", "edge_cli.main", "nmea", "replay",
                              DATA / "koganei-walk.nmea", "--pty", link, "--speed", "20"],
                             stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 10

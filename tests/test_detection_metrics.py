@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from edge.detection.metrics import average_precision, class_curves, iou_matrix, match_image, table1
+from edge_tools.detection.metrics import average_precision, class_curves, iou_matrix, match_image, table1
 
 
 def test_perfect_detections_score_one():

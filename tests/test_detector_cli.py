@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from edge.detection.datasets import hash_split, load_detection_set
+from edge_tools.detection.datasets import hash_split, load_detection_set
 
 MODELS = Path(__file__).parents[1] / "models"
 SIM_INT8 = MODELS / "detector-edge-sim.int8.onnx"
@@ -20,7 +20,7 @@ needs_road_model = pytest.mark.skipif(not ROAD_INT8.is_file(), reason="the road-
 
 
 def edge_cli(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "edge.cli.main", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "edge_cli.main", *args], capture_output=True, text=True,
                           timeout=timeout)
 
 
@@ -78,7 +78,10 @@ def test_road_sign_detector_on_its_held_out_photos(road_signs, tmp_path):
     assert res["split_file"].endswith("road-signs-split.json")
     assert res["images"] == len(load_detection_set(road_signs, "test", split_file=MODELS / "road-signs-split.json"))
     assert res["ap50"]["speedlimit"] > 0.9 and res["map50"] > 0.5
-    assert res["map50"] == pytest.approx(_manifest_metric(ROAD_INT8, "map50"), abs=1e-9)
+    # the manifest's figure within 0.01: int8 kernels and image decoding shift a few detections
+    # between onnxruntime and OpenCV releases (0.6506 with onnxruntime 1.32 and OpenCV 5.1
+    # against the manifest's 0.6563), so an exact match would test the installed wheels
+    assert res["map50"] == pytest.approx(_manifest_metric(ROAD_INT8, "map50"), abs=0.01)
 
 
 @needs_sim_model

@@ -14,7 +14,7 @@ import pytest
 
 torch = pytest.importorskip("torch", reason="the train extra (torch) is not installed")
 
-from edge.detection.datasets import load_detection_set  # noqa: E402
+from edge_tools.detection.datasets import load_detection_set  # noqa: E402
 from edge.detection.manifest import sha256_file  # noqa: E402
 from edge.detection.preprocess import letterbox, normalise  # noqa: E402
 from edge.detection.runtime import Detector  # noqa: E402
@@ -25,7 +25,7 @@ MODELS = Path(__file__).parents[1] / "models"
 
 
 def edge_cli(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "edge.cli.main", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "edge_cli.main", *args], capture_output=True, text=True,
                           timeout=timeout)
 
 

@@ -1,5 +1,6 @@
 """The motion model (pure maths, property tests) and the fusion filter's behaviour: it
-converges on noisy GPS, gates a jump, wraps headings, handles late measurements."""
+converges on noisy GPS, gates a jump, wraps headings, applies late measurements exactly by
+revert and replay, drops and counts those past its horizon, and resets as operations."""
 
 import math
 
@@ -8,8 +9,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from edge.fusion.ekf import FusionEKF
-from edge.fusion.motion import ctrv, ctrv_jacobian, process_noise, wrap_pi
+from edge.fusion.chi2 import chi2_cdf, chi2_quantile
+from edge.fusion.ekf import FilterConfig, FusionFilter, transition, transition_jacobian_and_noise
+from edge.fusion.measurements import Measurement, Model
+from edge.fusion.motion import ctrv, ctrv_jacobian, ctrv_jacobian_numeric, process_noise, wrap_pi
 
 headings = st.floats(-math.pi, math.pi, allow_nan=False)
 speeds = st.floats(0.0, 5.0)
@@ -47,6 +50,13 @@ def test_jacobian_of_the_straight_line(psi, v, dt):
     assert j[2, 4] == pytest.approx(dt, abs=1e-6)                        # d heading / d yaw rate
 
 
+@settings(max_examples=100)
+@given(headings, speeds, st.one_of(st.floats(-0.7, 0.7), st.floats(-2e-4, 2e-4)), dts)
+def test_the_analytic_jacobian_matches_central_differences(psi, v, w, dt):
+    x = np.array([3.0, -2.0, psi, v, w])
+    assert np.allclose(ctrv_jacobian(x, dt), ctrv_jacobian_numeric(x, dt), atol=2e-5)
+
+
 @given(headings, dts)
 def test_process_noise_is_symmetric_positive_semidefinite(psi, dt):
     q = process_noise(np.array([0, 0, psi, 1, 0]), dt, 1.0, 0.5)
@@ -54,67 +64,202 @@ def test_process_noise_is_symmetric_positive_semidefinite(psi, dt):
     assert np.linalg.eigvalsh(q).min() > -1e-12
 
 
+def pos(t, e, n, sigma, sensor="vision"):
+    """A position-and-heading-free fix for the tests: a POSE with a wide heading sigma."""
+    return Measurement(sensor, Model.POSE, (e, n, 0.0), np.diag([sigma ** 2, sigma ** 2, 1e6]), t, t)
+
+
+def gps(t, e, n, sigma):
+    return Measurement("gps", Model.GPS_POSITION, (e, n), np.eye(2) * sigma ** 2, t, t)
+
+
+def heading(t, deg, sigma_deg):
+    return Measurement("compass", Model.HEADING, (math.radians(deg),), [[math.radians(sigma_deg) ** 2]], t, t)
+
+
 def _drive(f, rng, seconds=60.0, hz=1.0, speed=1.5, heading_deg=60.0, sigma=3.0, compass_sigma=3.0):
-    """A straight drive with GPS fixes and compass headings at ``hz``."""
+    """A straight drive with position fixes and compass headings at ``hz``."""
     psi = math.radians(heading_deg)
+    f.initialise(0.0, 0.0, 0.0, 10.0)
     for k in range(int(seconds * hz) + 1):
         t = k / hz
         e, n = speed * t * math.sin(psi), speed * t * math.cos(psi)
-        f.update_heading(t, heading_deg + rng.normal(0, compass_sigma), compass_sigma)
-        f.update_position(t, e + rng.normal(0, sigma), n + rng.normal(0, sigma), sigma)
+        f.update(heading(t, heading_deg + rng.normal(0, compass_sigma), compass_sigma))
+        f.update(pos(t, e + rng.normal(0, sigma), n + rng.normal(0, sigma), sigma))
     return e, n
 
 
-def test_the_filter_beats_noisy_gps_and_compass():
-    """Over ten drives: the final fix is better than one GPS fix (3 m per axis: 3.8 m mean
-    radial error) and the heading better than one compass reading (3 deg: 2.4 deg mean); the
-    99 % gates reject about 1 % of good measurements, no more."""
-    pos, head, rejected, n = [], [], 0, 0
+def test_the_filter_beats_noisy_fixes_and_compass():
+    """Over ten drives: the final fix is better than one fix (3 m per axis: 3.8 m mean radial
+    error) and the heading better than one compass reading (3 deg: 2.4 deg mean); the 99 %
+    gates reject about 1 % of good measurements, no more."""
+    errs, head, rejected, n = [], [], 0, 0
     for seed in range(10):
-        f = FusionEKF()
+        f = FusionFilter()
         e, nn = _drive(f, np.random.default_rng(seed))
-        pos.append(math.hypot(f.east_m - e, f.north_m - nn))
-        head.append(abs((f.heading_deg - 60.0 + 180) % 360 - 180))
-        rejected += f.counts["gps_rejected"] + f.counts["compass_rejected"]
-        n += sum(f.counts.values())
-        assert f.position_sigma_m < 2.0
-    assert np.mean(pos) < 2.5
-    assert np.mean(head) < 2.0
+        s = f.state_at(60.0)
+        errs.append(math.hypot(s.east_m - e, s.north_m - nn))
+        head.append(abs((s.heading_deg - 60.0 + 180) % 360 - 180))
+        rejected += f.counts["vision_rejected"] + f.counts["compass_rejected"]
+        n += f.counts["vision_accepted"] + f.counts["compass_accepted"] + rejected
+        assert s.position_sigma_m < 2.0
+    assert np.mean(errs) < 2.5
+    assert np.mean(head) < 3.0 * math.sqrt(2 / math.pi)     # one compass reading's mean error, 2.39 deg
     assert rejected / n < 0.03
 
 
 def test_a_jump_is_gated_and_counted():
-    rng = np.random.default_rng(1)
-    f = FusionEKF()
-    e, n = _drive(f, rng)
-    before, rejected = (f.east_m, f.north_m), f.counts["gps_rejected"]
-    res = f.update_position(61.0, e + 50.0, n, 3.0)
-    assert not res.accepted and res.nis > 9.21 and res.reason == "chi-square gate"
-    assert f.counts["gps_rejected"] == rejected + 1
-    assert math.hypot(f.east_m - before[0], f.north_m - before[1]) < 3.0    # only the prediction moved it
+    f = FusionFilter()
+    e, n = _drive(f, np.random.default_rng(1))
+    before = f.state_at(61.0)
+    rejected = f.counts["vision_rejected"]
+    res = f.update(pos(61.0, e + 50.0, n, 3.0))
+    assert not res.accepted and res.nis > chi2_quantile(0.99, 3) and res.reason == "chi-square gate"
+    assert f.counts["vision_rejected"] == rejected + 1
+    after = f.state_at(61.0)
+    assert np.allclose(after.x, before.x) and np.allclose(after.p, before.p)     # nothing moved
 
 
 def test_headings_wrap_through_north():
-    f = FusionEKF()
-    f.update_heading(0.0, 359.0, 2.0)
-    r = f.update_heading(0.1, 1.0, 2.0)
+    f = FusionFilter()
+    f.initialise(0.0, 0.0, 0.0, 5.0, 359.0, 2.0)
+    r = f.update(heading(0.1, 1.0, 2.0))
     assert r.accepted
-    assert min(f.heading_deg, 360 - f.heading_deg) < 2.0       # near north, not dragged to 180
+    h = f.state_at(0.1).heading_deg
+    assert min(h, 360 - h) < 2.0       # near north, not dragged to 180
 
 
-def test_late_measurements_are_applied_or_dropped_and_counted():
-    f = FusionEKF()
-    f.update_position(10.0, 0.0, 0.0, 3.0)
-    assert f.update_position(9.9, 0.5, 0.0, 3.0).late
-    dropped = f.update_position(8.0, 0.5, 0.0, 3.0)
+def test_each_sensor_has_its_own_gate_computed_for_its_dof():
+    cfg = FilterConfig(gate_vision=0.95, gate_gps=0.999)
+    assert cfg.gate("vision", 3) == pytest.approx(7.815, abs=1e-3)
+    assert cfg.gate("gps", 2) == pytest.approx(13.816, abs=1e-3)
+    f = FusionFilter(cfg)
+    f.initialise(0.0, 0.0, 0.0, 1.0)
+    m = pos(0.0, 3.2, 0.0, 1.0)                  # NIS = 3.2^2 / 2 = 5.12 (east only): < 7.815
+    assert f.test(m).nis == pytest.approx(5.12, rel=1e-3) and f.test(m).accepted
+    strict = FusionFilter(FilterConfig(gate_vision=0.5))
+    strict.initialise(0.0, 0.0, 0.0, 1.0)
+    assert not strict.test(m).accepted           # the 50 % quantile for 3 dof is 2.37
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(0.5, 0.99999), st.integers(1, 12))
+def test_chi2_quantile_inverts_its_cdf(p, dof):
+    q = chi2_quantile(p, dof)
+    assert chi2_cdf(q, dof) == pytest.approx(p, abs=1e-8)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.floats(0.5, 0.9999), st.integers(1, 10))
+def test_chi2_quantile_matches_scipy(p, dof):
+    scipy_stats = pytest.importorskip("scipy.stats")
+    assert chi2_quantile(p, dof) == pytest.approx(float(scipy_stats.chi2.ppf(p, dof)), rel=1e-7)
+
+
+def _measurements(rng, n=40):
+    """A drive's mixed measurements in time order: fixes, headings, speeds."""
+    out = []
+    for k in range(n):
+        t = 0.1 * (k + 1) + rng.uniform(0, 0.05)
+        kind = k % 3
+        if kind == 0:
+            out.append(pos(t, 1.5 * t + rng.normal(0, 1), rng.normal(0, 1), 1.5))
+        elif kind == 1:
+            out.append(heading(t, 90 + rng.normal(0, 2), 2.0))
+        else:
+            out.append(Measurement("gps_speed", Model.GPS_SPEED, (1.5 + rng.normal(0, 0.1),), [[0.01]], t, t))
+    return out
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 10_000), st.lists(st.integers(0, 39), min_size=1, max_size=8))
+def test_late_measurements_are_applied_exactly(seed, delayed):
+    """Measurements delivered late (within the horizon) give the same filter as all of them in
+    time order: revert and replay is exact, not an approximation."""
+    rng = np.random.default_rng(seed)
+    ms = _measurements(rng)
+    in_order = FusionFilter()
+    in_order.initialise(0.0, 0.0, 0.0, 5.0, 90.0, 5.0)
+    for m in ms:
+        in_order.update(m)
+    late = FusionFilter()
+    late.initialise(0.0, 0.0, 0.0, 5.0, 90.0, 5.0)
+    held = sorted(set(delayed))
+    arrival = [m for i, m in enumerate(ms) if i not in held]
+    for i in held:                               # each arrives up to 1 s after its time
+        j = max(k for k, m in enumerate(arrival) if m.t_valid <= ms[i].t_valid + 1.0)
+        arrival.insert(j + 1, ms[i])
+    for m in arrival:
+        late.update(m)
+    a, b = in_order.state_at(5.0), late.state_at(5.0)
+    assert np.allclose(a.x, b.x, atol=1e-9) and np.allclose(a.p, b.p, atol=1e-9)
+    if any(arrival[k] is not ms[k] for k in range(len(ms))):
+        assert late.counts["replayed"] > 0
+
+
+def test_past_the_horizon_is_dropped_and_counted():
+    f = FusionFilter(FilterConfig(history_s=1.5))
+    f.initialise(0.0, 0.0, 0.0, 3.0)
+    f.update(pos(10.0, 0.0, 0.0, 3.0))
+    assert f.update(pos(9.0, 0.5, 0.0, 3.0)).late
+    dropped = f.update(pos(8.0, 0.5, 0.0, 3.0))
     assert not dropped.accepted and dropped.reason == "too late"
-    assert f.counts["gps_late_applied"] == 1 and f.counts["gps_late_dropped"] == 1
+    assert f.counts["vision_late_applied"] == 1 and f.counts["vision_too_late"] == 1
 
 
 def test_a_vision_pose_updates_position_and_heading():
-    f = FusionEKF()
-    r = f.update_pose(0.0, 12.0, -4.0, 350.0, 1.0, 2.0)
-    assert r.accepted
-    assert f.east_m == pytest.approx(12.0, abs=0.1) and f.north_m == pytest.approx(-4.0, abs=0.1)
-    assert abs((f.heading_deg - 350.0 + 180) % 360 - 180) < 1.0
-    assert f.heading_sigma_deg < 2.1
+    f = FusionFilter()
+    f.initialise(0.0, 0.0, 0.0, 50.0)
+    m = Measurement("vision", Model.POSE, (12.0, -4.0, math.radians(350.0)),
+                    np.diag([1.0, 1.0, math.radians(2.0) ** 2]), 0.0, 0.0)
+    assert f.update(m).accepted
+    s = f.state_at(0.0)
+    assert s.east_m == pytest.approx(12.0, abs=0.1) and s.north_m == pytest.approx(-4.0, abs=0.1)
+    assert abs((s.heading_deg - 350.0 + 180) % 360 - 180) < 1.0
+    assert s.heading_sigma_deg < 2.1
+
+
+def test_a_heading_reset_is_an_operation_replayed_in_time():
+    f = FusionFilter()
+    f.initialise(0.0, 0.0, 0.0, 2.0, 10.0, 3.0)
+    f.update(pos(1.0, 0.2, 0.1, 1.0))
+    f.update(pos(2.0, 0.3, 0.2, 1.0))
+    assert f.reset_heading(1.5, 200.0, 2.0, "test")           # between the two fixes
+    s = f.state_at(2.0)
+    assert abs((s.heading_deg - 200.0 + 180) % 360 - 180) < 5.0
+    assert f.counts["resets"] == 2 and f.counts["replayed"] >= 1
+    with pytest.raises(ValueError):                            # the state is not writable from outside
+        s.x[2] = 0.0
+
+
+def test_state_at_reads_without_changing_the_filter():
+    f = FusionFilter()
+    _drive(f, np.random.default_rng(3), seconds=10)
+    a = f.state_at(10.0)
+    f.state_at(30.0)
+    b = f.state_at(10.0)
+    assert np.array_equal(a.x, b.x) and np.array_equal(a.p, b.p) and f.t == 10.0
+
+
+@settings(max_examples=30, deadline=None)
+@given(headings, st.floats(0.0, 3.0), st.floats(-0.6, 0.6), st.floats(0.01, 1.5))
+def test_the_filterpy_predict_is_f_p_ft_plus_q(psi, v, w, dt):
+    """filterpy's predict with the transition's F and Q, checked by hand."""
+    f = FusionFilter()
+    f.initialise(0.0, 1.0, 2.0, 3.0, math.degrees(psi), 4.0)
+    f.kf.x[3], f.kf.x[4] = v, w
+    x0, p0 = f.kf.x.copy(), f.kf.P.copy()
+    fj, q = transition_jacobian_and_noise(x0, dt, f.config)
+    f.kf.advance(dt)
+    assert np.allclose(f.kf.x, transition(x0, dt, f.config.gps_bias_tau_s))
+    assert np.allclose(f.kf.P, fj @ p0 @ fj.T + q)
+
+
+def test_a_measurement_refuses_a_bad_covariance():
+    with pytest.raises(ValueError, match="positive definite"):
+        Measurement("gps", Model.GPS_POSITION, (0.0, 0.0), [[1.0, 2.0], [2.0, 1.0]], 0.0, 0.0)
+    with pytest.raises(ValueError, match="takes 2 values"):
+        Measurement("gps", Model.GPS_POSITION, (0.0,), [[1.0]], 0.0, 0.0)
+    m = gps(0.0, 1.0, 2.0, 3.0)
+    with pytest.raises(ValueError):
+        m.z[0] = 5.0

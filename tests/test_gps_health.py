@@ -76,8 +76,12 @@ def test_no_fix_dead_reckoning_and_silence_are_lost():
     assert h.tick(6.5) == LOST and "no GPS epoch" in h.transitions[-1].reason
 
 
+_DEFAULTS = HealthConfig()           # the product's own limits
+
+
 @settings(max_examples=40, deadline=None)
-@given(st.lists(st.tuples(st.integers(6, 20), st.floats(0.5, 2.4), st.floats(0.5, 7.9)), min_size=10, max_size=60))
+@given(st.lists(st.tuples(st.integers(_DEFAULTS.suspect_satellites, 20), st.floats(0.5, _DEFAULTS.hdop_suspect),
+                          st.floats(0.5, _DEFAULTS.sigma_suspect_m)), min_size=10, max_size=60))
 def test_good_data_never_raises_an_alarm(epochs):
     h = GpsHealth(HealthConfig(recover_s=0.0))
     for k, (sats, hdop, sigma) in enumerate(epochs):

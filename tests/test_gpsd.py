@@ -27,7 +27,7 @@ def test_gpsd_reports_a_3d_fix_with_our_position_speed_and_track(tmp_path):
     require_tools("gpsd", "gpspipe")
     link = tmp_path / "edge-gps"
     serve = subprocess.Popen(
-        [sys.executable, "-m", "edge.cli.main", "nmea", "serve", "--pty", str(link),
+        [sys.executable, "-m", "edge_cli.main", "nmea", "serve", "--pty", str(link),
          "--lat", str(LAT), "--lon", str(LON), "--alt", "55", "--speed", str(SPEED),
          "--heading", str(TRACK), "--rate", "2", "--talker", "GP", "--sigma", "2.5"],
         stderr=subprocess.PIPE, text=True,

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from edge.localization.metrics import (PAPER_TABLE2, calibration_factor, compass_error_deg, summarise, table2,
+from edge_tools.localization.metrics import (PAPER_TABLE2, calibration_factor, compass_error_deg, summarise, table2,
                                        table2_errors, within_sigma)
 
 angles = st.floats(-720, 720, allow_nan=False)

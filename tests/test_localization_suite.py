@@ -12,8 +12,8 @@ import cv2
 import numpy as np
 import pytest
 
-from edge.cli.main import main
-from edge.localization.dataset import load_geo_set
+from edge_cli.main import main
+from edge_tools.localization.dataset import load_geo_set
 from edge.localization.suite import ALL_METHODS, LocalizationSuite, find_suite
 
 MODELS = Path(__file__).resolve().parents[1] / "models"

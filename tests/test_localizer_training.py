@@ -11,7 +11,7 @@ import onnxruntime as ort
 import pytest
 import torch
 
-from edge.localization.dataset import load_geo_set
+from edge_tools.localization.dataset import load_geo_set
 from edge.localization.regressors import EdgeCNN, PaperFFNN, WholeImageRegressor
 from edge_train.localization.cnn import (
     AlexNetRegression,
@@ -145,7 +145,7 @@ def test_validation_is_a_band_of_the_name_hash_disjoint_from_the_test_split():
     from pathlib import Path
     from types import SimpleNamespace
 
-    from edge.detection.datasets import hash_split
+    from edge_tools.detection.datasets import hash_split
     from edge_train.localization.edge_cnn import name_hash, split_train_val
     names = [f"img{i:04d}.jpg" for i in range(2000)]
     everything = [SimpleNamespace(image=Path(n)) for n in names]

@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def test_the_shipped_example_is_valid_and_complete():
     cfg = load_config(ROOT / "systemd" / "edge.toml")
-    assert cfg.vision.budget_ms == 100.0 and cfg.vision.fuse == "edge"
+    assert cfg.vision.budget_ms == 100.0 and cfg.vision.fuse == "landmarks"
     assert cfg.output.nmea == ["serial:/dev/ttyS1@9600"] and cfg.compass.declination_deg == -7.6
 
 
@@ -30,7 +30,13 @@ def test_the_shipped_example_is_valid_and_complete():
     ({"vision": {"methods": ["edge", "sonar"]}}, ["sonar"]),
     ({"vision": {"fuse": "edge_compass", "methods": ["edge_compass"]}}, ["count the compass twice"]),
     ({"gps": {"baud": 4800.5}}, ["gps.baud", "whole number"]),
-    ({"filter": {"max_lag_s": 0.5}}, ["max_lag_s", "drop every GPS fix"]),
+    ({"filter": {"history_s": 0.5}}, ["history_s", "drop every GPS fix"]),
+    ({"filter": {"max_lag_s": 2.0}}, ["unknown key filter.max_lag_s"]),
+    ({"filter": {"gate_vision": 1.0}}, ["filter.gate_vision = 1.0", "outside"]),
+    ({"filter": {"gate_sonar": 0.9}}, ["unknown key filter.gate_sonar"]),
+    ({"vision": {"latency": "guessed"}}, ["vision.latency", "modelled, measured"]),
+    ({"vision": {"latency_ms": {"detector": "fast"}}}, ["vision.latency_ms.detector"]),
+    ({"vision": {"latency_ms": {"lidar": 3}}}, ["vision.latency_ms", "lidar"]),
     ({"filter": {"gps_bias_tau_s": 0}}, ["gps_bias_tau_s"]),
     ({"vision": {"reset_after": 0}}, ["reset_after"]),
     ({"vision": {"fuse": "cnn", "methods": ["cnn"]}}, ["states its uncertainty"]),
@@ -42,6 +48,23 @@ def test_bad_configurations_are_refused_with_the_reason(raw, words):
         assert w in str(err.value)
 
 
+def test_one_set_of_defaults():
+    """The loop runs its components' own defaults: what their unit tests test is what the product uses."""
+    from edge.fusion.compass_health import CompassHealthConfig
+    from edge.fusion.ekf import FilterConfig
+    from edge.fusion.gps_health import HealthConfig
+    from edge.loop.config import LoopConfig
+
+    cfg = LoopConfig()
+    assert cfg.filter == FilterConfig() and cfg.health == HealthConfig()
+    assert cfg.compass_health == CompassHealthConfig()
+
+
+def test_a_latency_table_keeps_the_stages_it_does_not_name():
+    cfg = config_from_dict({"vision": {"latency_ms": {"detector": 40}}})
+    assert cfg.vision.latency_ms["detector"] == 40.0 and cfg.vision.latency_ms["place"] > 0
+
+
 def test_missing_devices_are_named(tmp_path):
     cfg = config_from_dict({"camera": {"source": str(tmp_path / "nope.avi")}, "gps": {"port": "/dev/ttyNOPE"},
                             "compass": {"bus": "7"}, "vision": {"models": str(ROOT / "models")}})
@@ -50,14 +73,15 @@ def test_missing_devices_are_named(tmp_path):
     assert "/dev/i2c-7" in problems and "publish nothing" in problems
 
 
+@pytest.mark.slow
 def test_edge_run_refuses_a_bad_file_at_start(tmp_path):
     bad = tmp_path / "edge.toml"
     bad.write_text('[vision]\nbudget_s = 0.1\n')
-    r = subprocess.run([sys.executable, "-m", "edge.cli.main", "run", "--config", str(bad)],
+    r = subprocess.run([sys.executable, "-m", "edge_cli.main", "run", "--config", str(bad)],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "did you mean budget_ms" in r.stderr
     bad.write_text('[camera]\nsource = "/dev/video9"\n[gps]\nport = "/dev/ttyUSB9"\n[compass]\nbus = "emulated"\n'
                    '[output]\nnmea = ["file:/tmp/x.nmea"]\n')
-    r = subprocess.run([sys.executable, "-m", "edge.cli.main", "run", "--config", str(bad)],
+    r = subprocess.run([sys.executable, "-m", "edge_cli.main", "run", "--config", str(bad)],
                        capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert r.returncode == 2 and "/dev/video9: no such device" in r.stderr and "/dev/ttyUSB9" in r.stderr

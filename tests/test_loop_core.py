@@ -1,5 +1,6 @@
-"""The loop's fusion core on synthetic drives: GPS jumps flagged and left out, outages ridden
-on vision, a disturbed compass left out, a lost filter moved back onto vision."""
+"""The loop on synthetic drives, fed typed events through ``Loop.handle``: GPS jumps flagged and
+left out, outages ridden on vision, a disturbed compass left out, a lost filter moved back onto
+vision, an early GGA."""
 
 from __future__ import annotations
 
@@ -9,15 +10,19 @@ import math
 import numpy as np
 import pytest
 
+from edge.adapters.compass import CompassSample
+from edge.angles import magnetic_from_true_deg
 from edge.geodesy import Datum, enu_to_geodetic
 from edge.localization.suite import Estimate
 from edge.loop.config import LoopConfig
-from edge.loop.core import FusionCore
+from edge.loop.events import CompassEvent, GgaEvent, GpsEpochEvent, VisionEvent
+from edge.loop.loop import Loop
+from edge.loop.vision import VisionResult
 from firmware_bridge.nmea.fix import GpsFix
 
 DATUM = Datum(35.71, 139.523, 60.0)
 HEADING, SPEED = 60.0, 1.2
-T0 = dt.datetime(2026, 12, 13, 1, 0, tzinfo=dt.UTC)
+T0 = dt.datetime(2026, 12, 13, 1, 0, tzinfo=dt.timezone.utc)
 
 
 def truth(t):
@@ -35,7 +40,16 @@ def gps_fix(t, e, n, hdop=0.95, sats=9, quality=1):
 def vision(t, rng, sigma=1.0, offset=(0.0, 0.0)):
     e, n = truth(t)
     e, n = e + offset[0] + rng.normal(0, sigma), n + offset[1] + rng.normal(0, sigma)
-    return Estimate("edge", 0.0, 0.0, 0.0, e, n, HEADING + rng.normal(0, 1.0), sigma, 1.5, "geometric+place")
+    return Estimate("landmarks", 0.0, 0.0, 0.0, e, n, HEADING + rng.normal(0, 1.0), sigma, 1.5, "landmarks")
+
+
+def compass(t, true_deg, field_ut):
+    decl = LoopConfig().compass.declination_deg
+    return CompassEvent(CompassSample(t, float(magnetic_from_true_deg(true_deg, decl)), field_ut))
+
+
+def seen(t_frame, estimate, latency=0.05):
+    return VisionEvent(t_frame + latency, VisionResult(t_frame, latency, {"landmarks": estimate}, None))
 
 
 def drive(core, seconds, rng, gps_error=None, gps_kw=None, vision_on=True, field=None, start=0.0):
@@ -46,9 +60,9 @@ def drive(core, seconds, rng, gps_error=None, gps_kw=None, vision_on=True, field
     steps = int(seconds * 75)
     for k in range(1, steps + 1):
         t = start + k / 75
-        core.on_compass(t, HEADING + rng.normal(0, 0.5), field(t) if field else 46.0 + rng.normal(0, 0.2))
+        core.handle(compass(t, HEADING + rng.normal(0, 0.5), field(t) if field else 46.0 + rng.normal(0, 0.2)))
         if k % 25 == 0 and vision_on:                        # 3 Hz, 0.1 s of latency
-            core.on_vision(t - 0.1, vision(t - 0.1, rng))
+            core.handle(seen(t - 0.1, vision(t - 0.1, rng), 0.1))
         if k % 75 == 60:                                     # 1 Hz, complete 0.8 s after its time
             tv = t - 0.8
             extra = gps_error(tv) if gps_error else None
@@ -56,10 +70,11 @@ def drive(core, seconds, rng, gps_error=None, gps_kw=None, vision_on=True, field
                 bias = 0.98 * bias + rng.normal(0, 0.5, 2)
                 e, n = truth(tv)
                 dx = (0.0, 0.0) if extra is None else extra
-                core.on_gps(t, gps_fix(tv, e + bias[0] + dx[0] + rng.normal(0, 1.0),
-                                       n + bias[1] + dx[1] + rng.normal(0, 1.0), **(gps_kw(tv) if gps_kw else {})))
+                core.handle(GpsEpochEvent(t, gps_fix(tv, e + bias[0] + dx[0] + rng.normal(0, 1.0),
+                                                     n + bias[1] + dx[1] + rng.normal(0, 1.0),
+                                                     **(gps_kw(tv) if gps_kw else {}))))
         if k % 15 == 0:
-            s = core.fused(t)
+            s = core.publish(t)
             e, n = truth(t)
             out.append((t, math.hypot(s.east_m - e, s.north_m - n), s.gps_state, s.compass_state, s.mode))
     return out
@@ -68,7 +83,7 @@ def drive(core, seconds, rng, gps_error=None, gps_kw=None, vision_on=True, field
 def test_a_hidden_gps_jump_is_flagged_within_2_s_and_left_out():
     for seed in range(3):
         rng = np.random.default_rng(seed)
-        core = FusionCore(DATUM, LoopConfig())
+        core = Loop(DATUM, LoopConfig())
         trace = drive(core, 90, rng, gps_error=lambda t: (12.0, 8.0) if 40 <= t < 60 else None)
         flagged = [t for t, _, g, _, _ in trace if 40 <= t and g != "ok"]
         assert flagged and flagged[0] - 40 <= 2.0, flagged[:3]   # onset, + the fix's arrival
@@ -81,7 +96,7 @@ def test_a_hidden_gps_jump_is_flagged_within_2_s_and_left_out():
 
 def test_a_revealed_degradation_is_degraded_at_once():
     rng = np.random.default_rng(4)
-    core = FusionCore(DATUM, LoopConfig())
+    core = Loop(DATUM, LoopConfig())
     drive(core, 30, rng, gps_kw=lambda t: {"hdop": 6.0, "sats": 4} if t >= 20 else {})
     ev = [e for e in core.events if e.sensor == "gps" and e.new == "degraded"]
     # stamped when the loop could know it: the fix valid at 20 s arrived 0.8 s later
@@ -90,7 +105,7 @@ def test_a_revealed_degradation_is_degraded_at_once():
 
 def test_an_outage_is_lost_and_vision_leads():
     rng = np.random.default_rng(5)
-    core = FusionCore(DATUM, LoopConfig())
+    core = Loop(DATUM, LoopConfig())
     trace = drive(core, 120, rng, gps_error=lambda t: False if t >= 30 else None)
     late = [row for row in trace if row[0] > 35]
     assert all(g == "lost" for _, _, g, _, _ in late)
@@ -103,7 +118,7 @@ def test_an_outage_is_lost_and_vision_leads():
 
 def test_a_disturbed_compass_is_left_out_and_trusted_again():
     rng = np.random.default_rng(6)
-    core = FusionCore(DATUM, LoopConfig())
+    core = Loop(DATUM, LoopConfig())
     trace = drive(core, 40, rng, field=lambda t: 60.0 if 20 <= t < 25 else 46.0)
     states = {round(t): c for t, _, _, c, _ in trace}
     assert states[22] == "disturbed" and states[38] == "ok"
@@ -112,7 +127,7 @@ def test_a_disturbed_compass_is_left_out_and_trusted_again():
 
 def test_a_lost_filter_is_moved_back_onto_vision():
     rng = np.random.default_rng(7)
-    core = FusionCore(DATUM, LoopConfig())
+    core = Loop(DATUM, LoopConfig())
     # GPS 40 m off (trusted after 5 s of good-looking fixes, the filter starts on it), then
     # gone; vision is right all along
     drive(core, 8, rng, gps_error=lambda t: (40.0, 0.0), vision_on=False)
@@ -129,7 +144,7 @@ def test_a_gga_goes_in_as_it_arrives_and_its_epoch_only_adds_the_velocity():
     from firmware_bridge.nmea.sentences import GGA
 
     rng = np.random.default_rng(8)
-    core = FusionCore(DATUM, LoopConfig())
+    core = Loop(DATUM, LoopConfig())
     drive(core, 30, rng)
     assert core.gps_health.state == "ok"
     t = 30.0
@@ -140,8 +155,26 @@ def test_a_gga_goes_in_as_it_arrives_and_its_epoch_only_adds_the_velocity():
     gga = next(s for s in sentences if isinstance(s, GGA))
     accepted = core.filter.counts["gps_accepted"]
     velocity = core.filter.counts["gps_velocity_accepted"]
-    core.on_gga(t + 0.2, gga)                              # 0.2 s after its time, not 0.8
+    core.handle(GgaEvent(t + 0.2, gga))                    # 0.2 s after its time, not 0.8
     assert core.gps_health.state == "degraded" and core.events[-1].t == pytest.approx(t + 0.2)
-    core.on_gps(t + 0.8, jumped)     # the epoch: its position not tested again, its velocity left out too
+    core.handle(GpsEpochEvent(t + 0.8, jumped))     # the epoch: its position not tested again, its velocity left out too
     assert core.filter.counts["gps_accepted"] == accepted
     assert core.filter.counts["gps_velocity_accepted"] == velocity
+
+
+def test_the_loop_refuses_an_event_it_does_not_know():
+    with pytest.raises(TypeError, match="no str"):
+        Loop(DATUM, LoopConfig()).handle("gps")
+
+
+def test_the_filter_prior_only_shortlists_and_associates():
+    """The prior the loop offers vision is a typed estimate, never a measurement row."""
+    rng = np.random.default_rng(9)
+    core = Loop(DATUM, LoopConfig())
+    drive(core, 20, rng)
+    prior = core.prior(20.0)
+    e, n = truth(20.0)
+    assert prior is not None and math.hypot(prior.east_m - e, prior.north_m - n) < 3.0
+    assert prior.sigma_m >= LoopConfig().vision.prior_sigma_floor_m
+    nis = core.nis_report()
+    assert nis["vision"]["n"] > 0 and nis["vision"]["dof"] == 3 and 0 < nis["vision"]["inside_gate"] <= 1

@@ -171,7 +171,7 @@ def test_serve_refuses_a_serial_line_too_slow_for_its_epochs(tmp_path):
     master, slave = os.openpty()
     try:
         result = subprocess.run(
-            [sys.executable, "-m", "edge.cli.main", "nmea", "serve", "--serial", os.ttyname(slave),
+            [sys.executable, "-m", "edge_cli.main", "nmea", "serve", "--serial", os.ttyname(slave),
              "--baud", "4800", "--rate", "10", "--lat", "35.71", "--lon", "139.52", "--heading", "90",
              "--sigma", "2", "--duration", "1"],
             capture_output=True, text=True, timeout=30,

@@ -62,7 +62,7 @@ def test_too_few_points_give_nothing():
 
 @pytest.fixture(scope="module")
 def database(tiny_sim_dataset, tmp_path_factory):
-    from edge.localization.dataset import load_geo_set
+    from edge_tools.localization.dataset import load_geo_set
     gs = load_geo_set(tiny_sim_dataset, "all")
     cam = {"fx": 228.5, "fy": 228.5, "cx": 160.0, "cy": 120.0, "width": 320, "height": 240}
     db = PlaceDatabase.build([s.image for s in gs.samples],

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from edge.importers.dataset import import_dataset
-from edge.importers.gopro import import_gopro
+from edge_tools.importers.dataset import import_dataset
+from edge_tools.importers.gopro import import_gopro
 from edge.record import record
 from edge.session.channels import compass_recording, nmea_chunks
 from edge.session.reader import SessionReader
@@ -161,7 +161,7 @@ def test_record_from_a_video_file_a_pty_gps_and_the_emulated_compass(tmp_path, s
 
 @pytest.fixture
 def shared_data_or_none():
-    from edge.paths import shared_data_dir
+    from edge_tools.paths import shared_data_dir
 
     path = shared_data_dir()
     return path if path.is_dir() else None

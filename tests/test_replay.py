@@ -3,15 +3,16 @@ its plots, and an output session that Foxglove can open."""
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from edge.session import format as fmt
 from edge.session.reader import SessionReader
+from edge_cli.main import main
 from sim.session import generate_session
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -23,11 +24,12 @@ def replayed(tmp_path_factory):
     session = work / "canyon.mcap"
     summary = generate_session(session, "urban-canyon", 24.0, seed=21, progress=None)
     out = work / "out.mcap"
-    r = subprocess.run([sys.executable, "-m", "edge.cli.main", "replay", str(session), "--models",
-                        str(ROOT / "models"), "--fast", "--out", str(out), "--report", str(work / "report"),
-                        "--json", "--quiet"], capture_output=True, text=True, timeout=600, cwd=ROOT)
-    assert r.returncode == 0, r.stderr
-    return json.loads(r.stdout), work, summary
+    stdout = io.StringIO()
+    with contextlib.redirect_stdout(stdout):          # the command in-process: no process boundary tested
+        rc = main(["replay", str(session), "--models", str(ROOT / "models"), "--fast", "--out", str(out),
+                   "--report", str(work / "report"), "--json", "--quiet"])
+    assert rc == 0
+    return json.loads(stdout.getvalue()), work, summary
 
 
 def test_the_report_compares_gps_vision_and_fused_with_the_truth(replayed):
@@ -35,7 +37,9 @@ def test_the_report_compares_gps_vision_and_fused_with_the_truth(replayed):
     for track in [report["fused"], report["gps"], *report["vision"].values()]:
         for key in ("position_error_m", "heading_error_deg"):
             assert set(track[key]) >= {"mean", "median", "p95", "max"}
-    assert set(report["vision"]) >= {"edge", "place", "edge_cnn"}
+    assert set(report["vision"]) >= {"edge", "place", "edge_cnn", "landmarks"}
+    assert report["fused_vision_method"] == "landmarks"
+    assert report["nis"]["compass"]["dof"] == 1 and report["nis"]["gps"]["dof"] == 2
     assert set(report["degradation"]) >= {"detected", "missed", "false_alarms", "mean_delay_s"}
     assert report["degradation"]["spans"] == len([s for s in summary["labels"] if s["sensor"] == "gps"])
     assert report["realtime_factor"] > 0 and report["frames"]["camera"] == 240
@@ -44,6 +48,21 @@ def test_the_report_compares_gps_vision_and_fused_with_the_truth(replayed):
     assert report["fused"]["heading_error_deg"]["mean"] < 5.0
     assert sum(report["time_in_state_s"]["gps"].values()) == pytest.approx(24.0, abs=0.5)
     assert report["latency_ms"]["stages"]["detector"]["frames"] == report["frames"]["processed"]
+    assert report["latency_ms"]["mode"] == "modelled"
+    assert report["latency_measured_ms"]["detector"]["frames"] == report["frames"]["processed"]
+
+
+def test_two_replays_of_one_session_give_the_same_report(replayed):
+    """Modelled vision latency: the report is the same byte for byte, whatever the machine's
+    load, apart from the wall times (:data:`WALL_KEYS`)."""
+    from edge.loop.replay import replay_session
+    from edge_tools.replay_report import build_report, without_wall_times
+
+    first, work, _ = replayed
+    again = build_report(replay_session(work / "canyon.mcap", models_dir=str(ROOT / "models"), progress=False))
+    a = json.dumps(without_wall_times(first), sort_keys=True, default=float)
+    b = json.dumps(without_wall_times(json.loads(json.dumps(again, default=float))), sort_keys=True, default=float)
+    assert a == b
 
 
 def test_the_plots_and_the_json_are_written(replayed):
@@ -58,7 +77,7 @@ def test_the_output_session_shows_why(replayed):
     reader = SessionReader(work / "out.mcap")
     channels = reader.info()["channels"]
     for topic in (fmt.TOPIC_FUSED_FIX, fmt.TOPIC_STATUS, fmt.TOPIC_DETECTIONS, fmt.TOPIC_IMAGE, fmt.TOPIC_NMEA_OUT,
-                  fmt.TOPIC_GPS_INPUT, fmt.TOPIC_VISION_PREFIX + "edge"):
+                  fmt.TOPIC_GPS_INPUT, fmt.TOPIC_VISION_PREFIX + "edge", fmt.TOPIC_VISION_PREFIX + "landmarks"):
         assert topic in channels, topic
     assert channels[fmt.TOPIC_DETECTIONS]["messages"] == report["frames"]["processed"]
     health = [m.data for m in reader.messages([fmt.TOPIC_HEALTH])]

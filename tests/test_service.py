@@ -15,7 +15,7 @@ import pytest
 from conftest import require_tools
 
 from edge.loop.sdnotify import Notifier
-from edge.loop.service_check import run_check
+from edge_tools.bench_service import run_check
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -52,7 +52,10 @@ def test_gpsd_reads_the_service_as_a_fix_and_sigterm_stops_it(tmp_path):
         done.set()
         listener.join(1.0)
         sock.close()
-    assert result["tpv_with_fix"] >= 20 and result["modes"] == [3], result
+    # no fix until the filter has a trusted source (GPS after 5 s of good epochs, or a landmark
+    # fix), then a 3D fix in every report
+    assert result["tpv_with_fix"] >= 20 and result["modes_after_first_fix"] == [3], result
+    assert result["tpv_before_first_fix"] <= 8 * 5, result       # within 8 s at 5 Hz
     assert result["fix_span_s"] >= 6 and result["max_offset_from_gps_m"] < 30
     assert result["service_alive_until_sigterm"] and result["exit_code"] == 0 and result["stop_s"] < 2.0
     text = "\n".join(messages)

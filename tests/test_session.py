@@ -15,7 +15,7 @@ import pytest
 from pynmeagps import VALCKSUM, VALMSGID, NMEAReader
 
 from edge.session.channels import compass_recording, labels, nmea_chunks
-from edge.session.evaluate import compass_against_truth
+from edge_tools.session.evaluate import compass_against_truth
 from edge.session.reader import SessionReader
 from firmware_bridge.nmea.reader import NmeaReader
 from sim.session import generate_session
@@ -74,7 +74,7 @@ def test_the_compass_channel_replays_to_the_true_heading(clear_session):
 
 def test_session_info_command(clear_session):
     path, _ = clear_session
-    result = subprocess.run([sys.executable, "-m", "edge.cli.main", "session", "info", str(path), "--json"],
+    result = subprocess.run([sys.executable, "-m", "edge_cli.main", "session", "info", str(path), "--json"],
                             capture_output=True, text=True, timeout=60)
     info = json.loads(result.stdout)
     assert info["channels"]["/gps/nmea"]["messages"] > 20 and info["duration_s"] > 7

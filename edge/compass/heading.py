@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..angles import wrap_360
+from ..angles import true_from_magnetic_deg, wrap_360
 from .calibration import CompassCalibration, identity_calibration
 
 
@@ -39,8 +39,9 @@ def magnetic_heading_deg(field_robot, up_robot=None):
 
 
 def true_heading_deg(magnetic_deg, declination_deg: float):
-    """True heading from magnetic heading and declination (east positive)."""
-    return wrap_360(np.asarray(magnetic_deg, dtype=float) + declination_deg)
+    """True heading from magnetic heading and declination (east positive): the one rule,
+    :func:`edge.angles.true_from_magnetic_deg`."""
+    return true_from_magnetic_deg(magnetic_deg, declination_deg)
 
 
 class CompassHeading:

@@ -1,2 +1,3 @@
-"""Landmark detection at run time: data sets, preprocessing, the onnxruntime detector, the
-selection the localizer takes, and the evaluation of Table 1. No torch here."""
+"""Landmark detection at run time (no torch): preprocessing, the onnxruntime detector, decoding
+and NMS, the selection the localizer takes, the manifest. Data sets, metrics and the Table 1
+evaluation are tools: :mod:`edge_tools.detection`."""

@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .gps_health import Transition
+
 OK, DISTURBED = "ok", "disturbed"
 
 
@@ -32,7 +34,7 @@ class CompassHealth:
 
     def __post_init__(self):
         self.state = OK
-        self.transitions: list[tuple[float, str, str, str]] = []   # (t, old, new, reason)
+        self.transitions: list[Transition] = []
         self.reference_ut: float | None = None
         self._first: list[float] = []
         self._gates: deque = deque(maxlen=self.config.gate_window)
@@ -67,7 +69,7 @@ class CompassHealth:
         if verdict == DISTURBED:
             self._good_since = None
             if self.state != DISTURBED:
-                self.transitions.append((t, self.state, DISTURBED, reason))
+                self.transitions.append(Transition(t, self.state, DISTURBED, reason))
                 self.state = DISTURBED
             return self.state
         if self.state == OK:
@@ -75,7 +77,7 @@ class CompassHealth:
         if self._good_since is None:
             self._good_since = t
         if t - self._good_since >= self.config.recover_s:
-            self.transitions.append((t, self.state, OK, f"{reason} for {t - self._good_since:.1f} s"))
+            self.transitions.append(Transition(t, self.state, OK, f"{reason} for {t - self._good_since:.1f} s"))
             self.state = OK
             self._good_since = None
         return self.state

@@ -21,6 +21,8 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass, field
 
+from .chi2 import chi2_quantile
+
 OK, SUSPECT, DEGRADED, LOST = "ok", "suspect", "degraded", "lost"
 RANK = {OK: 0, SUSPECT: 1, DEGRADED: 2, LOST: 3}
 
@@ -31,11 +33,11 @@ class HealthConfig:
     min_satellites: int = 4           # fewer: degraded
     suspect_satellites: int = 6       # fewer: suspect
     hdop_degraded: float = 5.0
-    hdop_suspect: float = 2.5
+    hdop_suspect: float = 2.0
     sigma_degraded_m: float = 15.0    # GST horizontal sigma
     sigma_suspect_m: float = 8.0
-    nis_one_degraded: float = 18.42   # the last NIS above this (chi-square, 2 dof, 99.99 %): degraded
-    nis_two_degraded: float = 23.51   # the last two NIS summed above this (4 dof, 99.99 %): degraded
+    nis_probability: float = 0.9999   # the last NIS past this chi-square quantile (2 dof), or the last
+                                      # two summed past it (4 dof): degraded
     vision_disagree_sigma: float = 4.0  # |gps - vision| / combined sigma above this, two fixes running: degraded
     recover_s: float = 5.0
 
@@ -110,7 +112,8 @@ class GpsHealth:
         if bad:
             return DEGRADED, bad
         recent = list(self._nis)
-        for k, limit in ((1, c.nis_one_degraded), (2, c.nis_two_degraded)):
+        for k in (1, 2):
+            limit = chi2_quantile(c.nis_probability, 2 * k)
             if len(recent) >= k and sum(recent[-k:]) > limit:
                 which = "the last fix" if k == 1 else f"the last {k} fixes"
                 return DEGRADED, f"innovations of {which} inconsistent with the filter (NIS {sum(recent[-k:]):.0f})"

@@ -1,46 +1,86 @@
-"""Measurement noise in and uncertainty out, as pure functions.
+"""Typed measurements: what a sensor adapter hands the filter.
 
-In: a GPS fix's horizontal sigma (m) from its GST sigmas where the receiver sends them,
-else HDOP times a configured range error (UERE). Out: what NMEA says about the fused fix:
-GST's error ellipse (semi-major, semi-minor, orientation degrees clockwise from true north)
-and per-axis sigmas, and an HDOP that stands for the same horizontal error at that UERE.
+A :class:`Measurement` is frozen: its sensor, its model (which state entries it observes and
+how), its value ``z`` and covariance ``r`` in the filter's units (ENU metres, radians clockwise
+from true north, m/s), its time of validity and arrival on the loop's clock (seconds). The
+adapters (:mod:`edge.adapters`) build them from raw input; the filter
+(:class:`edge.fusion.ekf.FusionFilter`) applies them in time order.
+
+Models (state x = east, north, heading, speed, yaw rate, GPS bias east, GPS bias north):
+
+- ``GPS_POSITION``: z = (east, north) of the receiver = position + receiver bias + white noise;
+- ``GPS_VELOCITY``: z = (speed over ground, course) = (speed, heading): no side slip;
+- ``GPS_SPEED``: z = (speed,): below walking pace the course is noise, the speed is not;
+- ``HEADING``: z = (true heading,): the compass through the declination;
+- ``POSE``: z = (east, north, true heading): a vision fix with its own covariance.
 """
 
 from __future__ import annotations
 
-import math
+import enum
+from dataclasses import dataclass
 
 import numpy as np
 
-DEFAULT_UERE_M = 4.0
-MIN_SIGMA_M = 0.5
+EAST, NORTH, HEADING, SPEED, YAW_RATE, BIAS_EAST, BIAS_NORTH = range(7)
+STATE_DIM = 7
 
 
-def gps_sigma_m(gst_lat_sigma_m: float | None = None, gst_lon_sigma_m: float | None = None,
-                hdop: float | None = None, uere_m: float = DEFAULT_UERE_M) -> float | None:
-    """Per-axis horizontal sigma (m) of a fix: sqrt of the mean of GST's two variances,
-    else HDOP x UERE / sqrt(2) (HDOP scales the horizontal radial error); at least 0.5 m;
-    None when the receiver says neither."""
-    if gst_lat_sigma_m is not None and gst_lon_sigma_m is not None:
-        s = math.sqrt(0.5 * (gst_lat_sigma_m ** 2 + gst_lon_sigma_m ** 2))
-    elif hdop is not None:
-        s = hdop * uere_m / math.sqrt(2.0)
-    else:
-        return None
-    return max(s, MIN_SIGMA_M)
+class Model(enum.Enum):
+    GPS_POSITION = ((EAST, BIAS_EAST), (NORTH, BIAS_NORTH))
+    GPS_VELOCITY = ((SPEED,), (HEADING,))
+    GPS_SPEED = ((SPEED,),)
+    HEADING = ((HEADING,),)
+    POSE = ((EAST,), (NORTH,), (HEADING,))
+
+    @property
+    def dim(self) -> int:
+        return len(self.value)
+
+    @property
+    def h(self) -> np.ndarray:
+        """The (dim, 7) measurement matrix: each row sums the state entries it names."""
+        h = np.zeros((self.dim, STATE_DIM))
+        for row, entries in enumerate(self.value):
+            for k in entries:
+                h[row, k] = 1.0
+        return h
+
+    @property
+    def angle_rows(self) -> tuple[int, ...]:
+        """Rows whose residual is an angle (wrapped to [-pi, pi))."""
+        return tuple(i for i, entries in enumerate(self.value) if entries == (HEADING,))
 
 
-def error_ellipse(cov_en: np.ndarray) -> tuple[float, float, float]:
-    """(semi-major m, semi-minor m, orientation of the major axis in degrees clockwise from
-    north, in [0, 180)) of a 2x2 east-north covariance, one sigma."""
-    c = 0.5 * (np.asarray(cov_en, float) + np.asarray(cov_en, float).T)
-    vals, vecs = np.linalg.eigh(c)
-    major = vecs[:, 1]                              # the largest eigenvalue's direction (east, north)
-    orient = math.degrees(math.atan2(major[0], major[1])) % 180.0
-    return math.sqrt(max(vals[1], 0.0)), math.sqrt(max(vals[0], 0.0)), orient
+@dataclass(frozen=True)
+class Measurement:
+    """One measurement for the filter. ``z`` and ``r`` are read-only copies; ``r`` is checked
+    symmetric positive definite. ``t_valid``: the instant the value describes (s, loop clock);
+    ``t_arrival``: when the loop received it (same clock)."""
 
+    sensor: str                  # gps, gps_velocity, gps_speed, compass, vision: the gate's name
+    model: Model
+    z: np.ndarray
+    r: np.ndarray
+    t_valid: float
+    t_arrival: float
+    clock: str = "loop"          # the clock both times are on: monotonic on the robot, session in replay
 
-def hdop_for(cov_en: np.ndarray, uere_m: float = DEFAULT_UERE_M) -> float:
-    """The HDOP a receiver with range error ``uere_m`` would report for this covariance
-    (the inverse of :func:`gps_sigma_m`'s HDOP branch: radial sigma / UERE)."""
-    return math.sqrt(max(float(np.trace(cov_en)), 0.0)) / uere_m
+    def __post_init__(self):
+        z = np.array(self.z, dtype=float).reshape(-1)
+        r = np.array(self.r, dtype=float).reshape(len(z), len(z)) if np.ndim(self.r) else \
+            np.array([[float(self.r)]])
+        if len(z) != self.model.dim:
+            raise ValueError(f"{self.sensor}: {self.model.name} takes {self.model.dim} values, not {len(z)}")
+        if not (np.all(np.isfinite(z)) and np.all(np.isfinite(r))):
+            raise ValueError(f"{self.sensor}: a measurement with a non-finite value or covariance")
+        if np.abs(r - r.T).max() > 1e-9 * max(1.0, float(np.abs(r).max())) or np.linalg.eigvalsh(r).min() <= 0.0:
+            raise ValueError(f"{self.sensor}: the covariance is not symmetric positive definite")
+        z.setflags(write=False)
+        r.setflags(write=False)
+        object.__setattr__(self, "z", z)
+        object.__setattr__(self, "r", r)
+
+    @property
+    def dof(self) -> int:
+        return self.model.dim

@@ -33,16 +33,44 @@ def ctrv(x: np.ndarray, dt: float) -> np.ndarray:
     return np.array([e2, n2, float(wrap_pi(psi + w * dt)), v, w])
 
 
-def ctrv_jacobian(x: np.ndarray, dt: float, h: float = 1e-6) -> np.ndarray:
-    """d ctrv / d x by central differences (the heading's difference wrapped)."""
+def ctrv_jacobian(x: np.ndarray, dt: float) -> np.ndarray:
+    """d ctrv / d x, analytic; below a yaw rate of 1e-4 rad/s the series about the straight line
+    (to the first order in the yaw rate), where the turning formula would lose its digits."""
+    _, _, psi, v, w = (float(c) for c in x)
+    j = np.eye(DIM)
+    s0, c0 = math.sin(psi), math.cos(psi)
+    j[HEADING, YAW_RATE] = dt
+    if abs(w) > 1e-4:
+        s1, c1 = math.sin(psi + w * dt), math.cos(psi + w * dt)
+        j[EAST, HEADING] = v / w * (s1 - s0)
+        j[EAST, SPEED] = (c0 - c1) / w
+        j[EAST, YAW_RATE] = -v / w ** 2 * (c0 - c1) + v / w * s1 * dt
+        j[NORTH, HEADING] = v / w * (c1 - c0)
+        j[NORTH, SPEED] = (s1 - s0) / w
+        j[NORTH, YAW_RATE] = -v / w ** 2 * (s1 - s0) + v / w * c1 * dt
+    else:                               # the series in w dt, to the first order past the line
+        d2 = dt * dt
+        j[EAST, HEADING] = v * (dt * c0 - 0.5 * w * d2 * s0)
+        j[EAST, SPEED] = dt * s0 + 0.5 * w * d2 * c0
+        j[EAST, YAW_RATE] = v * (0.5 * d2 * c0 - w * d2 * dt * s0 / 3.0)
+        j[NORTH, HEADING] = -v * (dt * s0 + 0.5 * w * d2 * c0)
+        j[NORTH, SPEED] = dt * c0 - 0.5 * w * d2 * s0
+        j[NORTH, YAW_RATE] = -v * (0.5 * d2 * s0 + w * d2 * dt * c0 / 3.0)
+    return j
+
+
+def ctrv_jacobian_numeric(x: np.ndarray, dt: float, h: float = 1e-6) -> np.ndarray:
+    """d ctrv / d x by central differences (the heading's difference wrapped): the oracle of
+    :func:`ctrv_jacobian`'s tests. The yaw rate steps by 1e-3 rad/s, past :func:`ctrv`'s
+    straight-line branch."""
     jac = np.zeros((DIM, DIM))
     for k in range(DIM):
         d = np.zeros(DIM)
-        d[k] = h
+        d[k] = 1e-3 if k == YAW_RATE else h
         a, b = ctrv(x + d, dt), ctrv(x - d, dt)
         diff = a - b
         diff[HEADING] = wrap_pi(diff[HEADING])
-        jac[:, k] = diff / (2 * h)
+        jac[:, k] = diff / (2 * d[k])
     return jac
 
 

@@ -184,10 +184,16 @@ def _solve(x0, obs, lms, offsets, ranges, cfg, compass_deg, prior=None, iteratio
 
 
 def locate(observations: list[Observation], landmarks: list[MapLandmark], cfg: GeometricConfig | None = None,
-           compass_deg: float | None = None, prior: tuple[float, float, float] | None = None) -> GeometricFix | None:
+           compass_deg: float | None = None, prior: tuple[float, float, float] | None = None,
+           own_covariance: bool = False) -> GeometricFix | None:
     """The pose that best explains the observations, or None when they cannot fix it (no
     observation of a mapped class; one landmark without a compass). ``prior`` (east m, north m,
-    sigma m), e.g. the filter's last position, weighs against distant look-alike places."""
+    sigma m), e.g. the filter's last position, weighs against distant look-alike places.
+
+    ``own_covariance``: the prior and the compass only choose the association; the pose and its
+    covariance are then solved again from the landmarks' rows alone (None where those cannot
+    fix the pose: fewer than two distinct landmarks or three constraints), so the fix is
+    independent of the prior and can be fused with it."""
     cfg = cfg or GeometricConfig()
     by_cls: dict[str, list[MapLandmark]] = {}
     for lm in landmarks:
@@ -224,13 +230,22 @@ def locate(observations: list[Observation], landmarks: list[MapLandmark], cfg: G
             used = {lm.id for lm in combo}
             missing = [lm for lm in expected_in_view(x, landmarks, cfg) if lm.id not in used]
             cost = _robust_cost(r, cfg.huber) + cfg.missing_cost * len(missing)
-            solutions.append((cost, x, r, j, combo))
+            solutions.append((cost, x, r, j, combo, ranges))
     if not solutions:
         return None
     solutions.sort(key=lambda t: t[0])
-    cost, x, r, j, combo = solutions[0]
+    cost, x, r, j, combo, ranges = solutions[0]
     rivals = [t for t in solutions[1:] if math.hypot(t[1][0] - x[0], t[1][1] - x[1]) > 5.0
               and t[0] - cost < cfg.ambiguity_margin]
+    if own_covariance and (prior is not None or compass_deg is not None):
+        rows = len(combo) + sum(rng is not None for rng in ranges)
+        if len({lm.id for lm in combo}) < 2 or rows < 3:
+            return None                                # the landmarks alone do not fix the pose
+        x, r, j = _solve(x, obs, combo, offsets, ranges, cfg, None, None)
+        if not all(lm.visible_from(x[0], x[1]) for lm in combo):
+            return None
+        compass_deg = None
+        cost = _robust_cost(r, cfg.huber)
     w = _huber_weights(r, cfg.huber)
     try:
         cov = np.linalg.inv(j.T @ (j * w[:, None]))

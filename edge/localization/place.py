@@ -176,13 +176,16 @@ class PlaceRecognizer:
         self.width = int(c["width"])
 
     def query(self, image_bgr: np.ndarray, exclude: str | None = None,
-              prior: tuple[float, float, float] | None = None, shortlist: bool = False) -> PlaceFix | None:
+              prior: tuple[float, float, float] | None = None,
+              shortlist: tuple[float, float, float] | None = None) -> PlaceFix | None:
         """The place of an image; ``exclude`` names a database image to leave out (a survey
         image queried against the others, for calibration and tests); ``prior`` (east m,
-        north m, sigma m), e.g. the edge CNN's or the filter's estimate, weighs the places
-        that the matches support. ``shortlist`` (a trusted prior, the filter's): only survey
-        images within 3 sigma + ``cluster_m`` of the prior are candidates, and at most
-        ``shortlist_candidates`` of them are verified (the loop's frame budget)."""
+        north m, sigma m), an estimate independent of the caller's filter (the edge CNN's),
+        weighs the places that the matches support. ``shortlist`` (east m, north m, sigma m;
+        the filter's estimate): only survey images within 3 sigma + ``cluster_m`` of it are
+        candidates, and at most ``shortlist_candidates`` of them are verified (the loop's frame
+        budget); it chooses candidates only and weighs nothing, so the fix stays a measurement
+        of its own."""
         if image_bgr.shape[1] != self.width:
             h = round(image_bgr.shape[0] * self.width / image_bgr.shape[1])
             image_bgr = cv2.resize(image_bgr, (self.width, h), interpolation=cv2.INTER_AREA)
@@ -200,9 +203,9 @@ class PlaceRecognizer:
         if skip >= 0:
             votes[skip] = 0
         n_cands = self.candidates
-        if shortlist and prior is not None:
-            d = np.hypot(self.db.poses[:, 0] - prior[0], self.db.poses[:, 1] - prior[1])
-            votes[d > 3.0 * prior[2] + self.cluster_m] = 0
+        if shortlist is not None:
+            d = np.hypot(self.db.poses[:, 0] - shortlist[0], self.db.poses[:, 1] - shortlist[1])
+            votes[d > 3.0 * shortlist[2] + self.cluster_m] = 0
             n_cands = min(n_cands, self.shortlist_candidates)
         cands = [int(c) for c in np.argsort(-votes, kind="stable")[:n_cands] if votes[c] > 0]
         matches = []

@@ -14,7 +14,15 @@ Methods (keys):
   solve as a heading measurement; the geometric solution is kept when a chi-square gate finds
   it consistent with the prior, else the prior stands. From a single image, no GPS, no
   compass;
-- ``edge_compass``: the same with the compass reading as the heading measurement.
+- ``edge_compass``: the same with the compass reading as the heading measurement;
+- ``landmarks``: the pose the detected landmarks alone fix, the association (which mapped
+  landmark each detection is) chosen with a prior (the caller's filter prior, else the place
+  fix, else the edge CNN) and vetoed where the landmarks alone put the pose outside that
+  prior's gate: the measurement the loop fuses, independent of the filter.
+  Nothing where the landmarks alone cannot fix the pose.
+
+A caller's :class:`Prior` (the loop's filter) only chooses candidates (the place shortlist)
+and associates landmarks; no estimate is computed from it.
 
 The suite file (``localization-*.json`` in the models folder, listed in the manifest) names
 the member models, the map's datum and declination, the camera intrinsics and the fusion
@@ -31,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..angles import wrap_180
+from ..angles import magnetic_from_true_deg, true_from_magnetic_deg, wrap_180
 from ..detection.manifest import entry_for
 from ..detection.runtime import Detections, Detector
 from ..detection.selection import top_two_per_class
@@ -41,7 +49,7 @@ from .place import PlaceDatabase, PlaceRecognizer
 from .regressors import EdgeCNN, PaperFFNN, WholeImageRegressor
 
 PAPER_METHODS = ("frcnn_ffnn", "cnn", "alexnet")
-EDGE_METHODS = ("edge_cnn", "place", "geometric", "edge", "edge_compass")
+EDGE_METHODS = ("edge_cnn", "place", "geometric", "edge", "edge_compass", "landmarks")
 ALL_METHODS = PAPER_METHODS + EDGE_METHODS
 
 
@@ -62,6 +70,22 @@ class Estimate:
     sigma_m: float | None = None
     sigma_heading_deg: float | None = None
     source: str = ""
+
+
+@dataclass(frozen=True)
+class Prior:
+    """The caller's estimate (the loop's filter): ENU metres of the suite's datum, true heading
+    degrees, one-sigma per axis. It chooses place candidates and landmark associations only."""
+
+    east_m: float
+    north_m: float
+    sigma_m: float
+    heading_deg: float
+    heading_sigma_deg: float
+
+    @property
+    def position(self) -> tuple[float, float, float]:
+        return (self.east_m, self.north_m, self.sigma_m)
 
 
 @dataclass
@@ -111,7 +135,7 @@ class LocalizationSuite:
                         if methods is None and not member(m).is_file()}
         wanted -= set(self.missing)
         self.methods = [m for m in ALL_METHODS if m in wanted]
-        needs_detector = wanted & {"frcnn_ffnn", "geometric", "edge", "edge_compass"}
+        needs_detector = wanted & {"frcnn_ffnn", "geometric", "edge", "edge_compass", "landmarks"}
         self.detector = Detector(member("detector"), threads=threads) if needs_detector else None
         self.score_threshold = float(cfg.get("score_threshold", 0.5))
         self.ffnn = PaperFFNN(member("frcnn_ffnn"), threads=threads) if "frcnn_ffnn" in wanted else None
@@ -120,11 +144,11 @@ class LocalizationSuite:
                              f"the detector finds {self.detector.classes}: its 72 input slots would not match")
         self.cnn = WholeImageRegressor(member("cnn"), threads=threads) if "cnn" in wanted else None
         self.alexnet = WholeImageRegressor(member("alexnet"), threads=threads) if "alexnet" in wanted else None
-        needs_edge_cnn = wanted & {"edge_cnn", "place", "edge", "edge_compass"}    # place: its prior
+        needs_edge_cnn = wanted & {"edge_cnn", "place", "edge", "edge_compass", "landmarks"}   # place: its prior
         self.edge_cnn = EdgeCNN(member("edge_cnn"), threads=threads) if needs_edge_cnn else None
         place_cfg = cfg.get("place", {})
         self.place = None
-        if wanted & {"place", "edge", "edge_compass"}:
+        if wanted & {"place", "edge", "edge_compass", "landmarks"}:
             db_file = root / cfg["models"]["place"]
             entry_for(db_file)
             self.place = PlaceRecognizer(PlaceDatabase.load(db_file), **place_cfg.get("recognizer", {}))
@@ -155,13 +179,13 @@ class LocalizationSuite:
     # -- frames -------------------------------------------------------------------------
     def _from_enu(self, method, e, n, heading_true, sigma=None, sigma_h=None, source="") -> Estimate:
         lat, lon, _ = enu_to_geodetic(e, n, 0.0, self.datum)
-        return Estimate(method, float(lat), float(lon), float((heading_true - self.declination_deg) % 360.0),
+        return Estimate(method, float(lat), float(lon), float(magnetic_from_true_deg(heading_true, self.declination_deg)),
                         float(e), float(n), float(heading_true % 360.0), sigma, sigma_h, source)
 
     def _from_geodetic(self, method, lat, lon, compass_mag) -> Estimate:
         e, n, _ = geodetic_to_enu(lat, lon, self.datum.alt_m, self.datum)
         return Estimate(method, float(lat), float(lon), float(compass_mag % 360.0), float(e), float(n),
-                        float((compass_mag + self.declination_deg) % 360.0), source="network")
+                        float(true_from_magnetic_deg(compass_mag, self.declination_deg)), source="network")
 
     # -- the call -----------------------------------------------------------------------
     def observations(self, det: Detections) -> list[Observation]:
@@ -171,17 +195,15 @@ class LocalizationSuite:
                 for b, k in zip(det.boxes[keep], det.labels[keep])]
 
     def localize(self, image_bgr: np.ndarray, compass_deg: float | None = None,
-                 exclude_survey_image: str | None = None, prior: tuple[float, ...] | None = None,
+                 exclude_survey_image: str | None = None, prior: Prior | None = None,
                  skip: frozenset[str] | set[str] = frozenset(), timings: dict | None = None) -> LocalizationResult:
         """Every configured method on one image. ``compass_deg``: a magnetic compass reading
         (degrees clockwise from magnetic north), used by ``edge_compass`` only.
         ``exclude_survey_image``: leave that image out of the place database (calibration on
-        survey images). ``prior``: (east m, north m, sigma m[, heading deg, heading sigma deg]) in
-        the suite's ENU frame, the fusion filter's state: it shortlists and weighs the places
-        that the matches support, in place of the edge CNN's estimate; with a heading, it is
-        the geometric solve's prior where place recognition finds nothing (and ``edge`` then
-        reports only what the landmarks confirm, never the prior itself). ``skip``: stages to leave out this frame (``edge_cnn``: the
-        scheduler's first degradation). ``timings``: filled with each stage's seconds
+        survey images). ``prior``: the fusion filter's estimate (:class:`Prior`): it shortlists
+        the place candidates and associates the ``landmarks`` detections (before the place
+        fix, which may be tens of metres off along a street); no estimate is computed from it. ``skip``: stages to leave
+        out this frame (``edge_cnn``: the scheduler's first degradation). ``timings``: filled with each stage's seconds
         (``detector``, ``edge_cnn``, ``place``, ``geometric``, ``paper``)."""
         clock = time.perf_counter
         spent = timings if timings is not None else {}
@@ -217,10 +239,11 @@ class LocalizationSuite:
         p = None
         t0 = clock()
         if self.place is not None and "place" not in skip:
-            hint = prior[:3] if prior is not None else (None if c is None else (c["east_m"], c["north_m"], c["sigma_m"]))
-            fix = self.place.query(image_bgr, exclude=exclude_survey_image, prior=hint, shortlist=prior is not None)
-            if fix is None and prior is not None:    # nothing near the filter's position: look everywhere
-                hint = None if c is None else (c["east_m"], c["north_m"], c["sigma_m"])
+            hint = None if c is None else (c["east_m"], c["north_m"], c["sigma_m"])
+            fix = None
+            if prior is not None:                    # the filter's position shortlists, weighs nothing
+                fix = self.place.query(image_bgr, exclude=exclude_survey_image, shortlist=prior.position)
+            if fix is None:                          # nothing near the filter's position: look everywhere
                 fix = self.place.query(image_bgr, exclude=exclude_survey_image, prior=hint)
             if fix is not None:
                 p = {"east_m": fix.east_m, "north_m": fix.north_m, "heading_deg": fix.heading_deg,
@@ -241,16 +264,48 @@ class LocalizationSuite:
             if method not in self.methods or (use_compass and compass_deg is None):
                 continue
             prior_fix, source = (p, "place") if p is not None else (c, "edge_cnn")
-            if p is None and prior is not None and len(prior) == 5:
-                prior_fix, source = {"east_m": prior[0], "north_m": prior[1], "sigma_m": prior[2],
-                                     "heading_deg": prior[3], "sigma_heading_deg": prior[4]}, "filter"
             if prior_fix is None:
                 continue
             fused = self._fused(method, prior_fix, source, obs, compass_deg if use_compass else None)
             if fused is not None:
                 est[method] = fused
+        if "landmarks" in self.methods and obs:
+            own = self._landmarks(obs, p, prior, c)
+            if own is not None:
+                est["landmarks"] = own
         spent["geometric"] = clock() - t0
         return out
+
+    def _landmarks(self, obs: list[Observation], place: dict | None, prior: Prior | None,
+                   cnn: dict | None) -> Estimate | None:
+        """The pose the landmarks alone fix, associated with the best prior at hand: the filter's
+        (metres, where the place fix may be tens of metres off along a street), else the place
+        fix, else the edge CNN's. None where they cannot fix it or
+        the association is ambiguous."""
+        if prior is not None:
+            hint = (prior.east_m, prior.north_m, prior.sigma_m, prior.heading_deg, prior.heading_sigma_deg)
+        elif place is not None:
+            hint = (place["east_m"], place["north_m"], place["sigma_m"], place["heading_deg"],
+                    place["sigma_heading_deg"])
+        elif cnn is not None:
+            hint = (cnn["east_m"], cnn["north_m"], cnn["sigma_m"], cnn["heading_deg"], cnn["sigma_heading_deg"])
+        else:
+            return None
+        e, n, sigma, heading, sigma_h = hint
+        sigma = max(sigma * self.prior_inflation, self.prior_floor_m)
+        sigma_h = max(sigma_h, self.heading_floor_deg)
+        cfg = replace(self.geometric_cfg, compass_sigma_deg=sigma_h)
+        g = locate(obs, self.landmarks, cfg, compass_deg=heading, prior=(e, n, sigma), own_covariance=True)
+        if g is None or g.ambiguous:
+            return None
+        # the landmarks alone must confirm the association's place: a pose they fix elsewhere
+        # (a poorly conditioned pair, a mirror solution) is no fix (a veto, never a pull)
+        d2 = ((g.east_m - e) ** 2 + (g.north_m - n) ** 2) / (sigma ** 2 + g.sigma_m ** 2)
+        dh = abs(wrap_180(g.heading_deg - heading)) / math.hypot(sigma_h, math.sqrt(g.covariance[2, 2]))
+        if d2 > self.gate_chi2 or dh > 3.3:
+            return None
+        return self._from_enu("landmarks", g.east_m, g.north_m, g.heading_deg, g.sigma_m * self.k_geo_pos,
+                              math.sqrt(g.covariance[2, 2]) * self.k_geo_heading, "landmarks")
 
     def _fused(self, method: str, prior: dict, source: str, obs: list[Observation],
                compass_mag: float | None) -> Estimate | None:
@@ -259,7 +314,7 @@ class LocalizationSuite:
         fails or disagrees."""
         k_pos, k_head = self.fused_factors[method]
         if compass_mag is not None:
-            hint = (compass_mag + self.declination_deg) % 360.0
+            hint = float(true_from_magnetic_deg(compass_mag, self.declination_deg))
             hint_sigma = self.compass_sigma_deg
         else:
             hint, hint_sigma = prior["heading_deg"], max(prior["sigma_heading_deg"], self.heading_floor_deg)
@@ -285,8 +340,6 @@ class LocalizationSuite:
             if free is not None and not free.ambiguous and free.cost <= self.free_cost_per_obs * len(obs):
                 return self._from_enu(method, free.east_m, free.north_m, free.heading_deg, free.sigma_m * k_pos,
                                       math.sqrt(free.covariance[2, 2]) * k_head, "geometric")
-        if source == "filter":              # the filter's own state is no measurement of it
-            return None
         if compass_mag is not None:
             h, sh = fuse_headings([prior["heading_deg"], hint], [prior["sigma_heading_deg"], hint_sigma])
         else:

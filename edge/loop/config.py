@@ -11,11 +11,16 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..fusion.ekf import FilterConfig
+try:
+    import tomllib
+except ModuleNotFoundError:         # Python 3.10
+    import tomli as tomllib
+
+from ..fusion.compass_health import CompassHealthConfig
+from ..fusion.ekf import SENSORS, FilterConfig
 from ..fusion.gps_health import HealthConfig
 
 
@@ -38,6 +43,9 @@ class GpsConfig:
     early_gga: bool = True      # use each GGA as it arrives, not when its epoch completes
                                 # (false for a receiver whose GST should set the noise)
     uere_m: float = 5.8         # range error: sigma = HDOP x UERE / sqrt 2 where no GST is sent
+    white_fraction: float = 0.4     # of a fix's stated sigma, the part that is white noise (the rest
+                                # is the receiver's wandering bias, a state of the filter)
+    white_floor_m: float = 0.5  # the least white noise of a fix (per axis)
     min_speed_mps: float = 0.5  # course over ground is used above this speed
     speed_sigma_mps: float = 0.1
     course_sigma_deg: float = 5.0
@@ -49,13 +57,17 @@ class CompassConfig:
     bus: str = "1"              # the I2C bus number (/dev/i2c-N), or "emulated"
     address: int = 0            # 0: the chip's default
     rate_hz: float = 75.0       # the chip's output rate
-    calibration: str = ""       # a calibration JSON (edge compass calibrate)
+    calibration: str = ""       # a calibration JSON (edge calibrate compass)
     declination_deg: float = -7.6   # east positive: true = magnetic + declination
     sigma_deg: float = 2.0      # one sigma of a calibrated heading
     update_hz: float = 10.0     # averaged readings enter the filter at this rate
-    field_tolerance: float = 0.12   # a field magnitude this far (fraction) from normal: disturbed
-    recover_s: float = 2.0      # seconds of normal field and consistent headings before it is used again
     emulated_heading_deg: float = 90.0  # bus "emulated": the magnetic heading the emulated chip sees
+
+
+# each vision stage's latency on the reference machine (2 cores, int8 models; the medians of
+# `edge replay --latency measured` on the urban-canyon drive, seed 42), for modelled replay
+DEFAULT_STAGE_LATENCY_MS = {"decode": 1.0, "detector": 11.0, "edge_cnn": 1.7, "place": 34.0, "geometric": 2.0,
+                            "paper": 60.0}
 
 
 @dataclass
@@ -63,8 +75,9 @@ class VisionConfig:
     models: str = "models"
     precision: str = "int8"
     threads: int = 2
-    methods: list[str] = field(default_factory=lambda: ["edge_cnn", "place", "edge"])
-    fuse: str = "edge"          # the method whose estimate enters the filter
+    methods: list[str] = field(default_factory=lambda: ["edge_cnn", "place", "edge", "landmarks"])
+    fuse: str = "landmarks"     # the method whose estimate enters the filter (landmarks: the pose the
+                                # mapped landmarks alone fix; the filter only picks the association)
     budget_ms: float = 100.0    # the frame budget
     max_rate_hz: float = 2.0    # vision starts at most this often (on the newest frame)
     max_sigma_m: float = 5.0    # vision fixes less certain than this do not enter the filter
@@ -78,6 +91,9 @@ class VisionConfig:
     unverified_below_sigma_m: float = 3.0   # unconfirmed fixes are used only while the filter is less certain
     reset_after: int = 3        # this many consistent landmark-confirmed fixes that the gate refuses
     reset_window_s: float = 10.0   # within this time, while GPS is not trusted, move the filter onto vision
+    latency: str = "modelled"   # replay: "modelled" (each stage's latency_ms: the same report on any
+                                # machine) or "measured" (this machine's, for load studies)
+    latency_ms: dict = field(default_factory=lambda: dict(DEFAULT_STAGE_LATENCY_MS))
 
 
 @dataclass
@@ -98,10 +114,9 @@ class LoopConfig:
     gps: GpsConfig = field(default_factory=GpsConfig)
     compass: CompassConfig = field(default_factory=CompassConfig)
     vision: VisionConfig = field(default_factory=VisionConfig)
-    # the filter's and the GPS monitor's own settings, with the loop's defaults where they differ
-    filter: FilterConfig = field(default_factory=lambda: FilterConfig(
-        accel_sigma_mps2=1.0, yaw_accel_sigma_radps2=1.0))   # a wheelchair turns 35 deg/s within half a second
-    health: HealthConfig = field(default_factory=lambda: HealthConfig(hdop_suspect=2.0))
+    filter: FilterConfig = field(default_factory=FilterConfig)
+    health: HealthConfig = field(default_factory=HealthConfig)            # the GPS monitor
+    compass_health: CompassHealthConfig = field(default_factory=CompassHealthConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
 
     def to_json(self) -> dict:
@@ -111,19 +126,22 @@ class LoopConfig:
 _RANGES = {
     "camera.rate_hz": (1, 60), "gps.uere_m": (0.5, 50), "compass.rate_hz": (0.75, 200),
     "compass.sigma_deg": (0.1, 45), "compass.update_hz": (0.5, 50), "compass.declination_deg": (-60, 60),
-    "compass.field_tolerance": (0.01, 0.9), "vision.budget_ms": (10, 2000), "vision.max_rate_hz": (0.1, 30),
+    "compass_health.field_tolerance": (0.01, 0.9), "compass_health.recover_s": (0, 120),
+    "compass_health.gate_window": (1, 100), "compass_health.gate_fail_disturbed": (1, 100),
+    "compass_health.reference_samples": (1, 10000), "gps.white_fraction": (0.05, 1.0), "gps.white_floor_m": (0.0, 20),
+    "filter.history_s": (0.0, 10.0), "health.nis_probability": (0.9, 0.999999),
+    **{f"filter.gate_{s}": (0.5, 0.999999) for s in SENSORS}, "vision.budget_ms": (10, 2000), "vision.max_rate_hz": (0.1, 30),
     "vision.threads": (1, 64), "vision.max_sigma_m": (0.5, 100), "vision.unverified_sigma_floor_m": (0, 100),
-    "vision.sigma_scale": (0.5, 10), "vision.unverified_below_sigma_m": (0, 100), "vision.reset_window_s": (1, 120), "vision.min_sigma_m": (0.0, 20), "vision.prior_sigma_floor_m": (0.5, 50), "filter.gate_probability": (0.95, 0.999),
-    "filter.max_lag_s": (0.0, 5.0), "gps.latency_s": (0.0, 2.0), "health.recover_s": (0, 120), "health.timeout_s": (0.5, 60),
+    "vision.sigma_scale": (0.5, 10), "vision.unverified_below_sigma_m": (0, 100), "vision.reset_window_s": (1, 120), "vision.min_sigma_m": (0.0, 20), "vision.prior_sigma_floor_m": (0.5, 50),
+    "gps.latency_s": (0.0, 2.0), "health.recover_s": (0, 120), "health.timeout_s": (0.5, 60),
     "output.rate_hz": (1, 10), "filter.gps_bias_tau_s": (1, 3600), "filter.gps_bias_sigma_m": (0.1, 100),
     "gps.speed_sigma_mps": (0.01, 10), "gps.course_sigma_deg": (0.1, 90), "gps.min_speed_mps": (0, 10),
-    "compass.recover_s": (0, 120), "vision.reset_after": (1, 100), "health.nis_one_degraded": (1, 1000),
-    "health.nis_two_degraded": (1, 1000), "output.max_sigma_m": (1, 1000), "output.vision_satellites": (0, 99),
+    "vision.reset_after": (1, 100), "output.max_sigma_m": (1, 1000), "output.vision_satellites": (0, 99),
     "filter.accel_sigma_mps2": (0.01, 20), "filter.yaw_accel_sigma_radps2": (0.001, 10),
 }
 _CHOICES = {
     "vision.precision": ("int8", "fp32"), "compass.chip": ("hmc5883l", "qmc5883l"), "output.talker": ("GP", "GN"),
-    "output.vision_quality": (1, 6), "filter.gate_probability": (0.95, 0.99, 0.999),
+    "output.vision_quality": (1, 6), "vision.latency": ("modelled", "measured"),
 }
 
 
@@ -146,7 +164,17 @@ def _check(section: str, key: str, value, default) -> object:
     elif isinstance(default, list):
         if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
             raise ConfigError(f"{name}: expected a list of strings, not {value!r}")
-    if name in _RANGES and not isinstance(value, (list, str)):
+    elif isinstance(default, dict):
+        if not isinstance(value, dict):
+            raise ConfigError(f"{name}: expected a table, not {value!r}")
+        unknown = set(value) - set(default)
+        if unknown:
+            raise ConfigError(f"{name}: unknown entries {sorted(unknown)}; known: {', '.join(default)}")
+        for k, v in value.items():
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0:
+                raise ConfigError(f"{name}.{k}: expected a number of at least 0, not {v!r}")
+        value = {**default, **{k: float(v) for k, v in value.items()}}
+    if name in _RANGES and not isinstance(value, (list, str, dict)):
         lo, hi = _RANGES[name]
         if not lo <= value <= hi:
             raise ConfigError(f"{name} = {value} is outside {lo}..{hi}")
@@ -188,11 +216,11 @@ def _cross_checks(cfg: LoopConfig, where: str) -> None:
         cfg.vision.methods.append(cfg.vision.fuse)
     if cfg.vision.fuse == "edge_compass":
         raise ConfigError(f"{where}: vision.fuse = edge_compass would count the compass twice; fuse edge")
-    if cfg.vision.fuse not in ("edge", "place", "geometric", "edge_cnn"):
+    if cfg.vision.fuse not in ("landmarks", "edge", "place", "geometric", "edge_cnn"):
         raise ConfigError(f"{where}: vision.fuse = {cfg.vision.fuse!r}: fuse an edge method that states its "
-                          "uncertainty (edge, place, geometric, edge_cnn)")
-    if cfg.filter.max_lag_s < cfg.gps.latency_s + 1.0:
-        raise ConfigError(f"{where}: filter.max_lag_s = {cfg.filter.max_lag_s} would drop every GPS fix: an epoch "
+                          "uncertainty (landmarks, edge, place, geometric, edge_cnn)")
+    if cfg.filter.history_s < cfg.gps.latency_s + 1.0:
+        raise ConfigError(f"{where}: filter.history_s = {cfg.filter.history_s} would drop every GPS fix: an epoch "
                           f"completes up to a second after its time, so it must be at least gps.latency_s + 1.0")
     h = cfg.health
     if h.hdop_suspect > h.hdop_degraded or h.suspect_satellites < h.min_satellites:

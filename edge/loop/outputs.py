@@ -16,12 +16,12 @@ import math
 from firmware_bridge.nmea.fix import GpsFix
 from firmware_bridge.nmea_out.sinks import FileSink, PtySink, SerialSink, Sink, TcpSink
 
-from ..fusion.measurements import error_ellipse, hdop_for
+from ..fusion.noise import error_ellipse, hdop_for
 from ..geodesy import Datum, enu_to_geodetic
 from ..session import format as fmt
 from ..session.writer import SessionWriter
 from .config import OutputConfig
-from .core import FusedState, HealthEvent
+from .loop import FusedState, HealthEvent
 
 
 def make_sink(spec: str) -> Sink:

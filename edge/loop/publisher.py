@@ -1,5 +1,7 @@
-"""Each output epoch: the fused fix at that time, as NMEA to every sink and into the output
-session, with the health transitions since the last epoch."""
+"""The loop's outputs as one sink: each output epoch's fused fix as NMEA to every NMEA sink and,
+with an output session, into the MCAP (fused fix, status, NMEA sent, health transitions), with
+the GPS as read and each vision estimate (and, where the driver kept it, the frame with its
+detections)."""
 
 from __future__ import annotations
 
@@ -7,44 +9,58 @@ import datetime as dt
 import logging
 from collections.abc import Callable
 
+from firmware_bridge.nmea.fix import GpsFix
 from firmware_bridge.nmea_out.emitter import NmeaEmitter
 
-from ..fusion.measurements import gps_sigma_m
+from ..geodesy import Datum
 from .config import LoopConfig
-from .core import FusedState, FusionCore
+from .loop import FusedState, HealthEvent
 from .outputs import OutputSession, nmea_fix
 
 log = logging.getLogger("edge.health")
 
 
 class Publisher:
-    def __init__(self, core: FusionCore, cfg: LoopConfig, emitter: NmeaEmitter,
+    def __init__(self, cfg: LoopConfig, datum: Datum, emitter: NmeaEmitter,
                  utc_of: Callable[[float], dt.datetime], ns_of: Callable[[float], int],
-                 session: OutputSession | None = None):
-        self.core, self.cfg, self.emitter = core, cfg, emitter
+                 session: OutputSession | None = None, score_threshold: float = 0.5):
+        self.cfg, self.datum, self.emitter = cfg, datum, emitter
         self.utc_of, self.ns_of = utc_of, ns_of
         self.session = session
-        self._events_seen = 0
+        self.score_threshold = score_threshold
         self.last: FusedState | None = None
+        self.last_gps: GpsFix | None = None          # the newest epoch with a fix: GGA quality, altitude
 
-    def publish(self, t: float, extra: dict | None = None) -> FusedState:
-        state = self.core.fused(t)
-        fix = nmea_fix(state, self.core.datum, self.utc_of(t), self.cfg.output, self.cfg.gps.uere_m,
-                       self.core.last_gps)
+    def gps(self, reading) -> None:
+        if reading.fix.has_fix:
+            self.last_gps = reading.fix
+        if self.session is not None:
+            self.session.gps(self.ns_of(reading.t_valid), reading.fix, reading.sigma_m)
+
+    def vision(self, result) -> None:
+        if self.session is None:
+            return
+        ns = self.ns_of(result.t_frame)
+        self.session.vision(ns, result.estimates)
+        if isinstance(result.jpeg, bytes):
+            self.session.frame(ns, result.jpeg, result.detections, self.score_threshold)
+
+    def fused(self, state: FusedState, events: list[HealthEvent], status: dict) -> None:
+        fix = nmea_fix(state, self.datum, self.utc_of(state.t), self.cfg.output, self.cfg.gps.uere_m, self.last_gps)
         data = self.emitter.emit(fix)
-        for event in self.core.events[self._events_seen:]:
+        for event in events:
             log.info("%s: %s -> %s (%s)", event.sensor, event.old, event.new, event.reason)
             if self.session is not None:
                 self.session.health(self.ns_of(event.t), event)
         if self.session is not None:
-            ns = self.ns_of(t)
-            self.session.fused(ns, state, extra)
+            ns = self.ns_of(state.t)
+            self.session.fused(ns, state, status)
             self.session.nmea(ns, data)
-        self._events_seen = len(self.core.events)
         self.last = state
-        return state
 
-    def gps_input(self, t: float, fix) -> None:
-        if self.session is not None:
-            sigma = gps_sigma_m(fix.sigma_lat_m, fix.sigma_lon_m, fix.hdop, self.cfg.gps.uere_m)
-            self.session.gps(self.ns_of(t), fix, sigma)
+    def close(self) -> None:
+        try:
+            self.emitter.close()
+        finally:
+            if self.session is not None:
+                self.session.close()

@@ -1,196 +1,227 @@
-"""``edge replay``: a recorded session through the loop's own code.
+"""``edge replay``'s driver: a recorded session through the loop's own code.
 
-The session's clock is the loop's clock. Sensor events are handled in time order; vision takes
-the newest frame whenever it is free and its rate allows, and its result reaches the filter
-when the work would have finished on the robot: the frame's time plus the latency measured on
-this machine (so the filter never waits for vision, and a slow stage costs what it would cost
-live). Output epochs run at ``output.rate_hz``. ``speed`` paces the replay against the wall
-clock (1.0: real time); None runs as fast as the machine allows, with the same results.
+The session's clock is the loop's clock. Sensor events go to ``Loop.handle`` in time order;
+vision takes the newest frame whenever it is free and its rate allows, and its result reaches
+the loop when the work would have finished on the robot: the frame's time plus the vision
+latency, modelled by default (``vision.latency_ms`` per stage that ran: two replays of one
+session give the same report on any machine, apart from wall times) or measured on this
+machine (``latency="measured"``, for load studies). Output epochs run at ``output.rate_hz``.
+``speed`` paces the replay against the wall clock (1.0: real time); None runs as fast as the
+machine allows, with the same results.
 """
 
 from __future__ import annotations
 
-import datetime as dt
 import heapq
+import math
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from firmware_bridge.nmea_out.emitter import NmeaEmitter
-
-from ..geodesy import Datum, geodetic_to_enu
+from ..geodesy import Datum
 from ..session.reader import SessionReader
 from .config import LoopConfig
-from .core import FusionCore
-from .outputs import OutputSession
+from .events import FrameEvent, VisionEvent
+from .loop import FusedState, HealthEvent, Loop
 from .playback import merged, session_start_ns
-from .publisher import Publisher
-from .vision import VisionStage
+from .runtime import Runtime, build_runtime
+from .vision import VisionResult, VisionStage
+
+PROGRESS_EVERY_S = 30.0
+
+
+@dataclass(frozen=True)
+class TrackPoint:
+    """One point of a track: time (s from the session start), ENU metres of the suite's datum,
+    true heading (deg; nan where the source gives none), one-sigma per axis (m; nan: unstated)."""
+
+    t: float
+    east_m: float
+    north_m: float
+    heading_deg: float = math.nan
+    sigma_m: float = math.nan
 
 
 @dataclass
 class Trace:
-    """What the replay saw and did, for the report. Times: s from the session start; ENU
-    metres of the vision suite's datum; headings true degrees."""
+    """What the replay saw and did, for the report: a sink of the loop."""
 
-    fused: list = field(default_factory=list)      # (t, e, n, heading, sigma, heading_sigma, gps, compass, mode)
-    gps: list = field(default_factory=list)        # (t_valid, e, n, course or nan, hdop)
-    vision: dict = field(default_factory=dict)     # method -> [(t_frame, e, n, heading, sigma)]
-    latencies: list = field(default_factory=list)  # per processed frame: total seconds
+    fused: list[FusedState] = field(default_factory=list)
+    gps: list[TrackPoint] = field(default_factory=list)      # heading: course while moving
+    gps_hdop: list[float] = field(default_factory=list)
+    vision: dict[str, list[TrackPoint]] = field(default_factory=dict)
+    latencies: list[float] = field(default_factory=list)     # per processed frame, as applied (s)
     frames: int = 0
     frames_taken: int = 0
     duration_s: float = 0.0
     wall_s: float = 0.0
 
+    def gps_reading(self, r) -> None:
+        if r.position is None:
+            return
+        course = r.fix.course_deg if r.moving and r.fix.course_deg is not None else math.nan
+        self.gps.append(TrackPoint(r.t_valid, r.east_m, r.north_m, course, r.sigma_m))
+        self.gps_hdop.append(r.fix.hdop if r.fix.hdop is not None else math.nan)
+
+
+class _TraceSink:
+    """The loop's sink protocol (gps, vision, fused) onto a :class:`Trace`."""
+
+    def __init__(self, trace: Trace):
+        self.trace = trace
+
+    def gps(self, reading) -> None:
+        self.trace.gps_reading(reading)
+
+    def vision(self, result: VisionResult) -> None:
+        for method, est in result.estimates.items():
+            self.trace.vision.setdefault(method, []).append(
+                TrackPoint(result.t_frame, est.east_m, est.north_m, est.heading_deg,
+                           est.sigma_m if est.sigma_m is not None else math.nan))
+
+    def fused(self, state: FusedState, events: list[HealthEvent], status: dict) -> None:
+        self.trace.fused.append(state)
+
 
 @dataclass
 class ReplayRun:
     trace: Trace
-    core: FusionCore
-    vision: VisionStage
-    datum: Datum
+    runtime: Runtime
     metadata: dict
     session: str
-    emitter_stats: dict
+    latency: str
     reference: tuple | None = field(default=None, repr=False)   # (truth, spans): report.reference fills it
 
+    @property
+    def loop(self) -> Loop:
+        return self.runtime.loop
 
-def _progress(t, duration, wall, core, stream=sys.stderr):
+    @property
+    def vision(self) -> VisionStage:
+        return self.runtime.vision
+
+    @property
+    def datum(self) -> Datum:
+        return self.runtime.vision.datum
+
+    @property
+    def config(self) -> LoopConfig:
+        return self.runtime.config
+
+    @property
+    def emitter_stats(self) -> dict:
+        return dict(self.runtime.emitter.stats.__dict__)
+
+
+def _progress(t, duration, wall, loop: Loop, stream=sys.stderr):
     rate = t / wall if wall > 0 else 0.0
-    print(f"  {t:6.0f}/{duration:.0f} s  {rate:4.1f}x real time  gps {core.gps_health.state:8s} "
-          f"compass {core.compass_health.state:9s}", file=stream, flush=True)
+    print(f"  {t:6.0f}/{duration:.0f} s  {rate:4.1f}x real time  gps {loop.gps_health.state:8s} "
+          f"compass {loop.compass_health.state:9s}", file=stream, flush=True)
 
 
-def replay_session(path: str | Path, cfg: LoopConfig | None = None, models_dir: str | None = None,
-                   speed: float | None = None, out_mcap: str | Path | None = None, progress: bool = True,
-                   vision: VisionStage | None = None) -> ReplayRun:
-    cfg = cfg or LoopConfig()
-    if speed is not None and speed <= 0:
-        raise ValueError("--speed must be positive")
-    reader = SessionReader(path)
-    meta = reader.metadata
-    t0_ns = session_start_ns(reader)
-    duration = float(meta.get("duration_s") or reader.info()["duration_s"])
-    vision = vision or VisionStage(cfg.vision, models_dir)
-    datum = vision.datum
-    core = FusionCore(datum, cfg)
-    emitter = NmeaEmitter([], sentences=tuple(cfg.output.sentences), talker=cfg.output.talker,
-                          rate_hz=cfg.output.rate_hz)
-    out = None
-    if out_mcap is not None:
-        out = OutputSession(out_mcap, {"source_session": str(path), "generator": "edge replay",
-                                       "config": cfg.to_json(), "datum": datum.__dict__}, datum)
+class ReplayDriver:
+    """Feeds a session's events to a :class:`Loop`, schedules vision on its frames as the live
+    vision thread would (newest frame, ``vision.max_rate_hz``, busy while a frame is worked on),
+    and publishes at ``output.rate_hz``."""
 
-    def ns_of(t: float) -> int:
-        return t0_ns + int(round(t * 1e9))
+    def __init__(self, runtime: Runtime, trace: Trace):
+        self.rt, self.trace = runtime, trace
+        cfg = runtime.config
+        self.period = 1.0 / cfg.output.rate_hz
+        self.min_gap = 1.0 / cfg.vision.max_rate_hz
+        self.next_out = self.period
+        self.latest: FrameEvent | None = None        # the newest frame not taken
+        self.free_at = self.next_start = 0.0
+        self.pending: list = []                      # heap of (t_done, seq, VisionResult)
+        self.seq = 0
 
-    def utc_of(t: float) -> dt.datetime:
-        return dt.datetime.fromtimestamp(ns_of(t) / 1e9, dt.UTC)
-
-    pub = Publisher(core, cfg, emitter, utc_of, ns_of, out)
-    trace = Trace(duration_s=duration)
-    period = 1.0 / cfg.output.rate_hz
-    min_gap = 1.0 / cfg.vision.max_rate_hz
-    next_out = period
-    latest = None                    # (t, jpeg): the newest frame not taken
-    free_at = next_start = 0.0
-    pending: list = []               # heap of (t_done, seq, VisionResult, jpeg)
-    seq = 0
-    compass_true = None
-    wall0 = time.perf_counter()
-    next_progress = 30.0
-
-    def start_vision(ts: float) -> None:
-        nonlocal latest, free_at, next_start, seq
-        t_frame, jpeg = latest
-        latest = None
-        magnetic = None if compass_true is None else (compass_true - cfg.compass.declination_deg) % 360.0
-        result = vision.process(jpeg, t_frame, prior=core.prior(), compass_deg=magnetic)
-        next_start = ts + min_gap
+    def _start_vision(self, t: float) -> None:
+        frame, self.latest = self.latest, None
+        loop = self.rt.loop
+        result = self.rt.vision.process(frame.frame, frame.t, prior=loop.prior(t), compass_deg=loop.last_compass_magnetic)
+        self.next_start = t + self.min_gap
         if result is None:
-            free_at = ts
+            self.free_at = t
             return
-        trace.frames_taken += 1
-        trace.latencies.append(result.latency_s)
-        free_at = ts + result.latency_s
-        heapq.heappush(pending, (free_at, seq, result, jpeg))
-        seq += 1
+        self.trace.frames_taken += 1
+        self.trace.latencies.append(result.latency_s)
+        self.free_at = t + result.latency_s
+        heapq.heappush(self.pending, (self.free_at, self.seq, result))
+        self.seq += 1
 
-    def deliver(result, jpeg) -> None:
-        for method, est in result.estimates.items():
-            trace.vision.setdefault(method, []).append((result.t_frame, est.east_m, est.north_m, est.heading_deg,
-                                                        est.sigma_m if est.sigma_m is not None else float("nan")))
-        core.on_vision(result.t_frame, result.estimates.get(cfg.vision.fuse))
-        if out is not None:
-            out.vision(ns_of(result.t_frame), result.estimates)
-            out.frame(ns_of(result.t_frame), jpeg, result.detections, vision.suite.score_threshold)
-
-    def publish(t: float) -> None:
-        s = pub.publish(t, {"vision_level": vision.scheduler.level})
-        trace.fused.append((t, s.east_m, s.north_m, s.heading_deg, s.sigma_m, s.heading_sigma_deg, s.gps_state,
-                            s.compass_state, s.mode) if s.initialised else
-                           (t, float("nan"), float("nan"), float("nan"), float("nan"), float("nan"), s.gps_state,
-                            s.compass_state, s.mode))
-
-    def run_until(t: float) -> None:
+    def run_until(self, t: float) -> None:
         """Everything due before an event at ``t``: vision starts and results, output epochs."""
-        nonlocal next_out
         while True:
             candidates = []
-            if latest is not None:
-                candidates.append((max(latest[0], free_at, next_start), 0))
-            if pending:
-                candidates.append((pending[0][0], 1))
-            candidates.append((next_out, 2))
+            if self.latest is not None:
+                candidates.append((max(self.latest.t, self.free_at, self.next_start), 0))
+            if self.pending:
+                candidates.append((self.pending[0][0], 1))
+            candidates.append((self.next_out, 2))
             when, kind = min(candidates)
             if when > t:
                 return
             if kind == 0:
-                start_vision(when)
+                self._start_vision(when)
             elif kind == 1:
-                _, _, result, jpeg = heapq.heappop(pending)
-                deliver(result, jpeg)
+                t_done, _, result = heapq.heappop(self.pending)
+                self.rt.loop.handle(VisionEvent(t_done, result))
             else:
-                publish(next_out)
-                next_out += period
+                self.rt.loop.publish(self.next_out, {"vision_level": self.rt.vision.scheduler.level})
+                self.next_out += self.period
 
-    for ev in merged(reader, t0_ns, declination_deg=cfg.compass.declination_deg):
-        if ev.t > duration + 1.0:
-            break
-        run_until(ev.t)
-        if speed is not None:
-            lag = wall0 + ev.t / speed - time.perf_counter()
-            if lag > 0:
-                time.sleep(lag)
-        if ev.kind == "gps":
-            fix = ev.data
-            core.on_gps(ev.t, fix)
-            t_valid = (fix.t_mono if fix.t_mono is not None else ev.t) - cfg.gps.latency_s
-            pub.gps_input(t_valid, fix)
-            if fix.has_fix:
-                e, n, _ = geodetic_to_enu(fix.lat_deg, fix.lon_deg, datum.alt_m, datum)
-                moving = fix.speed_mps is not None and fix.speed_mps >= cfg.gps.min_speed_mps
-                trace.gps.append((t_valid, float(e), float(n),
-                                  fix.course_deg if fix.course_deg is not None and moving else float("nan"),
-                                  fix.hdop if fix.hdop is not None else float("nan")))
-        elif ev.kind == "gga":
-            if cfg.gps.early_gga:
-                core.on_gga(ev.t, ev.data)
-        elif ev.kind == "compass":
-            compass_true, field_ut = ev.data
-            core.on_compass(ev.t, compass_true, field_ut)
+    def feed(self, event) -> None:
+        if isinstance(event, FrameEvent):
+            self.trace.frames += 1
+            self.latest = event              # a frame never taken is simply replaced (frames - frames_taken)
         else:
-            trace.frames += 1
-            latest = (ev.t, ev.data)         # a frame never taken is simply replaced (frames - frames_taken)
-        if progress and ev.t >= next_progress:
-            _progress(ev.t, duration, time.perf_counter() - wall0, core)
-            next_progress += 30.0
-    run_until(duration)
-    while pending:
-        _, _, result, jpeg = heapq.heappop(pending)
-        deliver(result, jpeg)
-    trace.wall_s = time.perf_counter() - wall0
-    if out is not None:
-        out.close()
-    return ReplayRun(trace, core, vision, datum, meta, str(path), dict(emitter.stats.__dict__))
+            self.rt.loop.handle(event)
+
+    def finish(self, duration: float) -> None:
+        self.run_until(duration)
+        while self.pending:
+            t_done, _, result = heapq.heappop(self.pending)
+            self.rt.loop.handle(VisionEvent(t_done, result))
+
+
+def replay_session(path: str | Path, cfg: LoopConfig | None = None, models_dir: str | None = None,
+                   speed: float | None = None, out_mcap: str | Path | None = None, progress: bool = True,
+                   vision: VisionStage | None = None, latency: str | None = None) -> ReplayRun:
+    """Replay a session through the loop. ``latency``: ``modelled`` or ``measured`` (default: the
+    configuration's ``vision.latency``)."""
+    cfg = cfg or LoopConfig()
+    if speed is not None and speed <= 0:
+        raise ValueError("--speed must be positive")
+    latency = latency or cfg.vision.latency
+    if vision is not None and vision.latency != latency:
+        raise ValueError(f"the vision stage measures latency {vision.latency}, the replay asks for {latency}")
+    reader = SessionReader(path)
+    meta = reader.metadata
+    t0_ns = session_start_ns(reader)
+    duration = float(meta.get("duration_s") or reader.info()["duration_s"])
+    trace = Trace(duration_s=duration)
+    rt = build_runtime(cfg, ns_of=lambda t: t0_ns + int(round(t * 1e9)), mcap=None if out_mcap is None else str(out_mcap),
+                       metadata={"source_session": str(path), "generator": "edge replay"}, vision=vision,
+                       models_dir=models_dir, latency=latency, sinks=(_TraceSink(trace),))
+    driver = ReplayDriver(rt, trace)
+    wall0 = time.perf_counter()
+    next_progress = PROGRESS_EVERY_S
+    try:
+        for ev in merged(reader, t0_ns):
+            if ev.t > duration + 1.0:
+                break
+            driver.run_until(ev.t)
+            if speed is not None:
+                lag = wall0 + ev.t / speed - time.perf_counter()
+                if lag > 0:
+                    time.sleep(lag)
+            driver.feed(ev)
+            if progress and ev.t >= next_progress:
+                _progress(ev.t, duration, time.perf_counter() - wall0, rt.loop)
+                next_progress += PROGRESS_EVERY_S
+        driver.finish(duration)
+    finally:
+        trace.wall_s = time.perf_counter() - wall0
+        rt.close()
+    return ReplayRun(trace, rt, meta, str(path), latency)

@@ -14,23 +14,19 @@ thread, closes the outputs and returns within about a second.
 
 from __future__ import annotations
 
-import datetime as dt
 import logging
 import queue
 import signal
 import threading
 import time
 
-from firmware_bridge.nmea_out.emitter import NmeaEmitter
-
 from .config import LoopConfig, check_devices
-from .core import FusionCore
-from .outputs import OutputSession, make_sink
-from .publisher import Publisher
+from .events import VisionEvent
+from .outputs import make_sink
+from .runtime import build_runtime
 from .scheduler import LatestFrame
 from .sdnotify import Notifier
 from .sources import CameraSource, CompassSource, GpsSource
-from .vision import VisionStage
 
 log = logging.getLogger(__name__)
 STATUS_EVERY_S = 5.0
@@ -41,6 +37,10 @@ class MissingDevices(OSError):
 
 
 class Service:
+    """The live driver: source threads and the vision thread put typed events on one queue;
+    the fusion thread (the caller's) hands them to ``Loop.handle`` and publishes every
+    1/``output.rate_hz`` s."""
+
     def __init__(self, cfg: LoopConfig, notifier: Notifier | None = None):
         problems = check_devices(cfg)
         if problems:
@@ -50,27 +50,17 @@ class Service:
         self.stop = threading.Event()
         self.queue: queue.Queue = queue.Queue(maxsize=10000)
         self.slot = LatestFrame()
-        self.vision = VisionStage(cfg.vision)
-        self.core = FusionCore(self.vision.datum, cfg)
-        self.sinks = [make_sink(s) for s in cfg.output.nmea]
-        self.emitter = NmeaEmitter(self.sinks, sentences=tuple(cfg.output.sentences), talker=cfg.output.talker,
-                                   rate_hz=cfg.output.rate_hz)
-        self.session = None
-        mono0, wall0 = time.monotonic(), time.time()
-        self._wall_of = lambda t: wall0 + (t - mono0)
-        if cfg.output.mcap:
-            self.session = OutputSession(cfg.output.mcap, {"generator": "edge run", "config": cfg.to_json(),
-                                                           "datum": self.vision.datum.__dict__}, self.vision.datum)
-        self.publisher = Publisher(self.core, cfg, self.emitter, self._utc_of,
-                                   lambda t: int(self._wall_of(t) * 1e9), self.session)
+        mono0, wall_ns0 = time.monotonic(), time.time_ns()
+        self.rt = build_runtime(cfg, ns_of=lambda t: wall_ns0 + int((t - mono0) * 1e9),
+                                nmea_sinks=[make_sink(s) for s in cfg.output.nmea], mcap=cfg.output.mcap or None,
+                                metadata={"generator": "edge run"}, latency="measured", wall_clock_utc=True)
+        self.loop = self.rt.loop
+        self.vision = self.rt.vision
         self.compass = CompassSource(cfg.compass, self.queue)
         self.sources = [CameraSource(cfg.camera, self.slot), GpsSource(cfg.gps, self.queue), self.compass]
         self.prior = None
         self.epochs = 0
         self.vision_frames = 0
-
-    def _utc_of(self, t: float) -> dt.datetime:
-        return self.emitter.next_utc(self._wall_of(t), resolution_s=0.01)
 
     # -- vision thread --------------------------------------------------------------------------
     def _vision_loop(self) -> None:
@@ -87,16 +77,14 @@ class Service:
                 continue
             frame, t_frame = item
             next_start = time.monotonic() + gap
-            true = self.compass.last_true_deg           # the compass, for edge_compass (as in replay)
-            magnetic = None if true is None else (true - self.cfg.compass.declination_deg) % 360.0
             try:
-                result = self.vision.process(frame, t_frame, prior=self.prior, compass_deg=magnetic)
+                result = self.vision.process(frame, t_frame, prior=self.prior, compass_deg=self.compass.last_magnetic_deg)
             except Exception as exc:          # a bad frame must not stop vision
                 log.error("vision failed on a frame: %s", exc)
                 continue
             if result is not None:
                 self.vision_frames += 1
-                self.queue.put(("vision", time.monotonic(), result))
+                self.queue.put(VisionEvent(time.monotonic(), result))
 
     # -- fusion thread (the caller's) -----------------------------------------------------------
     def run(self, duration_s: float | None = None) -> dict:
@@ -119,15 +107,15 @@ class Service:
                 if duration_s is not None and now - start >= duration_s:
                     break
                 try:
-                    item = self.queue.get(timeout=max(next_out - now, 0.0))
+                    event = self.queue.get(timeout=max(next_out - now, 0.0))
                 except queue.Empty:
-                    item = None
-                if item is not None:
-                    self._dispatch(item)
+                    event = None
+                if event is not None:
+                    self.loop.handle(event)
                 now = time.monotonic()
                 if now >= next_out:
-                    self.publisher.publish(now, {"vision_level": self.vision.scheduler.level})
-                    self.prior = self.core.prior()
+                    self.loop.publish(now, {"vision_level": self.vision.scheduler.level})
+                    self.prior = self.loop.prior(now)
                     self.epochs += 1
                     next_out += period
                     if now - next_out > period:           # fell behind: skip, never burst
@@ -145,39 +133,20 @@ class Service:
             for s in self.sources:
                 s.join(max(deadline - time.monotonic(), 0.0))
             vision.join(max(deadline - time.monotonic(), 0.0))
-            try:
-                self.emitter.close()
-            finally:
-                if self.session is not None:
-                    self.session.close()
+            self.rt.close()
         return self.summary(time.monotonic() - start)
 
-    def _dispatch(self, item) -> None:
-        kind, t, data = item
-        if kind == "gga":
-            if self.cfg.gps.early_gga:
-                self.core.on_gga(t, data)
-        elif kind == "gps":
-            self.core.on_gps(t, data)
-            self.publisher.gps_input((data.t_mono or t) - self.cfg.gps.latency_s, data)   # its time of validity
-        elif kind == "compass":
-            self.core.on_compass(t, *data)
-        elif kind == "vision":
-            self.core.on_vision(data.t_frame, data.estimates.get(self.cfg.vision.fuse))
-            if self.session is not None:
-                self.session.vision(int(self._wall_of(data.t_frame) * 1e9), data.estimates)
-
     def status_line(self) -> str:
-        s = self.publisher.last
+        s = self.rt.publisher.last
         where = "no fix yet" if s is None or not s.initialised else f"{s.mode}, sigma {s.sigma_m:.1f} m"
         errors = [f"{x.name}: {x.error}" for x in self.sources if x.error]
-        return (f"GPS {self.core.gps_health.state}, compass {self.core.compass_health.state}, {where}; "
+        return (f"GPS {self.loop.gps_health.state}, compass {self.loop.compass_health.state}, {where}; "
                 f"{self.vision_frames} frames localized" + (f"; {'; '.join(errors)}" if errors else ""))
 
     def summary(self, seconds: float) -> dict:
         return {"seconds": seconds, "epochs": self.epochs, "vision_frames": self.vision_frames,
                 "frames_dropped": self.slot.dropped, "sources": {s.name: {"count": s.count, "error": s.error}
                                                                  for s in self.sources},
-                "gps": self.core.gps_health.state, "compass": self.core.compass_health.state,
-                "nmea": dict(self.emitter.stats.__dict__), "scheduler": self.vision.scheduler.report(),
-                "health_events": [e.to_json() for e in self.core.events]}
+                "gps": self.loop.gps_health.state, "compass": self.loop.compass_health.state,
+                "nmea": dict(self.rt.emitter.stats.__dict__), "scheduler": self.vision.scheduler.report(),
+                "health_events": [e.to_json() for e in self.loop.events]}

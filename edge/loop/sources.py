@@ -7,7 +7,8 @@
 - :class:`GpsSource`: the serial GPS reader of ``firmware_bridge`` (baud detection,
   reconnects); each GGA as it arrives and each completed epoch go to the loop's queue;
 - :class:`CompassSource`: the HMC5883L/QMC5883L driver on an smbus2 bus (or on the
-  register-level emulator, ``bus = "emulated"``), calibrated to true headings.
+  register-level emulator, ``bus = "emulated"``), calibrated to magnetic headings (the loop's
+  compass adapter adds the declination).
 A source that fails keeps retrying and says so in ``error``; the loop goes on without it.
 """
 
@@ -26,9 +27,11 @@ from firmware_bridge.gps_serial import GpsSerialConfig, SerialGpsReader
 from firmware_bridge.nmea.fix import GpsFix
 from firmware_bridge.nmea.sentences import GGA
 
+from ..adapters.compass import CompassSample
 from ..compass.calibration import CompassCalibration
-from ..compass.heading import CompassHeading, magnetic_heading_deg, true_heading_deg
+from ..compass.heading import CompassHeading, magnetic_heading_deg
 from .config import CameraConfig, CompassConfig, GpsConfig
+from .events import CompassEvent, GgaEvent, GpsEpochEvent
 from .scheduler import LatestFrame
 
 log = logging.getLogger(__name__)
@@ -125,9 +128,9 @@ class GpsSource(_Thread):
     def run(self, stop: threading.Event) -> None:
         for event in self.reader.events(stop):
             if isinstance(event, GGA):
-                self.out.put(("gga", time.monotonic(), event))
+                self.out.put(GgaEvent(time.monotonic(), event))
             elif isinstance(event, GpsFix):
-                self.out.put(("gps", time.monotonic(), event))
+                self.out.put(GpsEpochEvent(time.monotonic(), event))
                 self.count += 1
 
 
@@ -151,9 +154,9 @@ class CompassSource(_Thread):
             import json
 
             cal = CompassCalibration.from_json(json.loads(Path(cfg.calibration).read_text()))
-        self.heading = CompassHeading(cal, cfg.declination_deg)
+        self.heading = CompassHeading(cal)
         self.health: dict = {}
-        self.last_true_deg: float | None = None
+        self.last_magnetic_deg: float | None = None
 
     def _bus(self):
         if self.cfg.bus == "emulated":
@@ -177,10 +180,10 @@ class CompassSource(_Thread):
                     stop.wait(0.01)
                     continue
                 field = self.heading.field_robot(np.asarray(reading.gauss))     # calibrated once
-                true = float(true_heading_deg(magnetic_heading_deg(field), self.heading.declination_deg))
+                magnetic = float(magnetic_heading_deg(field))
                 field_ut = float(np.linalg.norm(field)) * 100.0
-                self.out.put(("compass", time.monotonic(), (true, field_ut)))
-                self.last_true_deg = true
+                self.out.put(CompassEvent(CompassSample(time.monotonic(), magnetic, field_ut)))
+                self.last_magnetic_deg = magnetic
                 self.count += 1
         finally:
             bus.close()

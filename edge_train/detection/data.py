@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import torch
 
-from edge.detection.datasets import DetectionSet
+from edge_tools.detection.datasets import DetectionSet
 from edge.detection.preprocess import letterbox, normalise
 
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import torch
 
-from edge.detection.datasets import DetectionSet
-from edge.detection.evaluation import run_detector
-from edge.detection.metrics import table1
+from edge_tools.detection.datasets import DetectionSet
+from edge_tools.detection.evaluation import run_detector
+from edge_tools.detection.metrics import table1
 from edge.detection.preprocess import letterbox, normalise
 from edge.detection.runtime import Detections
 

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from edge.detection.datasets import load_detection_set
-from edge.detection.evaluation import evaluate_detector
+from edge_tools.detection.datasets import load_detection_set
+from edge_tools.detection.evaluation import evaluate_detector
 from edge.detection.manifest import MANIFEST, sha256_file, upsert_entry
 from edge.detection.runtime import Detector
 

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from edge.detection.datasets import load_detection_set
+from edge_tools.detection.datasets import load_detection_set
 
 from ..progress import log_line as _log
 from .data import CachedImages, batches

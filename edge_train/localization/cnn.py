@@ -159,7 +159,7 @@ RESUME_MUST_MATCH = ("data", "arch", "epochs", "batch", "lr", "lr_drop_every", "
 
 class CNNTrainer:
     def __init__(self, cfg: CNNTrainConfig):
-        from edge.localization.dataset import load_geo_set
+        from edge_tools.localization.dataset import load_geo_set
         self.cfg = cfg
         self.out = start_run(cfg.work, cfg.threads, cfg.seed)
         arch = ARCHITECTURES[cfg.arch]

@@ -163,7 +163,7 @@ def targets_of(samples, labels: str, datum, declination: float) -> np.ndarray:
 
 class EdgeCNNTrainer:
     def __init__(self, cfg: EdgeCNNConfig):
-        from edge.localization.dataset import load_geo_set
+        from edge_tools.localization.dataset import load_geo_set
         self.cfg = cfg
         self.out = start_run(cfg.work, cfg.threads, cfg.seed)
         gs = load_geo_set(cfg.data, "train")

@@ -33,7 +33,7 @@ def geotag_targets(samples) -> np.ndarray:
 def train_paper_ffnn(data, work, *, epochs: int = 1000, seed: int = 0, hidden: int = 48, progress=print) -> dict:
     """Trains and saves ``work/ffnn.npz`` (weights, scalings, trainbr state) and
     ``work/trainbr.csv``; returns a summary."""
-    from edge.localization.dataset import load_geo_set
+    from edge_tools.localization.dataset import load_geo_set
     work = Path(work)
     work.mkdir(parents=True, exist_ok=True)
     gs = load_geo_set(data, "train")

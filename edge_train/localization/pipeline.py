@@ -38,7 +38,7 @@ def _write(models: Path, entry: dict) -> dict:
 
 # -- the paper's FFNN ---------------------------------------------------------------------
 def ship_paper_ffnn(work, data, models, name: str, command: str, progress=print) -> list[dict]:
-    from edge.localization.dataset import load_geo_set
+    from edge_tools.localization.dataset import load_geo_set
 
     from .ffnn_onnx import export_ffnn
     from .paper_ffnn import labelled_inputs, load_paper_ffnn
@@ -110,7 +110,7 @@ def _parity(model: torch.nn.Module, onnx_file: Path, inputs: list[np.ndarray]) -
 
 def ship_paper_cnn(work, data, models, name: str, command: str, progress=print) -> list[dict]:
     """The paper's CNN or AlexNet from ``work/checkpoint.pt`` (the finished schedule)."""
-    from edge.localization.dataset import load_geo_set
+    from edge_tools.localization.dataset import load_geo_set
 
     from .cnn import load_cnn_checkpoint
 
@@ -159,8 +159,8 @@ def ship_edge_cnn(work, data, models, name: str, command: str, progress=print) -
     calibrated on the validation images for each precision."""
     import onnxruntime as ort
 
-    from edge.localization.dataset import load_geo_set
-    from edge.localization.metrics import calibration_factor
+    from edge_tools.localization.dataset import load_geo_set
+    from edge_tools.localization.metrics import calibration_factor
 
     from .edge_cnn import (
         INPUT_HW,
@@ -224,7 +224,7 @@ def ship_edge_cnn(work, data, models, name: str, command: str, progress=print) -
 
 
 def ship_place_database(data, models, name: str, command: str, features: int = 400, progress=print) -> dict:
-    from edge.localization.dataset import load_geo_set
+    from edge_tools.localization.dataset import load_geo_set
     from edge.localization.place import PlaceDatabase
 
     models = Path(models)

@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 
 from edge.detection.manifest import upsert_entry
-from edge.localization.metrics import calibration_factor
+from edge_tools.localization.metrics import calibration_factor
 
 from .pipeline import _camera, _entry, ship_landmark_map
 
@@ -44,7 +44,7 @@ def _factors(estimates, samples, sources: str = "") -> tuple[float, float, int]:
 
 
 def build_suite(data, models, name: str, detector: str, command: str, threads: int = 2, progress=print) -> Path:
-    from edge.localization.dataset import load_geo_set
+    from edge_tools.localization.dataset import load_geo_set
     from edge.localization.suite import LocalizationSuite
 
     from .edge_cnn import split_train_val

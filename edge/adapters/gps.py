@@ -1,0 +1,86 @@
+"""The GPS adapter: a receiver's epoch (or its GGA, taken as it arrives) to the filter's frame,
+as robot_localization's navsat_transform does: WGS84 to ENU of the map's datum, the stated
+sigma (GST, else HDOP x UERE), the split of that sigma into the filter's bias state and the
+fix's own white noise, speed and course while moving, the speed alone when slow, and the
+receiver's indicators for the health monitor.
+
+Time of validity, the one rule: an epoch describes the instant its first sentence left the
+receiver, ``gps.latency_s`` before that sentence arrived (``GpsFix.t_mono``, the loop's clock).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from firmware_bridge.nmea.fix import GpsFix
+
+from ..fusion.gps_health import GpsEpoch
+from ..fusion.measurements import Measurement, Model
+from ..fusion.noise import gps_sigma_m
+from ..geodesy import Datum, geodetic_to_enu
+
+
+def time_of_validity(fix: GpsFix, t_arrival: float, latency_s: float) -> float:
+    """When the fix was true (s, loop clock): its first sentence's arrival (else the epoch's),
+    less the receiver's latency."""
+    return (fix.t_mono if fix.t_mono is not None else t_arrival) - latency_s
+
+
+def fix_from_gga(gga) -> GpsFix:
+    """A GGA sentence as an epoch of its own (position and indicators, no velocity)."""
+    return GpsFix(time_of_day=gga.time, lat_deg=gga.lat_deg, lon_deg=gga.lon_deg, alt_msl_m=gga.alt_msl_m,
+                  geoid_sep_m=gga.geoid_sep_m, quality=gga.quality, satellites=gga.satellites, hdop=gga.hdop,
+                  t_mono=gga.t_mono, talker=gga.talker, sentence_types=("GGA",))
+
+
+@dataclass(frozen=True)
+class GpsReading:
+    """One receiver input in the filter's frame. ``epoch`` (the monitor's input) is stamped
+    at arrival; the measurements at the time of validity."""
+
+    fix: GpsFix
+    t_arrival: float
+    t_valid: float
+    epoch: GpsEpoch
+    east_m: float | None = None
+    north_m: float | None = None
+    sigma_m: float | None = None            # the receiver's stated sigma per axis (m)
+    position: Measurement | None = None
+    motion: Measurement | None = None       # GPS_VELOCITY while moving, GPS_SPEED when slow
+    moving: bool = False
+
+
+class GpsAdapter:
+    def __init__(self, datum: Datum, cfg):
+        """``cfg``: the loop's :class:`~edge.loop.config.GpsConfig`."""
+        self.datum, self.cfg = datum, cfg
+
+    def reading(self, fix: GpsFix, t_arrival: float) -> GpsReading:
+        g = self.cfg
+        t = time_of_validity(fix, t_arrival, g.latency_s)
+        gst = None
+        if fix.sigma_lat_m is not None and fix.sigma_lon_m is not None:
+            gst = math.sqrt(0.5 * (fix.sigma_lat_m ** 2 + fix.sigma_lon_m ** 2))
+        quality = fix.quality if fix.quality is not None else (1 if fix.has_fix else 0)
+        epoch = GpsEpoch(t_arrival, quality, fix.satellites, fix.hdop, gst,
+                         None if fix.rmc_status is None else fix.rmc_status == "A")
+        if not fix.has_fix:
+            return GpsReading(fix, t_arrival, t, epoch)
+        e, n, _ = geodetic_to_enu(fix.lat_deg, fix.lon_deg, self.datum.alt_m, self.datum)
+        e, n = float(e), float(n)
+        sigma = gps_sigma_m(fix.sigma_lat_m, fix.sigma_lon_m, fix.hdop, uere_m=g.uere_m) or g.uere_m
+        white = max(g.white_fraction * sigma, g.white_floor_m)
+        position = Measurement("gps", Model.GPS_POSITION, (e, n), np.eye(2) * white ** 2, t, t_arrival)
+        motion, moving = None, False
+        if fix.speed_mps is not None and fix.course_deg is not None and fix.speed_mps >= g.min_speed_mps:
+            moving = True
+            motion = Measurement("gps_velocity", Model.GPS_VELOCITY, (fix.speed_mps, math.radians(fix.course_deg)),
+                                 np.diag([g.speed_sigma_mps ** 2, math.radians(g.course_sigma_deg) ** 2]), t,
+                                 t_arrival)
+        elif fix.speed_mps is not None:
+            motion = Measurement("gps_speed", Model.GPS_SPEED, (fix.speed_mps,), [[g.speed_sigma_mps ** 2]], t,
+                                 t_arrival)
+        return GpsReading(fix, t_arrival, t, epoch, e, n, sigma, position, motion, moving)

@@ -1,0 +1,56 @@
+"""The vision adapter: the fused method's estimate of a frame to a pose measurement (east,
+north, true heading) with its own covariance, or the reason it is not one.
+
+The estimate's sigmas are scaled by ``vision.sigma_scale`` (frames half a second apart see the
+same scene, so their errors are correlated) and floored at ``vision.min_sigma_m``. An estimate
+that no landmark confirmed (place recognition alone: along a street, views 10-20 m apart look
+alike) is left out unless ``vision.use_unverified``; then with a sigma of at least
+``unverified_sigma_floor_m`` and only while the filter is less certain than
+``unverified_below_sigma_m``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..fusion.measurements import Measurement, Model
+
+
+@dataclass(frozen=True)
+class VisionFix:
+    """The measurement (None where refused, with ``reason``) and whether landmarks confirmed it."""
+
+    measurement: Measurement | None
+    verified: bool
+    reason: str = ""
+
+
+def is_verified(estimate) -> bool:
+    """Whether mapped landmarks fixed this estimate (its source names the geometric solve)."""
+    return "geometric" in estimate.source or estimate.source == "landmarks"
+
+
+class VisionAdapter:
+    def __init__(self, cfg):
+        """``cfg``: the loop's :class:`~edge.loop.config.VisionConfig`."""
+        self.cfg = cfg
+
+    def fix(self, estimate, t_frame: float, t_arrival: float, filter_sigma_m: float | None) -> VisionFix:
+        v = self.cfg
+        if estimate is None or estimate.sigma_m is None or estimate.sigma_heading_deg is None:
+            return VisionFix(None, False, "no estimate")
+        verified = is_verified(estimate)
+        if estimate.sigma_m > v.max_sigma_m:
+            return VisionFix(None, verified, "too uncertain")
+        sigma = max(estimate.sigma_m * v.sigma_scale, v.min_sigma_m)
+        if not verified:
+            if not v.use_unverified or (filter_sigma_m is not None and filter_sigma_m < v.unverified_below_sigma_m):
+                return VisionFix(None, False, "unverified, not needed")
+            sigma = max(sigma, v.unverified_sigma_floor_m)
+        sigma_h = max(estimate.sigma_heading_deg * v.sigma_scale, 0.1)
+        m = Measurement("vision", Model.POSE, (estimate.east_m, estimate.north_m, math.radians(estimate.heading_deg)),
+                        np.diag([sigma ** 2, sigma ** 2, math.radians(sigma_h) ** 2]), t_frame, t_arrival)
+        return VisionFix(m, verified)

@@ -1,0 +1,395 @@
+"""The loop: events in, a fused fix out. ``Loop.handle(event)`` is the only dispatch; the
+live driver (:mod:`.service`, ``edge run``) and the replay driver (:mod:`.replay`, ``edge
+replay``) both feed it, so what replay measures is what the robot runs.
+
+Frames: positions in the local ENU frame of the vision suite's datum (the surveyed map's),
+metres; headings true, degrees clockwise from north.
+
+Per sensor (the adapters in :mod:`edge.adapters` turn raw input into measurements):
+- GPS: the receiver's indicators, the fix's NIS against the filter (tested, not applied) and
+  its disagreement with a recent vision fix go to the GPS monitor first; only a trusted
+  receiver (ok or suspect) updates the filter, with its position and, where that was accepted,
+  its speed and course (the speed alone when slow). The first trusted fix places the filter.
+- Compass: averaged true headings at ``compass.update_hz``; the field's magnitude and (while
+  GPS or vision confirm the filter's heading) the gate's verdicts feed the compass monitor; a
+  disturbed compass is left out; a compass refused again and again with nothing else
+  confirming the heading resets it (the filter lost a fast turn).
+- Vision: the configured method's pose with its own covariance (:mod:`edge.adapters.vision`).
+  Where GPS is not trusted and ``reset_after`` landmark-confirmed fixes that agree with one
+  another are refused by the gate within ``reset_window_s``, the filter has lost its way: it
+  is moved onto vision (a filter reset), counted and published.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter, defaultdict, deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from firmware_bridge.nmea.fix import GpsFix
+
+from ..adapters.compass import CompassAdapter
+from ..adapters.gps import GpsAdapter, GpsReading, fix_from_gga
+from ..adapters.vision import VisionAdapter
+from ..fusion.compass_health import CompassHealth
+from ..fusion.ekf import FusionFilter
+from ..fusion.gps_health import GpsHealth
+from ..fusion.measurements import Measurement
+from ..geodesy import Datum
+from ..localization.suite import Prior
+from .config import LoopConfig
+from .events import CompassEvent, GgaEvent, GpsEpochEvent, VisionEvent
+
+CONTRIBUTION_WINDOW_S = 2.0   # a sensor counts as feeding the fix if it updated the filter this recently
+COMPASS_RECENT_S = 1.0        # a compass heading this recent may set the heading of a first fix
+PRIOR_MAX_SIGMA_M = 10.0      # the filter offers vision its position while at least this certain
+
+
+@dataclass(frozen=True)
+class FusedState:
+    """The filter's fix at time ``t`` (s, the loop's clock)."""
+
+    t: float
+    east_m: float
+    north_m: float
+    heading_deg: float
+    cov_en: np.ndarray
+    heading_sigma_deg: float
+    speed_mps: float
+    gps_state: str
+    compass_state: str
+    mode: str                         # gps+vision, gps, vision, dead-reckoning, none
+    initialised: bool
+
+    @property
+    def sigma_m(self) -> float:
+        return math.sqrt(max(0.5 * float(np.trace(self.cov_en)), 0.0))
+
+
+@dataclass(frozen=True)
+class HealthEvent:
+    t: float
+    sensor: str
+    old: str
+    new: str
+    reason: str
+
+    def to_json(self) -> dict:
+        return dict(self.__dict__)
+
+
+@dataclass(frozen=True)
+class NisSample:
+    """One measurement's normalised innovation squared against the filter, at its time."""
+
+    sensor: str
+    t: float
+    nis: float
+    dof: int
+    accepted: bool
+
+
+def mode_of(recent: set[str], initialised: bool) -> str:
+    """Which sensors feed the fix: ``recent`` are those that updated the filter lately."""
+    if not initialised:
+        return "none"
+    if "gps" in recent and "vision" in recent:
+        return "gps+vision"
+    for k in ("gps", "vision"):
+        if k in recent:
+            return k
+    return "dead-reckoning"
+
+
+@dataclass(frozen=True)
+class RefusedFix:
+    t: float
+    east_m: float
+    north_m: float
+    sigma_m: float
+    heading_deg: float
+    sigma_heading_deg: float
+
+
+class VisionResetPolicy:
+    """Landmark-confirmed vision fixes that the gate refuses: ``reset_after`` of them within
+    ``reset_window_s`` that tell one story (each within 3 sigma, plus 1.5 m/s of motion, of the
+    one before) mean the filter, not vision, is lost."""
+
+    def __init__(self, reset_after: int, window_s: float):
+        self.reset_after, self.window_s = reset_after, window_s
+        self.refused: deque[RefusedFix] = deque(maxlen=max(reset_after, 1))
+
+    def clear(self) -> None:
+        self.refused.clear()
+
+    def refuse(self, fix: RefusedFix) -> RefusedFix | None:
+        """Note a refused fix; the one to reset onto where the story holds, else None."""
+        self.refused.append(fix)
+        while self.refused and fix.t - self.refused[0].t > self.window_s:
+            self.refused.popleft()
+        if len(self.refused) < self.reset_after:
+            return None
+        r = list(self.refused)
+        for a, b in zip(r, r[1:]):
+            reach = 3.0 * math.hypot(a.sigma_m, b.sigma_m) + 1.5 * (b.t - a.t)
+            if math.hypot(b.east_m - a.east_m, b.north_m - a.north_m) > reach:
+                return None
+        self.refused.clear()
+        return fix
+
+
+class Loop:
+    """The loop's state and policy. ``sinks``: objects with ``gps(reading)``,
+    ``vision(result)`` and ``fused(state, health_events, status)`` (the publisher, a replay
+    trace); each is told what the loop saw and did."""
+
+    def __init__(self, datum: Datum, config: LoopConfig | None = None, sinks: tuple = ()):
+        self.datum = datum
+        self.config = config = config or LoopConfig()
+        self.filter = FusionFilter(config.filter)
+        self.gps = GpsAdapter(datum, config.gps)
+        self.compass = CompassAdapter(config.compass)
+        self.vision = VisionAdapter(config.vision)
+        self.gps_health = GpsHealth(config.health)
+        self.compass_health = CompassHealth(config.compass_health)
+        self.resets = VisionResetPolicy(config.vision.reset_after, config.vision.reset_window_s)
+        self.sinks = list(sinks)
+        self._dispatch = {GgaEvent: self._on_gga, GpsEpochEvent: self._on_gps, CompassEvent: self._on_compass,
+                          VisionEvent: self._on_vision}
+        self.events: list[HealthEvent] = []
+        self.counts: Counter = Counter()
+        self.nis: dict[str, list[NisSample]] = defaultdict(list)
+        self.last_update: dict[str, float] = {}
+        self.last_gps: GpsFix | None = None
+        self.heading_known = False
+        self.last_compass_true: tuple[float, float] | None = None   # (t, deg) of a trusted reading
+        self.last_compass_magnetic: float | None = None              # the newest reading (deg), for vision
+        self._gga: tuple | None = None            # (time of day, accepted) of the GGA taken early
+        self._compass_refused = 0
+        self._vision_last: tuple[float, float, float, float] | None = None   # t, e, n, sigma (accepted)
+        self._seen = {"gps": 0, "compass": 0}
+        self._published = 0
+
+    # -- the one dispatch ----------------------------------------------------------------------
+    def handle(self, event) -> None:
+        try:
+            handler = self._dispatch[type(event)]
+        except KeyError:
+            raise TypeError(f"the loop takes no {type(event).__name__}") from None
+        handler(event)
+
+    @property
+    def initialised(self) -> bool:
+        return self.filter.initialised
+
+    def _log_transitions(self) -> None:
+        for sensor, monitor in (("gps", self.gps_health), ("compass", self.compass_health)):
+            for tr in monitor.transitions[self._seen[sensor]:]:
+                self.events.append(HealthEvent(tr.t, sensor, tr.old, tr.new, tr.reason))
+            self._seen[sensor] = len(monitor.transitions)
+
+    def _update(self, m: Measurement):
+        res = self.filter.update(m)
+        if math.isfinite(res.nis):
+            self.nis[m.sensor].append(NisSample(m.sensor, m.t_valid, res.nis, m.dof, res.accepted))
+        return res
+
+    # -- GPS ----------------------------------------------------------------------------------
+    def _on_gga(self, ev: GgaEvent) -> None:
+        """A GGA as it arrives (``gps.early_gga``): its position and indicators go in at once; the
+        epoch's speed and course follow with the epoch (at 4800 baud about 0.6 s later)."""
+        if not self.config.gps.early_gga:
+            return
+        reading = self.gps.reading(fix_from_gga(ev.gga), ev.t)
+        self._gga = (ev.gga.time, self._position(reading))
+
+    def _on_gps(self, ev: GpsEpochEvent) -> None:
+        self.counts["gps_epochs"] += 1
+        fix = ev.fix
+        reading = self.gps.reading(fix, ev.t)
+        early = self.config.gps.early_gga and self._gga is not None and fix.time_of_day is not None \
+            and fix.time_of_day == self._gga[0]
+        if early:
+            if fix.has_fix:
+                self.last_gps = fix
+            accepted = self._gga[1]
+        else:
+            accepted = self._position(reading)
+        for sink in self.sinks:
+            sink.gps(reading)
+        if accepted and reading.motion is not None:
+            res = self._update(reading.motion)
+            if res.accepted and reading.moving:
+                self.heading_known = True
+
+    def _position(self, r: GpsReading) -> bool:
+        """The monitor's verdict on a reading and its position into the filter where GPS is
+        trusted; whether the filter took it."""
+        if r.position is None:
+            self.gps_health.assess(r.epoch)
+            self._log_transitions()
+            return False
+        self.last_gps = r.fix
+        if not self.initialised:
+            verdict = self.gps_health.assess(r.epoch)
+            self._log_transitions()
+            if verdict not in ("lost", "degraded"):
+                compass = self.last_compass_true
+                use = compass is not None and r.t_valid - compass[0] < COMPASS_RECENT_S
+                self.filter.initialise(r.t_valid, r.east_m, r.north_m, r.sigma_m,
+                                       *((compass[1], self.config.compass.sigma_deg) if use else ()),
+                                       reason="first GPS fix")
+                self.heading_known = use
+                self.counts["initialised_by_gps"] += 1
+            return False
+        test = self.filter.test(r.position)
+        disagreement = None
+        if self._vision_last is not None and r.t_valid - self._vision_last[0] <= 1.0:
+            _, ve, vn, vs = self._vision_last
+            disagreement = math.hypot(r.east_m - ve, r.north_m - vn) / math.hypot(r.sigma_m, vs)
+        self.gps_health.assess(r.epoch, nis=test.nis if np.isfinite(test.nis) else None,
+                               vision_disagreement_sigma=disagreement)
+        self._log_transitions()
+        if not self.gps_health.trusted:
+            self.counts["gps_left_out"] += 1
+            return False
+        if not self._update(r.position).accepted:
+            return False                                 # a refused position: its velocity is suspect too
+        self.last_update["gps"] = r.t_valid
+        return True
+
+    # -- compass ------------------------------------------------------------------------------
+    def _on_compass(self, ev: CompassEvent) -> None:
+        s = ev.sample
+        c = self.config.compass
+        if s.field_ut is not None:
+            self.compass_health.field(s.t, s.field_ut)
+        self.last_compass_magnetic = s.magnetic_deg
+        if self.compass_health.trusted:
+            self.last_compass_true = (s.t, self.compass.true_deg(s.magnetic_deg))
+        m = self.compass.add(s)
+        if m is None or not self.initialised:
+            self._log_transitions()
+            return
+        heading = math.degrees(m.z[0])
+        # the compass is judged against the filter only while another sensor (GPS course,
+        # vision) has confirmed the filter's heading lately
+        confirmed = any(s.t - self.last_update.get(k, -1e9) <= CONTRIBUTION_WINDOW_S for k in ("gps", "vision"))
+        if self.heading_known and confirmed and \
+                self.filter.state_at(s.t).heading_sigma_deg < 3.0 * c.sigma_deg:
+            self.compass_health.gate(s.t, not self.filter.test(m).accepted)
+        self._log_transitions()
+        if not self.compass_health.trusted:
+            self.counts["compass_left_out"] += 1
+            return
+        if not self.heading_known:
+            self.filter.reset_heading(s.t, heading, c.sigma_deg, "first compass heading")
+            self.heading_known = True
+            return
+        if self._update(m).accepted:
+            self.last_update["compass"] = s.t
+            self._compass_refused = 0
+            return
+        # a normal field, nothing else confirming the filter's heading, and the compass refused
+        # again and again: the filter lost the heading (a fast turn it did not follow)
+        self._compass_refused += 1
+        if self._compass_refused >= 5 and not confirmed:
+            self.filter.reset_heading(s.t, heading, c.sigma_deg, "compass refused 5 times, unconfirmed")
+            self.counts["heading_resets"] += 1
+            self._compass_refused = 0
+
+    # -- vision -------------------------------------------------------------------------------
+    def _on_vision(self, ev: VisionEvent) -> None:
+        result = ev.result
+        for sink in self.sinks:
+            sink.vision(result)
+        estimate = result.estimates.get(self.config.vision.fuse)
+        if estimate is None:
+            return
+        self.counts["vision_fixes"] += 1
+        sigma_now = self.filter.state_at(ev.t).position_sigma_m if self.initialised else None
+        vf = self.vision.fix(estimate, result.t_frame, ev.t, sigma_now)
+        if vf.measurement is None:
+            self.counts[f"vision_{vf.reason.replace(' ', '_').replace(',', '')}"] += 1
+            return
+        m = vf.measurement
+        e, n, h = float(m.z[0]), float(m.z[1]), math.degrees(m.z[2]) % 360.0
+        sigma, sigma_h = math.sqrt(m.r[0, 0]), math.degrees(math.sqrt(m.r[2, 2]))
+        if not self.initialised:
+            compass = self.last_compass_true
+            if compass is not None and result.t_frame - compass[0] < COMPASS_RECENT_S:
+                h, sigma_h = compass[1], self.config.compass.sigma_deg       # the compass knows better
+            self.filter.initialise(result.t_frame, e, n, sigma, h, sigma_h, reason="first vision fix")
+            self.heading_known = True
+            self.counts["initialised_by_vision"] += 1
+            return
+        res = self._update(m)
+        if res.accepted:
+            if vf.verified:
+                self.resets.clear()
+            self.last_update["vision"] = result.t_frame
+            self._vision_last = (result.t_frame, e, n, sigma)
+            self.heading_known = True
+            return
+        if res.reason == "too late" or not vf.verified or self.gps_health.trusted:
+            return
+        onto = self.resets.refuse(RefusedFix(result.t_frame, e, n, sigma, h, sigma_h))
+        if onto is not None:
+            self.filter.initialise(onto.t, onto.east_m, onto.north_m, onto.sigma_m, onto.heading_deg,
+                                   onto.sigma_heading_deg, reason="consistent vision fixes refused")
+            self.counts["vision_resets"] += 1
+            self.events.append(HealthEvent(ev.t, "filter", "lost", "vision",
+                                           f"{self.config.vision.reset_after} consistent vision fixes refused: "
+                                           "moved onto vision"))
+
+    # -- out ----------------------------------------------------------------------------------
+    def state(self, t: float) -> FusedState:
+        """The fix at ``t``: the filter's prediction, the monitors' states, and which sensors fed
+        it over the last ``CONTRIBUTION_WINDOW_S``."""
+        self.gps_health.tick(t)
+        self._log_transitions()
+        recent = {k for k, tu in self.last_update.items() if t - tu <= CONTRIBUTION_WINDOW_S}
+        mode = mode_of(recent, self.initialised)
+        if not self.initialised:
+            nan = float("nan")
+            return FusedState(t, nan, nan, nan, np.full((2, 2), nan), nan, nan, self.gps_health.state,
+                              self.compass_health.state, mode, False)
+        f = self.filter.state_at(t)
+        return FusedState(t, f.east_m, f.north_m, f.heading_deg, f.position_cov, f.heading_sigma_deg,
+                          f.speed_mps, self.gps_health.state, self.compass_health.state, mode, True)
+
+    def publish(self, t: float, status: dict | None = None) -> FusedState:
+        """One output epoch: the fix at ``t`` and the health events since the last, to every sink."""
+        s = self.state(t)
+        new = self.events[self._published:]
+        self._published = len(self.events)
+        for sink in self.sinks:
+            sink.fused(s, new, status or {})
+        return s
+
+    def prior(self, t: float) -> Prior | None:
+        """The filter's estimate for vision (the place shortlist, the landmark association) while
+        it knows where it is within ``PRIOR_MAX_SIGMA_M``; its sigma never below
+        ``vision.prior_sigma_floor_m``, so that the shortlist does not follow the filter's drift."""
+        if not self.initialised:
+            return None
+        f = self.filter.state_at(t)
+        if f.position_sigma_m > PRIOR_MAX_SIGMA_M:
+            return None
+        return Prior(f.east_m, f.north_m, max(f.position_sigma_m, self.config.vision.prior_sigma_floor_m),
+                     f.heading_deg, max(f.heading_sigma_deg, 2.0))
+
+    def nis_report(self) -> dict:
+        """Per sensor: updates tested, mean NIS against its degrees of freedom, the fraction
+        inside the gate."""
+        out = {}
+        for sensor, rows in sorted(self.nis.items()):
+            v = np.array([r.nis for r in rows])
+            out[sensor] = {"n": len(rows), "dof": rows[0].dof, "mean_nis": float(v.mean()),
+                           "median_nis": float(np.median(v)),
+                           "inside_gate": float(np.mean([r.accepted for r in rows])),
+                           "gate_probability": getattr(self.config.filter, f"gate_{sensor}")}
+        return out

@@ -1,0 +1,80 @@
+"""``edge record`` and ``edge import gopro | dataset``."""
+
+from __future__ import annotations
+
+from .common import eprint, needs_extra, print_json, stop_on_signals
+
+
+def register(groups) -> None:
+    p = groups.add_parser("record", help="record a session from a camera, a serial GPS and an I2C compass")
+    p.add_argument("--out", required=True, metavar="FILE.mcap")
+    p.add_argument("--camera", metavar="DEV_OR_FILE", help="V4L2 device (0, /dev/video0), GStreamer pipeline or video file")
+    p.add_argument("--gps", metavar="PORT", help="serial port of the GPS receiver")
+    p.add_argument("--baud", type=int, help="GPS baud rate (default: detect)")
+    p.add_argument("--compass", metavar="BUS[:ADDR]",
+                   help="I2C bus number, optionally the address (0x1e, 0x0d); or emulated:CHIP[:FILE.csv]")
+    p.add_argument("--duration", type=float, help="stop after this many seconds (default: SIGINT/SIGTERM)")
+    p.add_argument("--keep-size", action="store_true", help="keep camera frames at their size (default 320x240)")
+    p.set_defaults(func=cmd_record)
+
+    imp = groups.add_parser("import", help="bring outside data into the project's formats")
+    sub = imp.add_subparsers(dest="command", metavar="WHAT", required=True)
+    p = sub.add_parser("gopro", help="a GoPro MP4 with GPMF telemetry -> a session")
+    p.add_argument("file", metavar="FILE.mp4")
+    p.add_argument("--out", required=True, metavar="FILE.mcap")
+    p.add_argument("--keep-size", action="store_true")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_gopro)
+
+    p = sub.add_parser("dataset", help="labelled, geotagged photos -> the data set layout")
+    p.add_argument("--images", required=True, help="folder of images")
+    p.add_argument("--boxes", required=True, help="COCO JSON file or folder of Pascal VOC XML")
+    p.add_argument("--geotags", help="CSV with file, latitude, longitude[, compass] (default: EXIF GPS)")
+    p.add_argument("--out", required=True)
+    p.add_argument("--classes", help="comma-separated class names in order (default: those found)")
+    p.add_argument("--test-fraction", type=float, default=0.26, help="share held out for testing (default 0.26)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--declination", type=float, default=0.0,
+                   help="degrees east, to turn true EXIF image directions magnetic")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_dataset)
+
+
+def cmd_record(args) -> int:
+    from edge.record import record
+
+    stop = stop_on_signals()
+    eprint(f"edge record -> {args.out}; Ctrl-C to stop")
+    stats = record(args.out, args.camera, args.gps, args.baud, args.compass, args.duration, stop, eprint,
+                   args.keep_size)
+    eprint(f"edge record: {stats.frames} frames, {stats.nmea_bytes} NMEA bytes, {stats.compass_samples} compass "
+           f"samples -> {args.out}")
+    return 0
+
+
+def cmd_gopro(args) -> int:
+    with needs_extra("edge import gopro", "tools"):
+        from edge_tools.importers.gopro import import_gopro
+
+    summary = import_gopro(args.file, args.out, args.keep_size, progress=eprint)
+    if args.json:
+        print_json(summary)
+    else:
+        print(f"{summary['frames']} frames ({summary['video_s']} s), {summary['gps_fixes']} GPS fixes, "
+              f"{summary['magnetometer_samples']} magnetometer samples -> {args.out}")
+    return 0
+
+
+def cmd_dataset(args) -> int:
+    with needs_extra("edge import dataset", "tools"):
+        from edge_tools.importers.dataset import import_dataset
+
+    classes = [c.strip() for c in args.classes.split(",")] if args.classes else None
+    summary = import_dataset(args.images, args.boxes, args.out, args.geotags, classes, args.test_fraction, args.seed,
+                             args.declination)
+    if args.json:
+        print_json(summary)
+    else:
+        print(f"{summary['images']} images ({summary['train']} train / {summary['test']} test), {summary['boxes']} boxes "
+              f"of {len(summary['classes'])} classes, {summary['geotagged']} geotagged -> {args.out}")
+    return 0

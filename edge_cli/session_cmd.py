@@ -1,0 +1,67 @@
+"""``edge session info`` and ``edge simulate session``."""
+
+from __future__ import annotations
+
+from .common import eprint, needs_extra, print_json
+
+# sim.session.SCENARIOS, written out so that building the parser imports no simulator
+# (tests/test_layers.py checks that the two agree).
+SCENARIOS = ("clear", "urban-canyon", "outage", "drift", "magnetic-disturbance")
+
+
+def register(groups, simulate_sub=None) -> None:
+    session = groups.add_parser("session", help="recorded sessions (MCAP)")
+    sub = session.add_subparsers(dest="command", metavar="SUBCOMMAND", required=True)
+    p = sub.add_parser("info", help="channels, message counts, rates and duration of a session")
+    p.add_argument("file", metavar="FILE.mcap")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_info)
+
+
+def register_simulate(sub) -> None:
+    p = sub.add_parser("session", help="simulate a drive and write it as a session (MCAP)")
+    p.add_argument("--scenario", choices=SCENARIOS, default="clear")
+    p.add_argument("--duration", type=float, default=60.0, help="seconds (default 60)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, metavar="FILE.mcap")
+    p.add_argument("--camera-hz", type=float, default=10.0, help="camera frames per second, 10-30 (default 10)")
+    p.add_argument("--workers", type=int, default=2, help="rendering processes (default 2)")
+    p.add_argument("--outage-s", type=float, help="outage scenario: the first outage lasts this long (s)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_simulate_session)
+
+
+def cmd_simulate_session(args) -> int:
+    with needs_extra("edge simulate session", "sim"):
+        from sim.session import generate_session
+
+    eprint(f"edge simulate session: {args.scenario}, {args.duration:g} s, seed {args.seed} -> {args.out}")
+    summary = generate_session(args.out, args.scenario, args.duration, args.seed, args.camera_hz, args.workers,
+                               progress=eprint, outage_s=args.outage_s)
+    if args.json:
+        print_json(summary)
+    else:
+        print(f"{summary['frames']} frames, {summary['gps_epochs']} GPS epochs, {summary['compass_samples']} compass "
+              f"samples in {summary['seconds']} s -> {args.out}")
+        for span in summary["labels"]:
+            print(f"  {span['sensor']} {span['kind']} {span['start_s']:.1f}-{span['end_s']:.1f} s"
+                  f"{'' if span.get('revealed') else ' (not shown by the receiver)' if span['sensor'] == 'gps' else ''}")
+    return 0
+
+
+def cmd_info(args) -> int:
+    from edge.session.reader import SessionReader
+
+    info = SessionReader(args.file).info()
+    if args.json:
+        print_json(info)
+        return 0
+    meta = info["metadata"]
+    print(f"{info['file']}: {info['duration_s']:.1f} s" + (" (recovered: the file was cut short)" if info["recovered"] else ""))
+    if meta:
+        print(f"  {meta.get('generator', 'recorded')}: scenario {meta.get('scenario', '-')}, seed {meta.get('seed', '-')}, "
+              f"start {meta.get('start_utc', '-')}")
+    for topic, c in info["channels"].items():
+        rate = f"{c['rate_hz']:.2f} Hz" if c["rate_hz"] else "-"
+        print(f"  {topic:24s} {c['messages']:7d} messages  {rate}")
+    return 0

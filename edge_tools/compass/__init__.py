@@ -1,0 +1,1 @@
+"""Compass tools: pictures of a calibration and of a replayed heading."""

@@ -1,0 +1,1 @@
+"""Detection tools: data sets (simulator, Pascal VOC), AP metrics, Table 1 evaluation, plots."""

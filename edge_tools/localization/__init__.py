@@ -1,0 +1,1 @@
+"""Localization tools: geotagged data sets, Table 2 metrics, evaluation and plots."""

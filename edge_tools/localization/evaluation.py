@@ -1,0 +1,208 @@
+"""``edge eval localization``: every method of a suite on a geotagged test set, Table 2 as the
+paper defines it, the calibration of the stated uncertainties, plots."""
+
+from __future__ import annotations
+
+import time
+
+import cv2
+import numpy as np
+
+from .dataset import GeoSet
+from .metrics import PAPER_TABLE2, table2, table2_errors, within_sigma
+from edge.localization.suite import ALL_METHODS, LocalizationSuite
+
+PAPER_NAMES = {"frcnn_ffnn": "Faster R-CNN + FFNN", "cnn": "CNN", "alexnet": "AlexNet"}
+
+
+def reference(gs: GeoSet, datum, kind: str = "truth") -> dict[str, np.ndarray]:
+    """What estimates are scored against: the simulator's truth (default, where the set has
+    it) or the recorded geotags (what the paper's phone recorded); east and north in the
+    frame of ``datum`` (the suite's, where the estimates are)."""
+    from edge.geodesy import geodetic_to_enu
+    if kind == "truth" and gs.has_truth:
+        lat, lon, comp = gs.array("true_latitude"), gs.array("true_longitude"), gs.array("true_mag_deg")
+    else:
+        lat, lon, comp = gs.array("latitude"), gs.array("longitude"), gs.array("compass_deg")
+    e, n, _ = geodetic_to_enu(lat, lon, np.full_like(lat, datum.alt_m), datum)
+    return {"latitude": lat, "longitude": lon, "compass": comp, "east": np.asarray(e), "north": np.asarray(n)}
+
+
+def run_suite(suite: LocalizationSuite, gs: GeoSet, progress=None) -> tuple[dict[str, list], list[float]]:
+    """Per method, one estimate or None per image; and the seconds each image took."""
+    per: dict[str, list] = {m: [] for m in suite.methods}
+    seconds = []
+    for i, s in enumerate(gs.samples):
+        img = cv2.imread(str(s.image), cv2.IMREAD_COLOR)
+        if img is None:
+            raise OSError(f"{s.image}: cannot read the image")
+        t0 = time.perf_counter()
+        # a survey image is left out of the place database while it is queried
+        res = suite.localize(img, compass_deg=s.compass_deg, exclude_survey_image=s.image.name)
+        seconds.append(time.perf_counter() - t0)
+        for m in suite.methods:
+            per[m].append(res.estimates.get(m))
+        if progress and ((i + 1) % 50 == 0 or i + 1 == len(gs)):
+            progress(f"  {i + 1}/{len(gs)} images, {1e3 * np.mean(seconds):.0f} ms each (all methods)")
+    return per, seconds
+
+
+def score(per: dict[str, list], ref: dict[str, np.ndarray]) -> tuple[dict, dict]:
+    """Table 2 per method (over the images it gave an estimate for, with ``coverage``), the
+    calibration of stated sigmas, and the per-image errors for plots."""
+    methods, errors = {}, {}
+    n = len(ref["latitude"])
+    for m, ests in per.items():
+        idx = np.array([i for i, e in enumerate(ests) if e is not None], int)
+        if idx.size == 0:
+            methods[m] = {"images": 0, "coverage": 0.0}
+            continue
+        got = [ests[i] for i in idx]
+        err = table2_errors([e.latitude for e in got], [e.longitude for e in got], [e.compass_deg for e in got],
+                            ref["latitude"][idx], ref["longitude"][idx], ref["compass"][idx])
+        res = {"images": int(idx.size), "coverage": float(idx.size / n), **table2(err)}
+        if all(e.sigma_m is not None for e in got):
+            de = np.abs(np.array([e.east_m for e in got]) - ref["east"][idx])
+            dn = np.abs(np.array([e.north_m for e in got]) - ref["north"][idx])
+            sig = np.array([e.sigma_m for e in got])
+            sh = np.array([e.sigma_heading_deg for e in got])
+            res["uncertainty"] = {
+                "position_within_1sigma": within_sigma(np.concatenate([de, dn]), np.concatenate([sig, sig])),
+                "heading_within_1sigma": within_sigma(err["compass_deg"], sh),
+                "distance_within_sigma_radius": within_sigma(err["distance_m"], 1.515 * sig),
+                "mean_sigma_m": float(sig.mean()), "mean_sigma_heading_deg": float(sh.mean()),
+                "definition": "fraction of per-axis |error| <= sigma (68.3 % for an honest Gaussian); "
+                              "distance against the 68 % radius 1.515 sigma of a circular Gaussian"}
+        sources = [e.source for e in got]
+        if len(set(sources)) > 1:
+            res["sources"] = {s: sources.count(s) for s in sorted(set(sources))}
+        methods[m] = res
+        errors[m] = {"index": idx, **err, "east": np.array([e.east_m for e in got]),
+                     "north": np.array([e.north_m for e in got])}
+    return methods, errors
+
+
+def evaluate_localization(suite: LocalizationSuite, gs: GeoSet, reference_kind: str = "truth", progress=None) -> dict:
+    ref = reference(gs, suite.datum, reference_kind)
+    per, seconds = run_suite(suite, gs, progress)
+    methods, errors = score(per, ref)
+    used = "truth" if reference_kind == "truth" and gs.has_truth else "geotag"
+    notes = [f"{m}: not evaluated, {path.name} is not in {path.parent} (edge train localizer --method "
+             f"{'ffnn' if m == 'frcnn_ffnn' else m} --data ... makes it)" for m, path in suite.missing.items()]
+    if used == "geotag" and "edge_compass" in methods:
+        notes.append("edge_compass takes the recorded compass that the geotag reference also holds: its "
+                     "compass error against that reference is not independent")
+    return {"data": str(gs.root), "split": gs.split, "images": len(gs), "reference": used, "notes": notes,
+            "precision": suite.precision, "ms_per_image_all_methods": float(1e3 * np.mean(seconds)),
+            "methods": methods, "paper": PAPER_TABLE2, "_errors": errors, "_ref": ref}
+
+
+def _fmt(v: float, key: str) -> str:
+    if np.isnan(v):
+        return "-"
+    if key in ("latitude_deg", "longitude_deg"):
+        return f"{v:.4e}"
+    return f"{v:.4f}" if v < 1000 else f"{v:.1f}"
+
+
+def format_table2(res: dict) -> str:
+    """Table 2, one column per method, the paper's figures beside its three methods."""
+    methods = [m for m in ALL_METHODS if m in res["methods"] and res["methods"][m].get("images")]
+    cols = []
+    for m in methods:
+        cols.append((m, res["methods"][m]))
+        if m in PAPER_TABLE2:
+            cols.append((f"{m} (paper)", PAPER_TABLE2[m]))
+    rows_def = [("Mean", "mean"), ("Min", "min"), ("Max", "max"), ("Standard error", "se"), ("Median", "median"),
+                ("95th percentile", "p95")]
+    keys = [("latitude_deg", "Latitude"), ("longitude_deg", "Longitude"), ("compass_deg", "Compass"),
+            ("distance_m", "Distance (m)")]
+    w0, w = 30, 16
+    lines = [(f"Table 2 on {res['images']} {res['split']} images of {res['data']} (against the {res['reference']}; "
+              f"{res['precision']} models)"), "",
+             " " * w0 + "".join(f"{c[0]:>{w}}" for c in cols)]
+    for label, stat in rows_def:
+        for key, name in keys:
+            cells = []
+            for _, data in cols:
+                v = data.get(key, {}).get(stat)
+                cells.append(f"{_fmt(v, key) if v is not None else '':>{w}}")
+            lines.append(f"{(label + ' ' + name):<{w0}}" + "".join(cells))
+    lines.append(f"{'images with an estimate':<{w0}}" + "".join(
+        f"{(str(d.get('images', '')) if 'images' in d else ''):>{w}}" for _, d in cols))
+    lines.append("")
+    for m in methods:
+        u = res["methods"][m].get("uncertainty")
+        if u:
+            lines.append(f"{m}: {100 * u['position_within_1sigma']:.1f} % of position errors (per axis) and "
+                         f"{100 * u['heading_within_1sigma']:.1f} % of heading errors within one stated sigma "
+                         f"(mean sigma {u['mean_sigma_m']:.2f} m, {u['mean_sigma_heading_deg']:.2f} deg)")
+    lines += res.get("notes", [])
+    return "\n".join(lines)
+
+
+def plot_localization(res: dict, out_dir, title: str = "") -> list:
+    """cdf.png (distance and compass error CDFs of every method) and error-map.png (truth
+    positions coloured by each method's distance error)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    from pathlib import Path
+
+    import matplotlib.pyplot as plt
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    errors, ref = res["_errors"], res["_ref"]
+    methods = [m for m in ALL_METHODS if m in errors]
+    if not methods:
+        return []
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(12, 4.5))
+    for m in methods:
+        d = np.sort(errors[m]["distance_m"])
+        c = np.sort(errors[m]["compass_deg"])
+        y = np.arange(1, d.size + 1) / res["images"]
+        ls = "--" if m in PAPER_NAMES else "-"
+        ax.plot(d, y, ls, label=f"{m} (mean {d.mean():.1f} m)")
+        bx.plot(c, y, ls, label=f"{m} (mean {c.mean():.1f}°)")
+    for a, xl in ((ax, "distance error (m, haversine R = 6378.1 km)"), (bx, "compass error (deg, 0-180)")):
+        a.set_xscale("log")
+        a.set_xlabel(xl)
+        a.set_ylabel("fraction of test images")
+        a.grid(alpha=0.3, which="both")
+        a.legend(fontsize=7, loc="lower right")
+        a.set_ylim(0, 1)
+    ax.axvline(3.0, color="grey", lw=0.6)
+    ax.axvline(8.0, color="grey", lw=0.6)
+    fig.suptitle(title or f"Localization errors, {res['images']} {res['split']} images ({res['precision']})")
+    fig.tight_layout()
+    cdf = out / "cdf.png"
+    fig.savefig(cdf, dpi=110)
+    plt.close(fig)
+
+    cols = min(len(methods), 4)
+    rows = int(np.ceil(len(methods) / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 4.0 * rows), squeeze=False)
+    for a in axes.ravel():
+        a.set_visible(False)
+    for a, m in zip(axes.ravel(), methods):
+        a.set_visible(True)
+        e = errors[m]
+        idx = e["index"]
+        a.scatter(ref["east"], ref["north"], s=4, c="lightgrey")
+        sc = a.scatter(ref["east"][idx], ref["north"][idx], s=8, c=np.clip(e["distance_m"], 0.1, 200),
+                       cmap="viridis", norm=matplotlib.colors.LogNorm(0.3, 200))
+        a.set_title(f"{m}: mean {e['distance_m'].mean():.1f} m", fontsize=9)
+        a.set_aspect("equal")
+        a.set_xlabel("east (m)")
+        a.set_ylabel("north (m)")
+    fig.colorbar(sc, ax=axes.ravel().tolist(), label="distance error (m)", shrink=0.8)
+    emap = out / "error-map.png"
+    fig.savefig(emap, dpi=110)
+    plt.close(fig)
+    return [str(cdf), str(emap)]
+
+
+def public(res: dict) -> dict:
+    """The result without the per-image arrays (for JSON)."""
+    return {k: v for k, v in res.items() if not k.startswith("_")}
+

@@ -1,0 +1,332 @@
+"""The replay report: GPS alone, each vision method alone and the fused output against the
+truth; time in each health state; degradation detection against the labelled spans; the NIS
+statistics of each sensor; latency (modelled, as applied, and measured on this machine).
+
+Errors: horizontal metres in the vision suite's ENU frame; headings absolute degrees against
+the true heading (GPS's is its course over ground, while moving). A labelled GPS span counts
+as detected when the monitor is out of ``ok`` at some moment of it (already, or by a transition);
+its delay runs from the span's onset to that moment. A false alarm is a move from ``ok`` to
+anything worse outside every labelled span (and the ``grace_s`` after it, while the monitor
+recovers).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from edge.geodesy import Datum, enu_to_geodetic, geodetic_to_enu
+from edge.loop.playback import session_start_ns
+from edge.loop.replay import ReplayRun
+from edge.session.channels import labels, truth
+from edge.session.reader import SessionReader
+
+# the report's keys that depend on the machine and its load, not on the session and the code
+WALL_KEYS = ("wall_s", "realtime_factor", "latency_measured_ms")
+
+STATE_COLORS = {"ok": None, "suspect": "#ffe08a", "degraded": "#ffb0a0", "lost": "#c8c8c8"}
+FLAG_WITHIN_S = 2.0
+
+
+def error_stats(values) -> dict:
+    v = np.asarray([x for x in values if np.isfinite(x)], float)
+    if not len(v):
+        return {"mean": None, "median": None, "p95": None, "max": None, "n": 0}
+    return {"mean": float(v.mean()), "median": float(np.median(v)), "p95": float(np.percentile(v, 95)),
+            "max": float(v.max()), "n": len(v)}
+
+
+class Truth:
+    """The session's true track, as functions of time, in the loop's frame."""
+
+    def __init__(self, reader: SessionReader, datum: Datum):
+        tr = truth(reader)
+        self.t = (tr["t_ns"] - session_start_ns(reader)) / 1e9
+        e, n = tr["east_m"], tr["north_m"]
+        sd = reader.metadata.get("datum")
+        if sd and Datum(**sd) != datum:
+            lat, lon, _ = enu_to_geodetic(e, n, 0.0, Datum(**sd))
+            e, n, _ = geodetic_to_enu(lat, lon, datum.alt_m, datum)
+        self.e, self.n = np.asarray(e, float), np.asarray(n, float)
+        self.h = np.unwrap(np.radians(tr["heading_true_deg"]))
+        self.speed = tr["speed_mps"]
+
+    def errors(self, points) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(t, position error m, heading error deg) of track points or fused states (anything with
+        ``t``, ``east_m``, ``north_m``, ``heading_deg``); nan headings give nan errors."""
+        a = np.array([(p.t, p.east_m, p.north_m, p.heading_deg) for p in points], float).reshape(-1, 4)
+        te, tn = np.interp(a[:, 0], self.t, self.e), np.interp(a[:, 0], self.t, self.n)
+        th = np.degrees(np.interp(a[:, 0], self.t, self.h))
+        d = np.hypot(a[:, 1] - te, a[:, 2] - tn)
+        h = np.abs((a[:, 3] - th + 180.0) % 360.0 - 180.0)
+        return a[:, 0], d, h
+
+
+def reference(run: ReplayRun) -> tuple[Truth, list[dict]]:
+    """The session's truth in the loop's frame and its labelled GPS spans, read once per run
+    (the report and the plots share them)."""
+    if run.reference is None:
+        reader = SessionReader(run.session)
+        run.reference = (Truth(reader, run.datum), [s for s in labels(reader) if s.get("sensor") == "gps"])
+    return run.reference
+
+
+def _track(truth: Truth, points) -> dict:
+    t, d, h = truth.errors(points)
+    return {"position_error_m": error_stats(d), "heading_error_deg": error_stats(h)}
+
+
+def state_timeline(events, sensor: str, initial: str) -> list[tuple[float, str]]:
+    out = [(-math.inf, initial)]
+    for ev in events:
+        if ev.sensor == sensor:
+            out.append((ev.t, ev.new))
+    return out
+
+
+def state_at(timeline, t: float) -> str:
+    state = timeline[0][1]
+    for tt, s in timeline:
+        if tt <= t:
+            state = s
+        else:
+            break
+    return state
+
+
+def degradation(run: ReplayRun, spans: list[dict], grace_s: float | None = None) -> dict:
+    grace = run.config.health.recover_s + 5.0 if grace_s is None else grace_s
+    timeline = state_timeline(run.loop.events, "gps", "lost")
+    per_span, delays = [], []
+    for s in spans:
+        start, end = float(s["start_s"]), float(s["end_s"])
+        already = state_at(timeline, start) != "ok"      # still flagged from before (counted apart)
+        flagged = start if already else None
+        if flagged is None:
+            for tt, st in timeline[1:]:
+                if start <= tt <= end and st != "ok":
+                    flagged = tt
+                    break
+        size = math.hypot(*s["offset_en"]) if s.get("kind") == "multipath" and s.get("offset_en") else None
+        entry = {"kind": s.get("kind"), "start_s": start, "end_s": end, "revealed": s.get("revealed"),
+                 "size_m": size, "flagged_s": flagged, "delay_s": None if flagged is None else flagged - start,
+                 "already_flagged_at_onset": already}
+        if flagged is not None:
+            delays.append(flagged - start)
+        per_span.append(entry)
+    windows = [(float(s["start_s"]) - 1.0, float(s["end_s"]) + grace) for s in spans]
+    false_alarms = []
+    prev = "lost"
+    for ev in run.loop.events:
+        if ev.sensor != "gps":
+            continue
+        if prev == "ok" and ev.new != "ok" and not any(a <= ev.t <= b for a, b in windows):
+            false_alarms.append({"t": ev.t, "new": ev.new, "reason": ev.reason})
+        prev = ev.new
+    duration = run.trace.duration_s
+    covered, end = 0.0, 0.0                  # the union of the windows inside the session
+    for a, b in sorted((max(a, 0.0), min(b, duration)) for a, b in windows):
+        if b <= a:
+            continue
+        covered += max(b - max(a, end), 0.0)
+        end = max(end, b)
+    clear_s = max(duration - covered, 0.0)
+    big = [p for p in per_span if p["size_m"] is not None and p["size_m"] > 10.0]
+    return {
+        "spans": len(spans), "detected": sum(p["flagged_s"] is not None for p in per_span),
+        "missed": sum(p["flagged_s"] is None for p in per_span),
+        "false_alarms": len(false_alarms),
+        "false_alarms_per_hour": len(false_alarms) / (clear_s / 3600.0) if clear_s > 0 else None,
+        "clear_time_s": clear_s,
+        "mean_delay_s": float(np.mean(delays)) if delays else None,
+        "max_delay_s": float(np.max(delays)) if delays else None,
+        "already_flagged_at_onset": sum(p["already_flagged_at_onset"] for p in per_span),
+        "jumps_over_10m": len(big),
+        "jumps_over_10m_flagged_within_2s": sum(p["delay_s"] is not None and p["delay_s"] <= FLAG_WITHIN_S
+                                                for p in big),
+        "per_span": per_span, "false_alarm_events": false_alarms,
+    }
+
+
+def time_in_states(run: ReplayRun) -> dict:
+    period = 1.0 / run.config.output.rate_hz
+    out = {"gps": {}, "compass": {}, "mode": {}}
+    for s in run.trace.fused:
+        for key, value in (("gps", s.gps_state), ("compass", s.compass_state), ("mode", s.mode)):
+            out[key][value] = out[key].get(value, 0.0) + period
+    return out
+
+
+def build_report(run: ReplayRun) -> dict:
+    tr, spans = reference(run)
+    fused = [s for s in run.trace.fused if s.initialised]
+    gps_points = run.trace.gps
+    moving = [p for p in gps_points if np.isfinite(p.heading_deg)]
+    gps = {"position_error_m": error_stats(tr.errors(gps_points)[1]),
+           "heading_error_deg": error_stats(tr.errors(moving)[2]) if moving else error_stats([])}
+    wall = run.trace.wall_s
+    latency = run.vision.scheduler.report()
+    lat = np.asarray(run.trace.latencies, float)
+    latency["total"] = error_stats(1e3 * lat) if len(lat) else error_stats([])
+    latency["mode"] = run.latency
+    t_f, d_f, h_f = tr.errors(fused) if fused else (np.zeros(0),) * 3
+    inside = np.zeros(len(t_f), bool)
+    for s in spans:
+        inside |= (t_f >= s["start_s"]) & (t_f < s["end_s"])
+    return {
+        "session": run.session, "scenario": run.metadata.get("scenario"), "seed": run.metadata.get("seed"),
+        "duration_s": run.trace.duration_s, "wall_s": wall,
+        "realtime_factor": run.trace.duration_s / wall if wall > 0 else None,
+        "fused": _track(tr, fused),
+        "fused_during_gps_degradation": {"position_error_m": error_stats(d_f[inside]),
+                                         "heading_error_deg": error_stats(h_f[inside]),
+                                         "seconds": float(inside.sum() / run.config.output.rate_hz)},
+        "gps": gps,
+        "vision": {m: _track(tr, points) for m, points in sorted(run.trace.vision.items())},
+        "fused_vision_method": run.config.vision.fuse,
+        "nis": run.loop.nis_report(),
+        "degradation": degradation(run, spans),
+        "time_in_state_s": time_in_states(run),
+        "health_events": [e.to_json() for e in run.loop.events],
+        "latency_ms": latency,
+        "latency_measured_ms": run.vision.measured_report(),
+        "frames": {"camera": run.trace.frames, "processed": run.trace.frames_taken,
+                   "vision_rate_hz": run.trace.frames_taken / run.trace.duration_s if run.trace.duration_s else None},
+        "counts": {"loop": dict(sorted(run.loop.counts.items())), "filter": dict(sorted(run.loop.filter.counts.items()))},
+        "nmea_out": run.emitter_stats,
+    }
+
+
+def without_wall_times(report: dict) -> dict:
+    """The report less what depends on the machine and its load (:data:`WALL_KEYS`)."""
+    return {k: v for k, v in report.items() if k not in WALL_KEYS}
+
+
+def _fmt(v, digits=2):
+    return "-" if v is None else f"{v:.{digits}f}"
+
+
+def comparison_table(report: dict) -> str:
+    rows = [("GPS alone", report["gps"])] + [(f"vision: {m}", v) for m, v in report["vision"].items()] + \
+           [("fused", report["fused"])]
+    head = f"{'track':<22}{'mean m':>9}{'median':>9}{'p95':>9}{'max':>9}   {'mean deg':>9}{'median':>8}{'p95':>8}{'max':>8}"
+    lines = [head, "-" * len(head)]
+    for name, r in rows:
+        p, h = r["position_error_m"], r["heading_error_deg"]
+        lines.append(f"{name:<22}{_fmt(p['mean']):>9}{_fmt(p['median']):>9}{_fmt(p['p95']):>9}{_fmt(p['max']):>9}   "
+                     f"{_fmt(h['mean']):>9}{_fmt(h['median']):>8}{_fmt(h['p95']):>8}{_fmt(h['max'], 1):>8}")
+    d = report["degradation"]
+    dd = report["fused_during_gps_degradation"]
+    if dd["position_error_m"]["n"]:
+        p = dd["position_error_m"]
+        lines.append(f"{'fused, GPS degraded':<22}{_fmt(p['mean']):>9}{_fmt(p['median']):>9}{_fmt(p['p95']):>9}"
+                     f"{_fmt(p['max']):>9}   over the {dd['seconds']:.0f} s of labelled GPS spans")
+    lines += ["", f"GPS degradation: {d['detected']}/{d['spans']} labelled spans flagged, {d['missed']} missed, "
+                  f"mean delay {_fmt(d['mean_delay_s'])} s (max {_fmt(d['max_delay_s'])} s); jumps over 10 m flagged "
+                  f"within 2 s: {d['jumps_over_10m_flagged_within_2s']}/{d['jumps_over_10m']}; false alarms "
+                  f"{d['false_alarms']} in {d['clear_time_s'] / 60:.1f} min outside the spans"]
+    ts = report["time_in_state_s"]
+    lines.append("time in GPS states: " + ", ".join(f"{k} {v:.0f} s" for k, v in sorted(ts["gps"].items())) +
+                 "; fix from: " + ", ".join(f"{k} {v:.0f} s" for k, v in sorted(ts["mode"].items())))
+    nis = report.get("nis", {})
+    if nis:
+        lines.append("NIS (mean / dof, inside the gate): " + ", ".join(
+            f"{k} {v['mean_nis']:.2f}/{v['dof']} {100 * v['inside_gate']:.0f} %" for k, v in nis.items()))
+    lat = report["latency_ms"]
+    stages = ", ".join(f"{s} {v['median_ms']:.1f}" for s, v in report["latency_measured_ms"].items())
+    lines.append(f"vision: {report['frames']['processed']} of {report['frames']['camera']} frames "
+                 f"({_fmt(report['frames']['vision_rate_hz'], 1)} Hz), latency {lat['mode']}; measured median ms "
+                 f"per stage: {stages}; {lat['deadline_misses']} deadline misses")
+    lines.append(f"replay: {report['duration_s']:.0f} s of session in {report['wall_s']:.1f} s, "
+                 f"{_fmt(report['realtime_factor'], 1)}x real time")
+    return "\n".join(lines)
+
+
+def write_plots(run: ReplayRun, report: dict, out_dir: str | Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tr, spans = reference(run)
+    fused = [s for s in run.trace.fused if s.initialised]
+    gps = run.trace.gps
+    method = run.config.vision.fuse
+    vis = run.trace.vision.get(method, [])
+    files = []
+    title = f"{report.get('scenario') or 'session'} (seed {report.get('seed')})"
+
+    fig, ax = plt.subplots(figsize=(8, 7))
+    ax.plot(tr.e, tr.n, "k-", lw=2, label="truth")
+    ax.plot([p.east_m for p in gps], [p.north_m for p in gps], ".", color="tab:red", ms=4, label="GPS")
+    ax.plot([p.east_m for p in vis], [p.north_m for p in vis], "x", color="tab:green", ms=3, alpha=0.6,
+            label=f"vision ({method})")
+    ax.plot([s.east_m for s in fused], [s.north_m for s in fused], "-", color="tab:blue", lw=1, label="fused")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.set_title(f"tracks, {title}")
+    ax.legend()
+    files.append(out_dir / "replay-map.png")
+    fig.savefig(files[-1], dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+    fig, (ax, axh) = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
+    timeline = state_timeline(run.loop.events, "gps", "lost")
+    end = report["duration_s"]
+    for (t0, st), (t1, _) in zip(timeline, timeline[1:] + [(end, "")]):
+        color = STATE_COLORS.get(st)
+        if color:
+            for a in (ax, axh):
+                a.axvspan(max(t0, 0.0), t1, color=color, lw=0)
+    for s in spans:
+        ax.axvspan(s["start_s"], s["end_s"], ymin=0.94, ymax=1.0, color="tab:purple", lw=0)
+    tg, dg, _ = tr.errors(run.trace.gps)
+    ax.plot(tg, dg, ".", color="tab:red", ms=4, label="GPS")
+    if len(vis):
+        tv, dv, hv = tr.errors(vis)
+        ax.plot(tv, dv, "x", color="tab:green", ms=3, alpha=0.5, label=f"vision ({method})")
+    tf, df, hf = tr.errors(fused)
+    ax.plot(tf, df, "-", color="tab:blue", lw=1.2, label="fused")
+    ax.set_ylabel("position error (m)")
+    ax.set_yscale("symlog", linthresh=2.0)
+    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title(f"error over time, {title}; shading: GPS suspect (yellow), degraded (red), lost (grey); "
+                 "purple bar: labelled span", fontsize=9)
+    axh.plot(tf, hf, "-", color="tab:blue", lw=1)
+    axh.set_ylabel("heading error (deg)")
+    axh.set_xlabel("time (s)")
+    files.append(out_dir / "replay-error.png")
+    fig.savefig(files[-1], dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    tracks = [("GPS", dg, "tab:red"), ("fused", df, "tab:blue")]
+    for m, points in sorted(run.trace.vision.items()):
+        tracks.append((f"vision {m}", tr.errors(points)[1], None))
+    for name, d, color in tracks:
+        d = np.sort(d[np.isfinite(d)])
+        if len(d):
+            ax.plot(d, np.arange(1, len(d) + 1) / len(d), label=name, color=color)
+    ax.set_xscale("log")
+    ax.set_xlabel("position error (m)")
+    ax.set_ylabel("fraction")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(f"error CDF, {title}")
+    files.append(out_dir / "replay-cdf.png")
+    fig.savefig(files[-1], dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return files
+
+
+def save_report(report: dict, out_dir: str | Path) -> Path:
+    path = Path(out_dir) / "replay.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(report, indent=1, default=float))
+    return path

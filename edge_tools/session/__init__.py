@@ -1,0 +1,1 @@
+"""Session tools: a recorded session's GPS and compass against its truth."""
