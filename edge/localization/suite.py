@@ -34,16 +34,18 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import dataclass, field, replace
+from contextlib import contextmanager
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from ..angles import magnetic_from_true_deg, true_from_magnetic_deg, wrap_180
+from ..angles import magnetic_from_true_deg, true_from_magnetic_deg
 from ..detection.manifest import entry_for
 from ..detection.runtime import Detections, Detector
 from ..detection.selection import top_two_per_class
 from ..geodesy import Datum, enu_to_geodetic, geodetic_to_enu
+from .combine import CombineSettings, Pose, landmarks_alone, with_prior
 from .geometric import GeometricConfig, Observation, load_landmark_map, locate
 from .place import PlaceDatabase, PlaceRecognizer
 from .regressors import EdgeCNN, PaperFFNN, WholeImageRegressor
@@ -94,21 +96,9 @@ class LocalizationResult:
     estimates: dict[str, Estimate] = field(default_factory=dict)
 
 
-def circular_mean_deg(angles, weights) -> float:
-    a = np.radians(np.asarray(angles, np.float64))
-    w = np.asarray(weights, np.float64)
-    return float(np.degrees(np.arctan2((w * np.sin(a)).sum(), (w * np.cos(a)).sum())) % 360.0)
-
-
-def fuse_headings(headings_deg, sigmas_deg) -> tuple[float, float]:
-    """Inverse-variance fusion of headings (degrees): (heading, sigma)."""
-    s = np.asarray(sigmas_deg, np.float64)
-    w = 1.0 / np.maximum(s, 1e-6) ** 2
-    return circular_mean_deg(headings_deg, w), float(1.0 / math.sqrt(w.sum()))
-
-
 class LocalizationSuite:
-    """The members a suite file names, loaded and checked; :meth:`localize` runs them."""
+    """The members a suite file names, loaded and checked; :meth:`localize` runs their stages in
+    order. The fusion policy (how the fixes and the landmarks combine) is :mod:`.combine`'s."""
 
     def __init__(self, suite_file, *, precision: str = "int8", threads: int | None = None,
                  methods: tuple[str, ...] | None = None):
@@ -162,21 +152,13 @@ class LocalizationSuite:
         self.geometric_cfg = GeometricConfig(fx=float(cam["fx"]), fy=float(cam["fy"]), cx=float(cam["cx"]),
                                              width=int(cam["width"]), **geo.get("solver", {}))
         self.camera_width = int(cam["width"])
-        self.k_geo_pos = float(geo.get("position_factor", 1.0))
-        self.k_geo_heading = float(geo.get("heading_factor", 1.0))
-        fusion = cfg["fusion"]
-        self.gate_chi2 = float(fusion.get("gate_chi2", 13.8))
-        self.prior_floor_m = float(fusion.get("prior_floor_m", 3.0))
-        self.prior_inflation = float(fusion.get("prior_inflation", 1.5))
-        self.heading_floor_deg = float(fusion.get("heading_floor_deg", 2.0))
-        self.compass_sigma_deg = float(fusion.get("compass_sigma_deg", 2.0))
-        self.strong_support = int(fusion.get("strong_support", 20))
-        self.free_cost_per_obs = float(fusion.get("free_cost_per_obs", 2.0))
-        self.fused_factors = {m: (float(fusion.get(m, {}).get("position_factor", 1.0)),
-                                  float(fusion.get(m, {}).get("heading_factor", 1.0)))
-                              for m in ("edge", "edge_compass")}
+        self.combine = CombineSettings.from_suite(cfg)
 
     # -- frames -------------------------------------------------------------------------
+    def _estimate(self, method: str, pose: Pose, source: str) -> Estimate:
+        return self._from_enu(method, pose.east_m, pose.north_m, pose.heading_deg, pose.sigma_m,
+                              pose.sigma_heading_deg, source)
+
     def _from_enu(self, method, e, n, heading_true, sigma=None, sigma_h=None, source="") -> Estimate:
         lat, lon, _ = enu_to_geodetic(e, n, 0.0, self.datum)
         return Estimate(method, float(lat), float(lon), float(magnetic_from_true_deg(heading_true, self.declination_deg)),
@@ -197,154 +179,109 @@ class LocalizationSuite:
     def localize(self, image_bgr: np.ndarray, compass_deg: float | None = None,
                  exclude_survey_image: str | None = None, prior: Prior | None = None,
                  skip: frozenset[str] | set[str] = frozenset(), timings: dict | None = None) -> LocalizationResult:
-        """Every configured method on one image. ``compass_deg``: a magnetic compass reading
-        (degrees clockwise from magnetic north), used by ``edge_compass`` only.
-        ``exclude_survey_image``: leave that image out of the place database (calibration on
-        survey images). ``prior``: the fusion filter's estimate (:class:`Prior`): it shortlists
-        the place candidates and associates the ``landmarks`` detections (before the place
-        fix, which may be tens of metres off along a street); no estimate is computed from it. ``skip``: stages to leave
-        out this frame (``edge_cnn``: the scheduler's first degradation). ``timings``: filled with each stage's seconds
-        (``detector``, ``edge_cnn``, ``place``, ``geometric``, ``paper``)."""
-        clock = time.perf_counter
+        """Every configured method on one image, stage by stage (``detector``, ``paper``,
+        ``edge_cnn``, ``place``, ``geometric``; each stage's seconds into ``timings``).
+        ``compass_deg``: a magnetic compass reading (degrees clockwise from magnetic north),
+        used by ``edge_compass`` only. ``exclude_survey_image``: leave that image out of the
+        place database (calibration on survey images). ``prior``: the fusion filter's estimate
+        (:class:`Prior`): it shortlists the place candidates and associates the ``landmarks``
+        detections (before the place fix, which may be tens of metres off along a street); no
+        estimate is computed from it. ``skip``: stages to leave out this frame (``edge_cnn``,
+        ``paper``: the scheduler's first degradation)."""
         spent = timings if timings is not None else {}
-        empty = Detections(np.zeros((0, 4), np.float32), np.zeros(0, np.float32), np.zeros(0, np.int64), [])
-        t0 = clock()
-        det = self.detector.detect(image_bgr) if self.detector is not None else empty
-        spent["detector"] = clock() - t0
+        with _timed(spent, "detector"):
+            det = self.detector.detect(image_bgr) if self.detector is not None else _NO_DETECTIONS
         out = LocalizationResult(det)
-        est = out.estimates
         scale = image_bgr.shape[1] / self.camera_width
-        t0 = clock()
-        paper = "paper" not in skip
-        if self.ffnn is not None and paper:
+        if "paper" not in skip and (self.ffnn is not None or self.cnn is not None or self.alexnet is not None):
+            with _timed(spent, "paper"):
+                self._paper(image_bgr, det, scale, out.estimates)
+        obs = [Observation(o.cls, o.u_px / scale, o.height_px / scale) for o in self.observations(det)] \
+            if self.detector is not None else []
+        cnn = None
+        if self.edge_cnn is not None and "edge_cnn" not in skip:
+            with _timed(spent, "edge_cnn"):
+                cnn = self._edge_cnn(image_bgr, out.estimates)
+        place = None
+        if self.place is not None and "place" not in skip:
+            with _timed(spent, "place"):
+                place = self._place(image_bgr, exclude_survey_image, prior, cnn, out.estimates)
+        with _timed(spent, "geometric"):
+            self._geometric(obs, place, cnn, prior, compass_deg, out.estimates)
+        return out
+
+    # -- the stages ------------------------------------------------------------------------
+    def _paper(self, image_bgr, det: Detections, scale: float, est: dict) -> None:
+        if self.ffnn is not None:
             keep = det.scores >= self.score_threshold
             # boxes in the pixels of the 320x240 images the FFNN was trained on
             x = top_two_per_class(det.boxes[keep] / scale, det.scores[keep], det.labels[keep], len(det.classes))
             est["frcnn_ffnn"] = self._from_geodetic("frcnn_ffnn", *self.ffnn.estimate(x))
-        if self.cnn is not None and paper:
+        if self.cnn is not None:
             est["cnn"] = self._from_geodetic("cnn", *self.cnn.estimate(image_bgr))
-        if self.alexnet is not None and paper:
+        if self.alexnet is not None:
             est["alexnet"] = self._from_geodetic("alexnet", *self.alexnet.estimate(image_bgr))
-        if paper and (self.ffnn is not None or self.cnn is not None or self.alexnet is not None):
-            spent["paper"] = clock() - t0
-        obs = [Observation(o.cls, o.u_px / scale, o.height_px / scale) for o in self.observations(det)] \
-            if self.detector is not None else []
-        t0 = clock()
-        c = self.edge_cnn.estimate(image_bgr) if self.edge_cnn is not None and "edge_cnn" not in skip else None
-        if self.edge_cnn is not None and "edge_cnn" not in skip:
-            spent["edge_cnn"] = clock() - t0
-        if c is not None and "edge_cnn" in self.methods:
-            est["edge_cnn"] = self._from_enu("edge_cnn", c["east_m"], c["north_m"], c["heading_deg"],
-                                             c["sigma_m"], c["sigma_heading_deg"], "edge_cnn")
-        p = None
-        t0 = clock()
-        if self.place is not None and "place" not in skip:
-            hint = None if c is None else (c["east_m"], c["north_m"], c["sigma_m"])
-            fix = None
-            if prior is not None:                    # the filter's position shortlists, weighs nothing
-                fix = self.place.query(image_bgr, exclude=exclude_survey_image, shortlist=prior.position)
-            if fix is None:                          # nothing near the filter's position: look everywhere
-                fix = self.place.query(image_bgr, exclude=exclude_survey_image, prior=hint)
-            if fix is not None:
-                p = {"east_m": fix.east_m, "north_m": fix.north_m, "heading_deg": fix.heading_deg,
-                     "support": fix.support, "sigma_m": fix.sigma_m * self.k_place_pos,
-                     "sigma_heading_deg": fix.sigma_heading_deg * self.k_place_heading}
-                if "place" in self.methods:
-                    est["place"] = self._from_enu("place", p["east_m"], p["north_m"], p["heading_deg"], p["sigma_m"],
-                                                  p["sigma_heading_deg"], "place")
-            spent["place"] = clock() - t0
-        t0 = clock()
+
+    def _edge_cnn(self, image_bgr, est: dict) -> Pose:
+        c = self.edge_cnn.estimate(image_bgr)
+        pose = Pose(c["east_m"], c["north_m"], c["heading_deg"], c["sigma_m"], c["sigma_heading_deg"])
+        if "edge_cnn" in self.methods:
+            est["edge_cnn"] = self._estimate("edge_cnn", pose, "edge_cnn")
+        return pose
+
+    def _place(self, image_bgr, exclude: str | None, prior: Prior | None, cnn: Pose | None, est: dict) -> Pose | None:
+        fix = None
+        if prior is not None:                    # the filter's position shortlists, weighs nothing
+            fix = self.place.query(image_bgr, exclude=exclude, shortlist=prior.position)
+        if fix is None:                          # nothing near the filter's position: look everywhere
+            hint = None if cnn is None else (cnn.east_m, cnn.north_m, cnn.sigma_m)
+            fix = self.place.query(image_bgr, exclude=exclude, prior=hint)
+        if fix is None:
+            return None
+        pose = Pose(fix.east_m, fix.north_m, fix.heading_deg, fix.sigma_m * self.k_place_pos,
+                    fix.sigma_heading_deg * self.k_place_heading, fix.support)
+        if "place" in self.methods:
+            est["place"] = self._estimate("place", pose, "place")
+        return pose
+
+    def _geometric(self, obs: list[Observation], place: Pose | None, cnn: Pose | None, prior: Prior | None,
+                   compass_deg: float | None, est: dict) -> None:
+        s = self.combine
         if "geometric" in self.methods:
             g = locate(obs, self.landmarks, self.geometric_cfg)
             if g is not None:
-                est["geometric"] = self._from_enu("geometric", g.east_m, g.north_m, g.heading_deg,
-                                                  g.sigma_m * self.k_geo_pos,
-                                                  math.sqrt(g.covariance[2, 2]) * self.k_geo_heading, "geometric")
+                k_pos, k_head = s.geometric_factors
+                est["geometric"] = self._estimate("geometric", Pose(
+                    g.east_m, g.north_m, g.heading_deg, g.sigma_m * k_pos, math.sqrt(g.covariance[2, 2]) * k_head),
+                    "geometric")
         for method, use_compass in (("edge", False), ("edge_compass", True)):
             if method not in self.methods or (use_compass and compass_deg is None):
                 continue
-            prior_fix, source = (p, "place") if p is not None else (c, "edge_cnn")
-            if prior_fix is None:
+            base, source = (place, "place") if place is not None else (cnn, "edge_cnn")
+            if base is None:
                 continue
-            fused = self._fused(method, prior_fix, source, obs, compass_deg if use_compass else None)
+            compass_true = float(true_from_magnetic_deg(compass_deg, self.declination_deg)) if use_compass else None
+            fused = with_prior(method, obs, self.landmarks, self.geometric_cfg, s, base, source, compass_true)
             if fused is not None:
-                est[method] = fused
+                est[method] = self._estimate(method, *fused)
         if "landmarks" in self.methods and obs:
-            own = self._landmarks(obs, p, prior, c)
+            hint = (Pose(prior.east_m, prior.north_m, prior.heading_deg, prior.sigma_m, prior.heading_sigma_deg)
+                    if prior is not None else place if place is not None else cnn)
+            own = landmarks_alone(obs, self.landmarks, self.geometric_cfg, s, hint) if hint is not None else None
             if own is not None:
-                est["landmarks"] = own
-        spent["geometric"] = clock() - t0
-        return out
+                est["landmarks"] = self._estimate("landmarks", own, "landmarks")
 
-    def _landmarks(self, obs: list[Observation], place: dict | None, prior: Prior | None,
-                   cnn: dict | None) -> Estimate | None:
-        """The pose the landmarks alone fix, associated with the best prior at hand: the filter's
-        (metres, where the place fix may be tens of metres off along a street), else the place
-        fix, else the edge CNN's. None where they cannot fix it or
-        the association is ambiguous."""
-        if prior is not None:
-            hint = (prior.east_m, prior.north_m, prior.sigma_m, prior.heading_deg, prior.heading_sigma_deg)
-        elif place is not None:
-            hint = (place["east_m"], place["north_m"], place["sigma_m"], place["heading_deg"],
-                    place["sigma_heading_deg"])
-        elif cnn is not None:
-            hint = (cnn["east_m"], cnn["north_m"], cnn["sigma_m"], cnn["heading_deg"], cnn["sigma_heading_deg"])
-        else:
-            return None
-        e, n, sigma, heading, sigma_h = hint
-        sigma = max(sigma * self.prior_inflation, self.prior_floor_m)
-        sigma_h = max(sigma_h, self.heading_floor_deg)
-        cfg = replace(self.geometric_cfg, compass_sigma_deg=sigma_h)
-        g = locate(obs, self.landmarks, cfg, compass_deg=heading, prior=(e, n, sigma), own_covariance=True)
-        if g is None or g.ambiguous:
-            return None
-        # the landmarks alone must confirm the association's place: a pose they fix elsewhere
-        # (a poorly conditioned pair, a mirror solution) is no fix (a veto, never a pull)
-        d2 = ((g.east_m - e) ** 2 + (g.north_m - n) ** 2) / (sigma ** 2 + g.sigma_m ** 2)
-        dh = abs(wrap_180(g.heading_deg - heading)) / math.hypot(sigma_h, math.sqrt(g.covariance[2, 2]))
-        if d2 > self.gate_chi2 or dh > 3.3:
-            return None
-        return self._from_enu("landmarks", g.east_m, g.north_m, g.heading_deg, g.sigma_m * self.k_geo_pos,
-                              math.sqrt(g.covariance[2, 2]) * self.k_geo_heading, "landmarks")
 
-    def _fused(self, method: str, prior: dict, source: str, obs: list[Observation],
-               compass_mag: float | None) -> Estimate | None:
-        """The geometric solve with ``prior`` (a place or edge-CNN fix) and a heading
-        measurement (the compass, else the prior's heading); the prior where the geometry
-        fails or disagrees."""
-        k_pos, k_head = self.fused_factors[method]
-        if compass_mag is not None:
-            hint = float(true_from_magnetic_deg(compass_mag, self.declination_deg))
-            hint_sigma = self.compass_sigma_deg
-        else:
-            hint, hint_sigma = prior["heading_deg"], max(prior["sigma_heading_deg"], self.heading_floor_deg)
-        prior_sigma = max(prior["sigma_m"] * self.prior_inflation, self.prior_floor_m)
-        cfg = replace(self.geometric_cfg, compass_sigma_deg=hint_sigma)
-        g = locate(obs, self.landmarks, cfg, compass_deg=hint,
-                   prior=(prior["east_m"], prior["north_m"], prior_sigma)) if obs else None
-        if g is not None:
-            # the geometric fix must lie where the prior allows (its own sigma only: a wide,
-            # ambiguous geometric covariance must not open the gate)
-            d2 = ((g.east_m - prior["east_m"]) ** 2 + (g.north_m - prior["north_m"]) ** 2) / prior_sigma ** 2
-            if d2 <= self.gate_chi2 and not g.ambiguous:
-                h, sh = g.heading_deg, math.sqrt(g.covariance[2, 2])
-                if compass_mag is not None and abs(wrap_180(h - hint)) > 3.0 * hint_sigma:
-                    h, sh = hint, hint_sigma     # the compass disagrees with the geometry: trust the compass
-                return self._from_enu(method, g.east_m, g.north_m, h, g.sigma_m * k_pos, sh * k_head,
-                                      "geometric+" + source)
-        # a weak prior (the edge CNN, or a place few matches support) that the landmarks
-        # contradict: the landmarks alone, where they fix the pose unambiguously
-        weak = source != "place" or prior.get("support", 0) < self.strong_support
-        if weak and obs and len({o.cls for o in obs}) >= 2:
-            free = locate(obs, self.landmarks, cfg, compass_deg=hint if compass_mag is not None else None)
-            if free is not None and not free.ambiguous and free.cost <= self.free_cost_per_obs * len(obs):
-                return self._from_enu(method, free.east_m, free.north_m, free.heading_deg, free.sigma_m * k_pos,
-                                      math.sqrt(free.covariance[2, 2]) * k_head, "geometric")
-        if compass_mag is not None:
-            h, sh = fuse_headings([prior["heading_deg"], hint], [prior["sigma_heading_deg"], hint_sigma])
-        else:
-            h, sh = prior["heading_deg"], prior["sigma_heading_deg"]
-        return self._from_enu(method, prior["east_m"], prior["north_m"], h, prior["sigma_m"], sh, source)
+_NO_DETECTIONS = Detections(np.zeros((0, 4), np.float32), np.zeros(0, np.float32), np.zeros(0, np.int64), [])
+
+
+@contextmanager
+def _timed(spent: dict, stage: str):
+    t0 = time.perf_counter()
+    try:
+        yield
+    finally:
+        spent[stage] = time.perf_counter() - t0
 
 
 def find_suite(models_dir) -> Path:
