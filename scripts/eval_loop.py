@@ -60,11 +60,14 @@ def main() -> int:
     ap.add_argument("--out", default=str(ROOT / "out" / "replay"))
     ap.add_argument("--set", choices=sorted(SETS), default="held-out")
     ap.add_argument("--record", help="write the figures with their provenance to this JSON")
+    ap.add_argument("--merge", action="store_true",
+                    help="keep the record's other sessions (measured by the same commit, else refused)")
     ap.add_argument("--root", default=str(ROOT), help="the checkout whose code replays (default: this one)")
     ap.add_argument("--cli-module", default="edge_cli.main", help="that checkout's CLI module")
     ap.add_argument("--no-simulate", action="store_true")
     ap.add_argument("--simulate-only", action="store_true", help="render the missing sessions, replay none")
     ap.add_argument("--workers", type=int, default=2, help="rendering processes")
+    ap.add_argument("--only", help="these sessions of the set only (comma-separated names, e.g. outage-s34)")
     ap.add_argument("--replay-args", default="", help="more arguments for edge replay (e.g. '--latency measured')")
     args = ap.parse_args()
     root = Path(args.root).resolve()
@@ -75,8 +78,11 @@ def main() -> int:
                               capture_output=True)
 
     rows = []
+    only = set(args.only.split(",")) if args.only else None
     for scenario, seed, seconds, outage in SETS[args.set]:
         name = f"{scenario}-s{seed}"
+        if only is not None and name not in only:
+            continue
         path = sessions / f"{name}.mcap"
         if not path.exists():
             if args.no_simulate:
@@ -126,8 +132,17 @@ def main() -> int:
                   "filter_tuned_to_simulator": "partly: the GPS bias model (3.5 m, 60 s) matches the simulated "
                                                "receiver's; see docs/results/loop.md",
                   "sessions": {n: {k: r.get(k) for k in KEEP} for n, r in rows}}
-        Path(args.record).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.record).write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")
+        target = Path(args.record)
+        if args.merge and target.is_file():
+            old = json.loads(target.read_text())
+            if old["commit"] != record["commit"] or old.get("dirty") or record["dirty"]:
+                print(f"{target}: measured by {old['commit'][:7]}, not {record['commit'][:7]} (or with uncommitted "
+                      "changes): re-measure every session instead of merging", file=sys.stderr)
+                return 1
+            record["sessions"] = {**old["sessions"], **record["sessions"]}
+            record["command"] = old["command"] + " && " + command
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")
         print(f"recorded {args.record}", file=sys.stderr)
     print(f"\n(reports in {out}/<session>/, summary {summary})", file=sys.stderr)
     return 0

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from edge.angles import wrap_360
+from edge.angles import magnetic_from_true_deg, wrap_360
 
 IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png"}
 
@@ -77,7 +77,7 @@ def exif_geotag(path: Path, declination_deg: float = 0.0) -> dict | None:
     if 17 in gps:  # GPSImgDirection, with 16 its reference: T true, M magnetic
         direction = _rational(gps[17])
         if gps.get(16, "M") == "T":
-            direction -= declination_deg
+            direction = magnetic_from_true_deg(direction, declination_deg)
         out["compass"] = float(wrap_360(direction))
     return out
 

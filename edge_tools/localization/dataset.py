@@ -122,13 +122,3 @@ def enu_to_latlon(east_m, north_m, datum: Datum):
 def heading_from_sincos(s, c):
     """Degrees clockwise from north in [0, 360) from (sin, cos) of the heading."""
     return np.degrees(np.arctan2(s, c)) % 360.0
-
-
-def magnetic(true_deg, declination_deg: float):
-    """Magnetic heading from a true one: magnetic = true - declination (east positive)."""
-    return (np.asarray(true_deg) - declination_deg) % 360.0
-
-
-def true_from_magnetic(mag_deg, declination_deg: float):
-    return (np.asarray(mag_deg) + declination_deg) % 360.0
-
