@@ -263,3 +263,14 @@ def test_a_measurement_refuses_a_bad_covariance():
     m = gps(0.0, 1.0, 2.0, 3.0)
     with pytest.raises(ValueError):
         m.z[0] = 5.0
+
+
+def test_a_vision_reset_keeps_the_motion_a_first_fix_starts_at_rest():
+    f = FusionFilter()
+    _drive(f, np.random.default_rng(4), seconds=20, speed=1.5)
+    moving = f.state_at(20.0).speed_mps
+    f.initialise(20.0, 5.0, 5.0, 1.0, 60.0, 2.0, reason="lost", keep_motion=True)
+    assert f.state_at(20.0).speed_mps == pytest.approx(moving) and moving > 1.0
+    g = FusionFilter()
+    g.initialise(0.0, 5.0, 5.0, 1.0, keep_motion=True)        # nothing to keep: at rest
+    assert g.state_at(0.0).speed_mps == 0.0

@@ -35,6 +35,7 @@ def test_the_shipped_example_is_valid_and_complete():
     ({"filter": {"gate_vision": 1.0}}, ["filter.gate_vision = 1.0", "outside"]),
     ({"filter": {"gate_sonar": 0.9}}, ["unknown key filter.gate_sonar"]),
     ({"vision": {"latency": "guessed"}}, ["vision.latency", "modelled, measured"]),
+    ({"vision": {"fuse_fallback": ["edge_compass"]}}, ["vision.fuse_fallback", "cannot be fused"]),
     ({"vision": {"latency_ms": {"detector": "fast"}}}, ["vision.latency_ms.detector"]),
     ({"vision": {"latency_ms": {"lidar": 3}}}, ["vision.latency_ms", "lidar"]),
     ({"filter": {"gps_bias_tau_s": 0}}, ["gps_bias_tau_s"]),

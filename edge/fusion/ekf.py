@@ -163,13 +163,14 @@ def _residual_fn(angle_rows: tuple[int, ...]):
 @dataclass(frozen=True)
 class Reset:
     """A filter operation at ``t``: a new position fix (``position`` = (east, north, sigma), speed
-    and yaw rate back to rest) and/or a heading (``heading`` = (deg, sigma deg)) whose
+    and yaw rate back to rest unless ``keep_motion``) and/or a heading (``heading`` = (deg, sigma deg)) whose
     correlations with the rest of the state are cleared."""
 
     t: float
     position: tuple[float, float, float] | None = None
     heading: tuple[float, float] | None = None
     reason: str = ""
+    keep_motion: bool = False     # a position reset keeps the speed and yaw rate (and their variances)
 
 
 @dataclass
@@ -334,8 +335,10 @@ class FusionFilter:
             e, n, sigma = r.position
             d = np.diag(p).copy()
             d[EAST] = d[NORTH] = sigma ** 2
-            d[SPEED], d[YAW_RATE] = 4.0, 0.01
-            x[EAST], x[NORTH], x[SPEED], x[YAW_RATE] = e, n, 0.0, 0.0
+            x[EAST], x[NORTH] = e, n
+            if not r.keep_motion:
+                d[SPEED], d[YAW_RATE] = 4.0, 0.01
+                x[SPEED], x[YAW_RATE] = 0.0, 0.0
             p = np.diag(d)
         if r.heading is not None:
             heading, sigma = r.heading
@@ -360,14 +363,15 @@ class FusionFilter:
 
     def initialise(self, t: float, east_m: float, north_m: float, sigma_m: float,
                    heading_deg: float | None = None, heading_sigma_deg: float | None = None,
-                   reason: str = "first fix") -> bool:
+                   reason: str = "first fix", keep_motion: bool = False) -> bool:
         """Place the filter at a fix of time ``t``: position with its sigma per axis (m), speed and
-        yaw rate at rest, optionally a true heading (deg, sigma deg); the GPS bias is kept."""
+        yaw rate at rest (``keep_motion``: as they were: the filter lost its place, not its
+        motion), optionally a true heading (deg, sigma deg); the GPS bias is kept."""
         heading = None if heading_deg is None else (heading_deg, heading_sigma_deg or 10.0)
         if not self.history:
             self.kf.x = np.zeros(DIM)
             self.kf.P = self._initial_p.copy()
-        return self._reset(Reset(t, (east_m, north_m, sigma_m), heading, reason))
+        return self._reset(Reset(t, (east_m, north_m, sigma_m), heading, reason, keep_motion and bool(self.history)))
 
     def reset_heading(self, t: float, heading_deg: float, sigma_deg: float, reason: str = "") -> bool:
         """Set the heading at ``t`` (true, degrees) with its sigma, its correlations cleared."""

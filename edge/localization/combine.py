@@ -130,8 +130,9 @@ def landmarks_alone(obs: list[Observation], landmarks: list[MapLandmark], geo: G
                own_covariance=True)
     if g is None or g.ambiguous:
         return None
-    # a pose the landmarks fix elsewhere (a poorly conditioned pair, a mirror solution) is no fix
-    d2 = ((g.east_m - hint.east_m) ** 2 + (g.north_m - hint.north_m) ** 2) / (sigma ** 2 + g.sigma_m ** 2)
+    # a pose the landmarks fix elsewhere (a poorly conditioned pair, a mirror solution) is no fix;
+    # the hint's sigma only: a wide covariance of the fix must not open the gate
+    d2 = ((g.east_m - hint.east_m) ** 2 + (g.north_m - hint.north_m) ** 2) / sigma ** 2
     dh = abs(wrap_180(g.heading_deg - hint.heading_deg)) / math.hypot(sigma_h, _heading_sigma(g))
     if d2 > s.gate_chi2 or dh > 3.3:
         return None

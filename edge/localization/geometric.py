@@ -21,6 +21,9 @@ from pathlib import Path
 import numpy as np
 
 from ..angles import wrap_180
+from ..fusion.chi2 import chi2_quantile
+
+ASSOCIATION_GATE_CHI2 = chi2_quantile(0.999, 2)     # where a prior allows a rival association
 
 
 @dataclass(frozen=True)
@@ -230,14 +233,26 @@ def locate(observations: list[Observation], landmarks: list[MapLandmark], cfg: G
             used = {lm.id for lm in combo}
             missing = [lm for lm in expected_in_view(x, landmarks, cfg) if lm.id not in used]
             cost = _robust_cost(r, cfg.huber) + cfg.missing_cost * len(missing)
-            solutions.append((cost, x, r, j, combo, ranges))
+            own_rows = len(combo) + sum(rng is not None for rng in ranges)     # the landmarks' rows come first
+            own_cost = _robust_cost(r[:own_rows], cfg.huber) + cfg.missing_cost * len(missing)
+            solutions.append((cost, x, r, j, combo, ranges, own_cost))
     if not solutions:
         return None
     solutions.sort(key=lambda t: t[0])
-    cost, x, r, j, combo, ranges = solutions[0]
+    cost, x, r, j, combo, ranges, own_cost = solutions[0]
     rivals = [t for t in solutions[1:] if math.hypot(t[1][0] - x[0], t[1][1] - x[1]) > 5.0
               and t[0] - cost < cfg.ambiguity_margin]
     if own_covariance and (prior is not None or compass_deg is not None):
+        # the landmarks must tell the association apart themselves: another place that the prior
+        # allows and that they explain almost as well means the prior chose it
+        def allowed(t):
+            if prior is None:
+                return True
+            return (t[1][0] - prior[0]) ** 2 + (t[1][1] - prior[1]) ** 2 <= ASSOCIATION_GATE_CHI2 * prior[2] ** 2
+
+        if any(math.hypot(t[1][0] - x[0], t[1][1] - x[1]) > 5.0 and t[6] - own_cost < cfg.ambiguity_margin
+               and allowed(t) for t in solutions[1:]):
+            return None
         rows = len(combo) + sum(rng is not None for rng in ranges)
         if len({lm.id for lm in combo}) < 2 or rows < 3:
             return None                                # the landmarks alone do not fix the pose

@@ -78,6 +78,9 @@ class VisionConfig:
     methods: list[str] = field(default_factory=lambda: ["edge_cnn", "place", "edge", "landmarks"])
     fuse: str = "landmarks"     # the method whose estimate enters the filter (landmarks: the pose the
                                 # mapped landmarks alone fix; the filter only picks the association)
+    fuse_fallback: list[str] = field(default_factory=list)   # where it gives none: the first of these
+                                # that does (e.g. edge: landmarks with the place fix as prior, both vision's
+                                # own; off: along a street its place fixes run 10-30 m off and reset the filter)
     budget_ms: float = 100.0    # the frame budget
     max_rate_hz: float = 2.0    # vision starts at most this often (on the newest frame)
     max_sigma_m: float = 5.0    # vision fixes less certain than this do not enter the filter
@@ -212,8 +215,13 @@ def _cross_checks(cfg: LoopConfig, where: str) -> None:
     unknown = [m for m in cfg.vision.methods if m not in ALL_METHODS]
     if unknown:
         raise ConfigError(f"{where}: vision.methods: unknown {unknown}; known: {', '.join(ALL_METHODS)}")
-    if cfg.vision.fuse and cfg.vision.fuse not in cfg.vision.methods:
-        cfg.vision.methods.append(cfg.vision.fuse)
+    for m in (cfg.vision.fuse, *cfg.vision.fuse_fallback):
+        if m and m not in cfg.vision.methods:
+            cfg.vision.methods.append(m)
+    unknown = [m for m in cfg.vision.fuse_fallback if m not in ("landmarks", "edge", "place", "geometric", "edge_cnn")]
+    if unknown or "edge_compass" in cfg.vision.fuse_fallback:
+        raise ConfigError(f"{where}: vision.fuse_fallback: {unknown or ['edge_compass']} cannot be fused (landmarks, "
+                          "edge, place, geometric, edge_cnn)")
     if cfg.vision.fuse == "edge_compass":
         raise ConfigError(f"{where}: vision.fuse = edge_compass would count the compass twice; fuse edge")
     if cfg.vision.fuse not in ("landmarks", "edge", "place", "geometric", "edge_cnn"):

@@ -14,7 +14,8 @@ Per sensor (the adapters in :mod:`edge.adapters` turn raw input into measurement
   GPS or vision confirm the filter's heading) the gate's verdicts feed the compass monitor; a
   disturbed compass is left out; a compass refused again and again with nothing else
   confirming the heading resets it (the filter lost a fast turn).
-- Vision: the configured method's pose with its own covariance (:mod:`edge.adapters.vision`).
+- Vision: the configured method's pose with its own covariance (:mod:`edge.adapters.vision`);
+  where it gives none, the first of ``vision.fuse_fallback`` that does (one fix a frame).
   Where GPS is not trusted and ``reset_after`` landmark-confirmed fixes that agree with one
   another are refused by the gate within ``reset_window_s``, the filter has lost its way: it
   is moved onto vision (a filter reset), counted and published.
@@ -306,7 +307,8 @@ class Loop:
         result = ev.result
         for sink in self.sinks:
             sink.vision(result)
-        estimate = result.estimates.get(self.config.vision.fuse)
+        v = self.config.vision
+        estimate = next((result.estimates[m] for m in (v.fuse, *v.fuse_fallback) if m in result.estimates), None)
         if estimate is None:
             return
         self.counts["vision_fixes"] += 1
@@ -339,7 +341,7 @@ class Loop:
         onto = self.resets.refuse(RefusedFix(result.t_frame, e, n, sigma, h, sigma_h))
         if onto is not None:
             self.filter.initialise(onto.t, onto.east_m, onto.north_m, onto.sigma_m, onto.heading_deg,
-                                   onto.sigma_heading_deg, reason="consistent vision fixes refused")
+                                   onto.sigma_heading_deg, reason="consistent vision fixes refused", keep_motion=True)
             self.counts["vision_resets"] += 1
             self.events.append(HealthEvent(ev.t, "filter", "lost", "vision",
                                            f"{self.config.vision.reset_after} consistent vision fixes refused: "
