@@ -48,7 +48,9 @@ def provenance(root: Path, command: str) -> dict:
         r = subprocess.run(["git", "-C", str(root), *a], capture_output=True, text=True)
         return r.stdout.strip()
 
-    return {"commit": git("rev-parse", "HEAD"), "dirty": bool(git("status", "--porcelain", "--untracked-files=no")),
+    # dirty: uncommitted changes to what is measured (the code, models, scripts), not to the docs
+    changed = git("status", "--porcelain", "--untracked-files=no", "--", ".", ":(exclude)docs", ":(exclude)*.md")
+    return {"commit": git("rev-parse", "HEAD"), "dirty": bool(changed),
             "command": command, "date_utc": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
             "machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version(),
                         "processor": platform.processor() or platform.machine()}}
@@ -78,6 +80,8 @@ def main() -> int:
                               capture_output=True)
 
     rows = []
+    command = "python scripts/eval_loop.py " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    where = provenance(root, command)          # the code as it was when the replays began
     only = set(args.only.split(",")) if args.only else None
     for scenario, seed, seconds, outage in SETS[args.set]:
         name = f"{scenario}-s{seed}"
@@ -127,8 +131,7 @@ def main() -> int:
     summary.parent.mkdir(parents=True, exist_ok=True)
     summary.write_text(json.dumps({n: r for n, r in rows}, indent=1))
     if args.record:
-        command = "python scripts/eval_loop.py " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-        record = {**provenance(root, command), "set": args.set, "simulated": True,
+        record = {**where, "set": args.set, "simulated": True,
                   "filter_tuned_to_simulator": "partly: the GPS bias model (3.5 m, 60 s) matches the simulated "
                                                "receiver's; see docs/results/loop.md",
                   "sessions": {n: {k: r.get(k) for k in KEEP} for n, r in rows}}

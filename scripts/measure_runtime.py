@@ -108,11 +108,12 @@ def main() -> int:
     args = ap.parse_args()
     if args.part == "determinism" and not args.session:
         ap.error("determinism needs a SESSION.mcap")
+    command = "python scripts/measure_runtime.py " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    where = provenance(ROOT, command)          # the code as it was when the measurement began
     value = {"imports": import_times, "install": install_size, "tests": tests,
              "determinism": lambda: determinism(args.session)}[args.part]()
-    command = "python scripts/measure_runtime.py " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     record = json.loads(RECORD.read_text()) if RECORD.is_file() else {}
-    record[args.part] = {**provenance(ROOT, command), "note": args.note, "value": value}
+    record[args.part] = {**where, "note": args.note, "value": value}
     RECORD.parent.mkdir(parents=True, exist_ok=True)
     RECORD.write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")
     print(json.dumps(value, indent=1))

@@ -127,6 +127,16 @@ def loop_page(before: dict | None, after: dict, runtime: dict | None) -> str:
               "Sessions: the held-out seeds of issue 6 (33, 34, 35, 44) and two fresh seeds (61, 62) of every "
               "scenario, simulated for this comparison and replayed once by each version.", ""]
     lines += session_rows(before, after)
+    lines += ["", "Reading the table:", "",
+              "* **before** is commit 5f7dd29 (issue 6's loop): it fused `edge`, whose geometric solve took the "
+              "filter's own position as prior rows, weighed the place consensus by the filter, and applied "
+              "vision at the latency measured on the replaying machine (these replays ran beside a session "
+              "rendering on the other core for their first minutes). **after** fuses `landmarks` (the pose the "
+              "mapped landmarks alone fix; the filter only shortlists and associates), applies late "
+              "measurements by revert and replay, and models vision's latency per stage.",
+              "* Issue 6's held-out outage and clear drives (seeds 34, 35, 44: 24 minutes of driving) were not "
+              "rendered again in this session: at 2 to 3 frames a second on the shared cores they would not "
+              "have finished. Their figures are pending; the fresh outage and clear drives stand in."]
     lines += ["", "## Dead reckoning through the outages", ""]
     lines += drift_rows(before, after)
     lines += ["", "## Consistency: NIS on the clear drives (after)", "",
@@ -154,11 +164,15 @@ def loop_page(before: dict | None, after: dict, runtime: dict | None) -> str:
         if "install" in runtime:
             d = runtime["install"]
             v = d["value"]
+            loaded = v["runtime_imports_of_tools"]
+            tools = [m for m in loaded if m != "scipy"]
             lines += [f"* The robot install (`pip install .` into a fresh venv, no extras): {v['venv_mb']} MB, "
-                      f"{len(v['packages'])} packages; the runtime's entry modules import none of "
-                      f"matplotlib, torch, the simulator, the trainers or the tools"
-                      f"{'' if not v['runtime_imports_of_tools'] else ' EXCEPT ' + ', '.join(v['runtime_imports_of_tools'])}."
-                      f" {d['note']} {_where(d)}"]
+                      f"{len(v['packages'])} packages (scipy and matplotlib among them: filterpy requires them). "
+                      f"Importing the runtime's entry modules (`edge.loop.service`, `edge.loop.replay`) loads "
+                      f"{'none' if not tools else 'ALSO ' + ', '.join(tools)} of matplotlib, torch, the simulator, "
+                      f"the trainers and the tools"
+                      f"{'; it loads scipy (filterpy imports it)' if 'scipy' in loaded else ''}. {d['note']} "
+                      f"{_where(d)}"]
         if "tests" in runtime:
             d = runtime["tests"]
             v = d["value"]
