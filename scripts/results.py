@@ -192,19 +192,18 @@ def headline(after: dict | None, runtime: dict | None) -> str:
                 p = _pos(s[name])
                 rows.append(f"| {name}: fused mean / max (simulated) | 2 m / 8 m | {_f(p['mean'])} / "
                             f"{_f(p['max'], 1)} m | {cmd} |")
-        for name in ("outage-s34", "outage-s44"):
-            if name in s:
-                d = s[name]["fused_during_gps_degradation"]
-                rows.append(f"| {name}: fused mean over {d['seconds']:.0f} s without GPS (simulated) | 3 m | "
-                            f"{_f(d['position_error_m']['mean'])} m | {cmd} |")
-        if "clear-s35" in s:
-            d = s["clear-s35"]["degradation"]
-            rows.append(f"| clear-s35: false alarms in {d['clear_time_s'] / 60:.0f} min (simulated) | < 1 per hour | "
+        for name in sorted(n for n in s if n.startswith("outage")):
+            d = s[name]["fused_during_gps_degradation"]
+            rows.append(f"| {name}: fused mean over its {d['seconds']:.0f} s without GPS (simulated) | 3 m (over 5 min) | "
+                        f"{_f(d['position_error_m']['mean'])} m | {cmd} |")
+        for name in sorted(n for n in s if n.startswith("clear")):
+            d = s[name]["degradation"]
+            rows.append(f"| {name}: false alarms in {d['clear_time_s'] / 60:.0f} min (simulated) | < 1 per hour | "
                         f"{d['false_alarms']} | {cmd} |")
-            n = (s["clear-s35"].get("nis") or {}).get("vision")
+            n = (s[name].get("nis") or {}).get("vision")
             if n:
-                rows.append(f"| clear-s35: vision NIS mean (dof {n['dof']}), inside the 99 % gate | near 3, 99 % | "
-                            f"{n['mean_nis']:.2f}, {100 * n['inside_gate']:.1f} % | {cmd} |")
+                rows.append(f"| {name}: vision NIS mean / median (dof {n['dof']}), inside the 99 % gate | near 3, 99 % | "
+                            f"{n['mean_nis']:.2f} / {n['median_nis']:.2f}, {100 * n['inside_gate']:.1f} % | {cmd} |")
     if runtime and "determinism" in runtime:
         v = runtime["determinism"]["value"]
         rows.append(f"| two replays of one session | identical reports | {'identical' if v['identical'] else 'differ'} "
