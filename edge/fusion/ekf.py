@@ -224,11 +224,17 @@ class FusionFilter:
         out.p.setflags(write=False)
         return out
 
-    def _rewind(self, t: float) -> list[_Entry]:
-        """Back to the state of the newest entry at or before ``t``; the entries after it, oldest first."""
+    def _base(self, t: float) -> int:
+        """How many entries lie at or before ``t`` (at least the first): the newest of them is the
+        state a measurement of time ``t`` starts from."""
         i = len(self.history)
         while i > 1 and self.history[i - 1].t > t:
             i -= 1
+        return i
+
+    def _rewind(self, t: float) -> list[_Entry]:
+        """Back to the state of the newest entry at or before ``t``; the entries after it, oldest first."""
+        i = self._base(t)
         later = self.history[i:]
         del self.history[i:]
         base = self.history[-1]
@@ -306,9 +312,7 @@ class FusionFilter:
         if why is not None:
             return UpdateResult(False, float("nan"), why == "too late", why)
         x, p = self.kf.x.copy(), self.kf.P.copy()
-        i = len(self.history)
-        while i > 1 and self.history[i - 1].t > m.t_valid:
-            i -= 1
+        i = self._base(m.t_valid)
         base = self.history[i - 1]
         self.kf.x, self.kf.P = base.x.copy(), base.p.copy()
         self.kf.advance(m.t_valid - base.t)

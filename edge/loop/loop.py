@@ -29,8 +29,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from firmware_bridge.nmea.fix import GpsFix
-
 from ..adapters.compass import CompassAdapter
 from ..adapters.gps import GpsAdapter, GpsReading, fix_from_gga
 from ..adapters.vision import VisionAdapter
@@ -164,7 +162,6 @@ class Loop:
         self.counts: Counter = Counter()
         self.nis: dict[str, list[NisSample]] = defaultdict(list)
         self.last_update: dict[str, float] = {}
-        self.last_gps: GpsFix | None = None
         self.heading_known = False
         self.last_compass_true: tuple[float, float] | None = None   # (t, deg) of a trusted reading
         self.last_compass_magnetic: float | None = None              # the newest reading (deg), for vision
@@ -213,12 +210,7 @@ class Loop:
         reading = self.gps.reading(fix, ev.t)
         early = self.config.gps.early_gga and self._gga is not None and fix.time_of_day is not None \
             and fix.time_of_day == self._gga[0]
-        if early:
-            if fix.has_fix:
-                self.last_gps = fix
-            accepted = self._gga[1]
-        else:
-            accepted = self._position(reading)
+        accepted = self._gga[1] if early else self._position(reading)
         for sink in self.sinks:
             sink.gps(reading)
         if accepted and reading.motion is not None:
@@ -233,7 +225,6 @@ class Loop:
             self.gps_health.assess(r.epoch)
             self._log_transitions()
             return False
-        self.last_gps = r.fix
         if not self.initialised:
             verdict = self.gps_health.assess(r.epoch)
             self._log_transitions()
