@@ -90,7 +90,10 @@ def open_compass(spec: str):
 
 def record(out: str | Path, camera: str | None = None, gps_port: str | None = None, baud: int | None = None,
            compass: str | None = None, duration_s: float | None = None, stop: threading.Event | None = None,
-           progress=print, keep_size: bool = False) -> RecordStats:
+           progress=print, keep_size: bool = False, intrinsics=None) -> RecordStats:
+    """``intrinsics``: the camera's :class:`~edge.intrinsics.CameraIntrinsics` (``edge calibrate
+    camera``), stored as the session's camera calibration for the frames as written (320x240
+    unless ``keep_size``), so that mapping and localization use them."""
     if not (camera or gps_port or compass):
         raise ValueError("give at least one source: --camera, --gps or --compass")
     stop = stop or threading.Event()
@@ -104,7 +107,13 @@ def record(out: str | Path, camera: str | None = None, gps_port: str | None = No
     driver = open_compass(compass) if compass else None
     metadata = {"generator": "edge record", "start_utc": time.strftime("%Y-%m-%dT%H:%M:%S+00:00", time.gmtime()),
                 "sources": {"camera": camera, "gps": gps_port, "baud": baud, "compass": compass}}
+    stored = None
+    if intrinsics is not None:
+        stored = intrinsics if keep_size else intrinsics.for_pipeline()
+        metadata["camera"] = stored.to_json()
     writer = SessionWriter(out, metadata)
+    if stored is not None:
+        writer.camera_calibration(time.time_ns(), stored.to_json())
     if driver is not None:
         writer.write("/compass/config", time.time_ns(), {
             "chip": driver.chip, "address": driver.address, "lsb_per_gauss": driver.lsb_per_gauss,
@@ -122,6 +131,10 @@ def record(out: str | Path, camera: str | None = None, gps_port: str | None = No
                 stats.errors.append("camera read failed")
                 time.sleep(0.1)
                 continue
+            if intrinsics is not None and stats.frames == 0 and \
+                    (frame.shape[1], frame.shape[0]) != (intrinsics.width, intrinsics.height):
+                stats.errors.append(f"camera frames {frame.shape[1]}x{frame.shape[0]} are not the "
+                                    f"{intrinsics.width}x{intrinsics.height} the intrinsics were calibrated at")
             img = frame if keep_size else to_320x240(frame)
             ok, jpeg = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 90])
             with lock:

@@ -22,6 +22,8 @@ def register(groups) -> None:
     p.add_argument("--plot", metavar="PNG", help="write raw and calibrated samples as a picture")
     p.add_argument("--json", action="store_true", help="print the calibration as JSON")
     p.set_defaults(func=cmd_calibrate)
+    from .camera_cmd import register_calibrate
+    register_calibrate(sub)
 
     compass = groups.add_parser("compass", help="magnetometer tools")
     sub = compass.add_subparsers(dest="command", metavar="SUBCOMMAND", required=True)

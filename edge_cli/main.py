@@ -18,6 +18,7 @@ from . import (
     detector_cmd,
     gps_cmd,
     localization_cmd,
+    map_cmd,
     nmea_cmd,
     record_cmd,
     replay_cmd,
@@ -44,6 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
     record_cmd.register(groups)
     demo_cmd.register(groups)
     replay_cmd.register(groups)
+    map_cmd.register(groups)
     run_cmd.register(groups)
     train = groups.add_parser("train", help="train models (needs the train extra)")
     evaluate = groups.add_parser("eval", help="evaluate shipped or trained models")

@@ -131,7 +131,7 @@ def _check_serial(emitter: NmeaEmitter, sample: GpsFix, baud: int) -> None:
 
 
 def cmd_serve(args) -> int:
-    from edge.geodesy import Datum, enu_to_geodetic
+    from edge.geodesy import Datum, local_to_geodetic
 
     course = args.course if args.course is not None else args.heading
     if args.move and (course is None or args.speed <= 0):
@@ -153,7 +153,7 @@ def cmd_serve(args) -> int:
             return replace(base, utc=utc)
         dist = args.speed * (time.monotonic() - start)
         east, north = dist * math.sin(math.radians(course)), dist * math.cos(math.radians(course))
-        lat, lon, _ = enu_to_geodetic(east, north, 0.0, datum)
+        lat, lon = local_to_geodetic(east, north, datum)
         return replace(base, utc=utc, lat_deg=float(lat), lon_deg=float(lon))
 
     try:

@@ -15,6 +15,8 @@ def register(groups) -> None:
                    help="I2C bus number, optionally the address (0x1e, 0x0d); or emulated:CHIP[:FILE.csv]")
     p.add_argument("--duration", type=float, help="stop after this many seconds (default: SIGINT/SIGTERM)")
     p.add_argument("--keep-size", action="store_true", help="keep camera frames at their size (default 320x240)")
+    p.add_argument("--intrinsics", metavar="FILE.json", help="the camera's intrinsics (edge calibrate camera), "
+                   "stored in the session for the frames as written")
     p.set_defaults(func=cmd_record)
 
     imp = groups.add_parser("import", help="bring outside data into the project's formats")
@@ -23,6 +25,7 @@ def register(groups) -> None:
     p.add_argument("file", metavar="FILE.mp4")
     p.add_argument("--out", required=True, metavar="FILE.mcap")
     p.add_argument("--keep-size", action="store_true")
+    p.add_argument("--no-gps", action="store_true", help="leave the GPS out (a camera and compass session)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_gopro)
 
@@ -43,12 +46,17 @@ def register(groups) -> None:
 def cmd_record(args) -> int:
     from edge.record import record
 
+    from edge.intrinsics import CameraIntrinsics
+
+    intrinsics = CameraIntrinsics.load(args.intrinsics) if args.intrinsics else None
     stop = stop_on_signals()
     eprint(f"edge record -> {args.out}; Ctrl-C to stop")
     stats = record(args.out, args.camera, args.gps, args.baud, args.compass, args.duration, stop, eprint,
-                   args.keep_size)
+                   args.keep_size, intrinsics)
     eprint(f"edge record: {stats.frames} frames, {stats.nmea_bytes} NMEA bytes, {stats.compass_samples} compass "
            f"samples -> {args.out}")
+    for err in dict.fromkeys(stats.errors):
+        eprint(f"edge record: warning: {err} ({stats.errors.count(err)}x)")
     return 0
 
 
@@ -56,7 +64,7 @@ def cmd_gopro(args) -> int:
     with needs_extra("edge import gopro", "tools"):
         from edge_tools.importers.gopro import import_gopro
 
-    summary = import_gopro(args.file, args.out, args.keep_size, progress=eprint)
+    summary = import_gopro(args.file, args.out, args.keep_size, progress=eprint, with_gps=not args.no_gps)
     if args.json:
         print_json(summary)
     else:

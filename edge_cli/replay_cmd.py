@@ -10,6 +10,8 @@ def register(groups) -> None:
     p.add_argument("session", metavar="SESSION.mcap")
     p.add_argument("--models", help="models folder (default: the configuration's, models)")
     p.add_argument("--config", help="a loop configuration (TOML); its source sections are ignored")
+    p.add_argument("--map", metavar="MAPDIR", help="the map to localize in (edge map build; default: the "
+                   "configuration's vision.map, else the models' own simulated street)")
     pace = p.add_mutually_exclusive_group()
     pace.add_argument("--speed", type=float, help="pace against the wall clock (1 = real time)")
     pace.add_argument("--fast", action="store_true", help="as fast as the machine allows (the default)")
@@ -34,6 +36,8 @@ def cmd_replay(args) -> int:
             import matplotlib  # noqa: F401  (the plots)
 
     cfg = load_config(args.config) if args.config else LoopConfig()
+    if args.map:
+        cfg.vision.map = args.map
     if args.methods:
         cfg.vision.methods = [m.strip() for m in args.methods.split(",") if m.strip()]
         if cfg.vision.fuse not in cfg.vision.methods:

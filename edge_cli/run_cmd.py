@@ -36,6 +36,7 @@ def cmd_bench_service(args) -> int:
 def register(groups) -> None:
     p = groups.add_parser("run", help="run the loop on the robot: camera, GPS, compass in; NMEA out")
     p.add_argument("--config", required=True, help="the loop configuration (TOML; see systemd/edge.toml)")
+    p.add_argument("--map", metavar="MAPDIR", help="the map to localize in (edge map build; overrides vision.map)")
     p.add_argument("--check", action="store_true", help="validate the configuration and the devices, then exit")
     p.add_argument("--duration", type=float, help="stop after this many seconds (tests, bench)")
     p.add_argument("--json", action="store_true", help="print the run's summary as JSON at the end")
@@ -52,6 +53,8 @@ def cmd_run(args) -> int:
     except ConfigError as exc:
         eprint(f"edge run: {exc}")
         return 2
+    if args.map:
+        cfg.vision.map = args.map
     if args.check:
         problems = check_devices(cfg)
         for p in problems:

@@ -24,9 +24,11 @@ def register_simulate(sub) -> None:
     p.add_argument("--duration", type=float, default=60.0, help="seconds (default 60)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, metavar="FILE.mcap")
-    p.add_argument("--camera-hz", type=float, default=10.0, help="camera frames per second, 10-30 (default 10)")
+    p.add_argument("--camera-hz", type=float, default=10.0, help="camera frames per second, 2-30 (default 10; a survey needs about 2 per metre of travel)")
     p.add_argument("--workers", type=int, default=2, help="rendering processes (default 2)")
     p.add_argument("--outage-s", type=float, help="outage scenario: the first outage lasts this long (s)")
+    p.add_argument("--gps-grade", choices=("consumer", "rtk"), default="consumer",
+                   help="the receiver: consumer (the paper's, default) or rtk (a survey-grade one, for mapping)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_simulate_session)
 
@@ -37,7 +39,7 @@ def cmd_simulate_session(args) -> int:
 
     eprint(f"edge simulate session: {args.scenario}, {args.duration:g} s, seed {args.seed} -> {args.out}")
     summary = generate_session(args.out, args.scenario, args.duration, args.seed, args.camera_hz, args.workers,
-                               progress=eprint, outage_s=args.outage_s)
+                               progress=eprint, outage_s=args.outage_s, gps_grade=args.gps_grade)
     if args.json:
         print_json(summary)
     else:

@@ -8,6 +8,11 @@ as detected when the monitor is out of ``ok`` at some moment of it (already, or 
 its delay runs from the span's onset to that moment. A false alarm is a move from ``ok`` to
 anything worse outside every labelled span (and the ``grace_s`` after it, while the monitor
 recovers).
+
+A session without a truth channel (a real drive) is reported against the GPS as it was read
+(``reference: gps``; every "error" is then the disagreement with a receiver that has errors of
+its own), or against nothing where it has no GPS either (``reference: none``): never a refusal
+after the work is done.
 """
 
 from __future__ import annotations
@@ -18,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from edge.geodesy import Datum, enu_to_geodetic, geodetic_to_enu
+from edge.geodesy import Datum, geodetic_to_local, local_to_geodetic
 from edge.loop.playback import session_start_ns
 from edge.loop.replay import ReplayRun
 from edge.session.channels import labels, truth
@@ -42,14 +47,16 @@ def error_stats(values) -> dict:
 class Truth:
     """The session's true track, as functions of time, in the loop's frame."""
 
+    kind = "truth"
+
     def __init__(self, reader: SessionReader, datum: Datum):
         tr = truth(reader)
         self.t = (tr["t_ns"] - session_start_ns(reader)) / 1e9
         e, n = tr["east_m"], tr["north_m"]
         sd = reader.metadata.get("datum")
         if sd and Datum(**sd) != datum:
-            lat, lon, _ = enu_to_geodetic(e, n, 0.0, Datum(**sd))
-            e, n, _ = geodetic_to_enu(lat, lon, datum.alt_m, datum)
+            lat, lon = local_to_geodetic(e, n, Datum(**sd))
+            e, n = geodetic_to_local(lat, lon, datum)
         self.e, self.n = np.asarray(e, float), np.asarray(n, float)
         self.h = np.unwrap(np.radians(tr["heading_true_deg"]))
         self.speed = tr["speed_mps"]
@@ -65,12 +72,72 @@ class Truth:
         return a[:, 0], d, h
 
 
-def reference(run: ReplayRun) -> tuple[Truth, list[dict]]:
-    """The session's truth in the loop's frame and its labelled GPS spans, read once per run
-    (the report and the plots share them)."""
+class GpsReference:
+    """The GPS track as the reference where a session has no truth: positions interpolated
+    between fixes (nan more than ``MAX_GAP_S`` from any fix), headings from the course over
+    ground while moving (nan elsewhere)."""
+
+    kind = "gps"
+    MAX_GAP_S = 1.5
+
+    def __init__(self, points):
+        self.t = np.array([p.t for p in points], float)
+        self.e = np.array([p.east_m for p in points], float)
+        self.n = np.array([p.north_m for p in points], float)
+        course = np.array([p.heading_deg for p in points], float)
+        ok = np.isfinite(course)
+        self.t_h = self.t[ok]
+        self.h = np.unwrap(np.radians(course[ok])) if ok.any() else np.zeros(0)
+
+    @staticmethod
+    def _near(t, samples, gap) -> np.ndarray:
+        if not len(samples):
+            return np.zeros(len(t), bool)
+        i = np.clip(np.searchsorted(samples, t), 1, max(len(samples) - 1, 1))
+        lo, hi = samples[np.maximum(i - 1, 0)], samples[np.minimum(i, len(samples) - 1)]
+        return np.minimum(np.abs(t - lo), np.abs(t - hi)) <= gap
+
+    def errors(self, points):
+        a = np.array([(p.t, p.east_m, p.north_m, p.heading_deg) for p in points], float).reshape(-1, 4)
+        d = np.hypot(a[:, 1] - np.interp(a[:, 0], self.t, self.e), a[:, 2] - np.interp(a[:, 0], self.t, self.n))
+        d[~self._near(a[:, 0], self.t, self.MAX_GAP_S)] = np.nan
+        if len(self.h):
+            th = np.degrees(np.interp(a[:, 0], self.t_h, self.h))
+            h = np.abs((a[:, 3] - th + 180.0) % 360.0 - 180.0)
+            h[~self._near(a[:, 0], self.t_h, self.MAX_GAP_S)] = np.nan
+        else:
+            h = np.full(len(a), np.nan)
+        return a[:, 0], d, h
+
+
+class NoReference:
+    """Neither truth nor GPS: no errors, only what the loop did."""
+
+    kind = "none"
+    t = e = n = np.zeros(0)
+
+    def errors(self, points):
+        a = np.array([p.t for p in points], float)
+        return a, np.full(len(a), np.nan), np.full(len(a), np.nan)
+
+
+REFERENCE_NOTES = {
+    "truth": "errors against the session's truth",
+    "gps": "no truth channel: errors are against the GPS as read (its own error included): read them as agreement",
+    "none": "no truth channel and no GPS fix: no errors, only what the loop did",
+}
+
+
+def reference(run: ReplayRun):
+    """The session's reference in the loop's frame (its truth, else its GPS, else none) and its
+    labelled GPS spans, read once per run (the report and the plots share them)."""
     if run.reference is None:
         reader = SessionReader(run.session)
-        run.reference = (Truth(reader, run.datum), [s for s in labels(reader) if s.get("sensor") == "gps"])
+        try:
+            ref = Truth(reader, run.datum)
+        except ValueError:                       # a real drive: no truth channel
+            ref = GpsReference(run.trace.gps) if len(run.trace.gps) >= 2 else NoReference()
+        run.reference = (ref, [s for s in labels(reader) if s.get("sensor") == "gps"])
     return run.reference
 
 
@@ -165,8 +232,13 @@ def build_report(run: ReplayRun) -> dict:
     fused = [s for s in run.trace.fused if s.initialised]
     gps_points = run.trace.gps
     moving = [p for p in gps_points if np.isfinite(p.heading_deg)]
-    gps = {"position_error_m": error_stats(tr.errors(gps_points)[1]),
-           "heading_error_deg": error_stats(tr.errors(moving)[2]) if moving else error_stats([])}
+    if tr.kind == "gps":                     # the GPS against itself says nothing
+        gps = {"position_error_m": error_stats([]), "heading_error_deg": error_stats([])}
+    else:
+        gps = {"position_error_m": error_stats(tr.errors(gps_points)[1]),
+               "heading_error_deg": error_stats(tr.errors(moving)[2]) if moving else error_stats([])}
+    gps["stated_sigma_m"] = error_stats([p.sigma_m for p in gps_points])
+    gps["fixes"] = len(gps_points)
     wall = run.trace.wall_s
     latency = run.vision.scheduler.report()
     lat = np.asarray(run.trace.latencies, float)
@@ -178,6 +250,7 @@ def build_report(run: ReplayRun) -> dict:
         inside |= (t_f >= s["start_s"]) & (t_f < s["end_s"])
     return {
         "session": run.session, "scenario": run.metadata.get("scenario"), "seed": run.metadata.get("seed"),
+        "reference": tr.kind, "reference_note": REFERENCE_NOTES[tr.kind],
         "duration_s": run.trace.duration_s, "wall_s": wall,
         "realtime_factor": run.trace.duration_s / wall if wall > 0 else None,
         "fused": _track(tr, fused),
@@ -193,11 +266,43 @@ def build_report(run: ReplayRun) -> dict:
         "health_events": [e.to_json() for e in run.loop.events],
         "latency_ms": latency,
         "latency_measured_ms": run.vision.measured_report(),
+        "map": _map_summary(run),
+        "vision_fused": _vision_fused(run, tr),
         "frames": {"camera": run.trace.frames, "processed": run.trace.frames_taken,
+                   "asleep_off_map": run.trace.frames_off_map,
                    "vision_rate_hz": run.trace.frames_taken / run.trace.duration_s if run.trace.duration_s else None},
         "counts": {"loop": dict(sorted(run.loop.counts.items())), "filter": dict(sorted(run.loop.filter.counts.items()))},
         "nmea_out": run.emitter_stats,
     }
+
+
+WRONG_PLACE_M = 10.0
+
+
+def _vision_fused(run: ReplayRun, tr) -> dict:
+    """The vision fixes the filter took (accepted updates), against the reference: how far off
+    they were, and how many were a wrong place (over ``WRONG_PLACE_M``)."""
+    accepted = {round(r.t, 6) for r in run.loop.nis.get("vision", []) if r.accepted}
+    points = []
+    for method in (run.config.vision.fuse, *run.config.vision.fuse_fallback):
+        points += [p for p in run.trace.vision.get(method, []) if round(p.t, 6) in accepted]
+    d = tr.errors(points)[1] if points else np.zeros(0)
+    return {"n": len(points), "position_error_m": error_stats(d),
+            "wrong_place": int(np.sum(d > WRONG_PLACE_M)), "wrong_place_threshold_m": WRONG_PLACE_M}
+
+
+def _map_summary(run: ReplayRun) -> dict:
+    suite = run.vision.suite
+    c = run.loop.counts
+    return {"name": suite.map.name if suite.map is not None else f"{suite.file.name} (the models' own street)",
+            "models_left_out": suite.place_bound_left_out,
+            "vision_fixes": c.get("vision_fixes", 0),
+            "refused_off_map": c.get("vision_refused_off_map", 0),
+            "refused_weak_evidence": c.get("vision_refused_weak_evidence", 0),
+            "refused_fix_off_map": c.get("vision_refused_fix_off_map", 0),
+            "placements_overruled_by_gps": c.get("vision_placement_overruled", 0),
+            "fused": sum(r.accepted for r in run.loop.nis.get("vision", [])),
+            "initialised_by_vision": c.get("initialised_by_vision", 0)}
 
 
 def without_wall_times(report: dict) -> dict:
@@ -213,7 +318,8 @@ def comparison_table(report: dict) -> str:
     rows = [("GPS alone", report["gps"])] + [(f"vision: {m}", v) for m, v in report["vision"].items()] + \
            [("fused", report["fused"])]
     head = f"{'track':<22}{'mean m':>9}{'median':>9}{'p95':>9}{'max':>9}   {'mean deg':>9}{'median':>8}{'p95':>8}{'max':>8}"
-    lines = [head, "-" * len(head)]
+    lines = [f"reference: {report.get('reference', 'truth')} ({report.get('reference_note', '')})", head,
+             "-" * len(head)]
     for name, r in rows:
         p, h = r["position_error_m"], r["heading_error_deg"]
         lines.append(f"{name:<22}{_fmt(p['mean']):>9}{_fmt(p['median']):>9}{_fmt(p['p95']):>9}{_fmt(p['max']):>9}   "
@@ -235,6 +341,13 @@ def comparison_table(report: dict) -> str:
     if nis:
         lines.append("NIS (mean / dof, inside the gate): " + ", ".join(
             f"{k} {v['mean_nis']:.2f}/{v['dof']} {100 * v['inside_gate']:.0f} %" for k, v in nis.items()))
+    mp = report.get("map")
+    if mp:
+        lines.append(f"map: {mp['name']}; vision fixes {mp['vision_fixes']}, fused {mp['fused']}; refused: off the map "
+                     f"{mp['refused_off_map']}, weak evidence {mp['refused_weak_evidence']}, fix off the map "
+                     f"{mp['refused_fix_off_map']}; frames asleep off the map {report['frames']['asleep_off_map']}"
+                     + (f"; GPS overruled vision's placement {mp['placements_overruled_by_gps']} times"
+                        if mp['placements_overruled_by_gps'] else ""))
     lat = report["latency_ms"]
     stages = ", ".join(f"{s} {v['median_ms']:.1f}" for s, v in report["latency_measured_ms"].items())
     lines.append(f"vision: {report['frames']['processed']} of {report['frames']['camera']} frames "
@@ -262,7 +375,8 @@ def write_plots(run: ReplayRun, report: dict, out_dir: str | Path) -> list[Path]
     title = f"{report.get('scenario') or 'session'} (seed {report.get('seed')})"
 
     fig, ax = plt.subplots(figsize=(8, 7))
-    ax.plot(tr.e, tr.n, "k-", lw=2, label="truth")
+    if tr.kind == "truth":
+        ax.plot(tr.e, tr.n, "k-", lw=2, label="truth")
     ax.plot([p.east_m for p in gps], [p.north_m for p in gps], ".", color="tab:red", ms=4, label="GPS")
     ax.plot([p.east_m for p in vis], [p.north_m for p in vis], "x", color="tab:green", ms=3, alpha=0.6,
             label=f"vision ({method})")
@@ -293,7 +407,7 @@ def write_plots(run: ReplayRun, report: dict, out_dir: str | Path) -> list[Path]
         ax.plot(tv, dv, "x", color="tab:green", ms=3, alpha=0.5, label=f"vision ({method})")
     tf, df, hf = tr.errors(fused)
     ax.plot(tf, df, "-", color="tab:blue", lw=1.2, label="fused")
-    ax.set_ylabel("position error (m)")
+    ax.set_ylabel("position error (m)" if tr.kind == "truth" else f"distance from the {tr.kind} (m)")
     ax.set_yscale("symlog", linthresh=2.0)
     ax.legend(loc="upper right", fontsize=8)
     ax.set_title(f"error over time, {title}; shading: GPS suspect (yellow), degraded (red), lost (grey); "
@@ -306,7 +420,7 @@ def write_plots(run: ReplayRun, report: dict, out_dir: str | Path) -> list[Path]
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(7, 4.5))
-    tracks = [("GPS", dg, "tab:red"), ("fused", df, "tab:blue")]
+    tracks = ([("GPS", dg, "tab:red")] if tr.kind == "truth" else []) + [("fused", df, "tab:blue")]
     for m, points in sorted(run.trace.vision.items()):
         tracks.append((f"vision {m}", tr.errors(points)[1], None))
     for name, d, color in tracks:

@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from edge.angles import wrap_360
-from edge.geodesy import enu_to_geodetic
+from edge.geodesy import local_to_geodetic
 
 from .camera import CameraPose, Intrinsics
 from .compass_model import CompassSimulator, magnetic_from_true, metal_from_quads
@@ -231,8 +231,8 @@ def _write_annotations(out: Path, world: World, samples, results, compass, seed,
                     train_boxes[cls] += 1
             pose = s.pose
             err = open_sky_error(rng)
-            lat, lon, _ = enu_to_geodetic(pose.east_m + err[0], pose.north_m + err[1], 0.0, world.datum)
-            tlat, tlon, _ = enu_to_geodetic(pose.east_m, pose.north_m, 0.0, world.datum)
+            lat, lon = local_to_geodetic(pose.east_m + err[0], pose.north_m + err[1], world.datum)
+            tlat, tlon = local_to_geodetic(pose.east_m, pose.north_m, world.datum)
             heading_mag = float(magnetic_from_true(pose.heading_deg))
             c_err = compass.heading_error_deg(pose.heading_deg, pose.east_m, pose.north_m) + rng.normal(0, COMPASS_NOISE_DEG)
             writer.writerow([f"images/{name}", f"{lat:.8f}", f"{lon:.8f}", f"{wrap_360(heading_mag + c_err):.2f}",

@@ -22,12 +22,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from edge.geodesy import Datum, enu_to_geodetic
+from edge.geodesy import Datum, local_to_geodetic
 from firmware_bridge.nmea.fix import GpsFix
 
 OPEN_SKY_BIAS_M = 3.6  # per axis, one sigma
 OPEN_SKY_NOISE_M = 1.5  # per axis, one sigma
 """Together about 3.9 m per axis: a mean horizontal error of 3.9 * sqrt(pi / 2) = 4.9 m."""
+GRADES = {                      # (bias, noise) per axis (m), GGA quality, HDOP centre
+    "consumer": (OPEN_SKY_BIAS_M, OPEN_SKY_NOISE_M, 1, 0.95),
+    "rtk": (0.01, 0.015, 4, 0.6),   # an RTK-fixed survey receiver: centimetres
+}
 
 
 @dataclass
@@ -60,25 +64,29 @@ class GpsSimulator:
     degradations: list[Degradation] = field(default_factory=list)
     tau_s: float = 60.0
     rate_hz: float = 1.0
+    grade: str = "consumer"         # or "rtk" (GRADES)
     _bias: np.ndarray = field(default_factory=lambda: np.zeros(3))
     _t: float | None = None
 
     def __post_init__(self):
-        self._bias = np.array([*self.rng.normal(0, OPEN_SKY_BIAS_M, 2), self.rng.normal(0, 2 * OPEN_SKY_BIAS_M)])
+        if self.grade not in GRADES:
+            raise ValueError(f"unknown GPS grade {self.grade!r}; choose from {', '.join(GRADES)}")
+        self._bias_m, self._noise_m, self._quality, self._hdop = GRADES[self.grade]
+        self._bias = np.array([*self.rng.normal(0, self._bias_m, 2), self.rng.normal(0, 2 * self._bias_m)])
 
     def _step_bias(self, t: float) -> None:
         if self._t is not None:
             dt_s = max(t - self._t, 0.0)
             phi = math.exp(-dt_s / self.tau_s)
             q = math.sqrt(1 - phi * phi)
-            sig = np.array([OPEN_SKY_BIAS_M, OPEN_SKY_BIAS_M, 2 * OPEN_SKY_BIAS_M])
+            sig = np.array([self._bias_m, self._bias_m, 2 * self._bias_m])
             self._bias = phi * self._bias + q * sig * self.rng.normal(0, 1, 3)
         self._t = t
 
     def error_at(self, t: float) -> tuple[np.ndarray | None, list[Degradation]]:
         """ENU error (m) at ``t``, or None during an outage; the active degradations."""
         self._step_bias(t)
-        noise = np.array([*self.rng.normal(0, OPEN_SKY_NOISE_M, 2), self.rng.normal(0, 2 * OPEN_SKY_NOISE_M)])
+        noise = np.array([*self.rng.normal(0, self._noise_m, 2), self.rng.normal(0, 2 * self._noise_m)])
         err = self._bias + noise
         active = [d for d in self.degradations if d.active(t)]
         for d in active:
@@ -100,19 +108,19 @@ class GpsSimulator:
         utc = self.start_utc + dt.timedelta(seconds=t)
         revealed = any(d.revealed for d in active)
         sats = int(self.rng.integers(8, 12))
-        hdop = float(np.clip(self.rng.normal(0.95, 0.12), 0.6, 1.6))
+        hdop = float(np.clip(self.rng.normal(self._hdop, 0.12), 0.5, 1.6))
         if revealed:
             sats = max(int(sats - self.rng.integers(3, 6)), 4)
             hdop = float(self.rng.uniform(2.2, 6.0))
         if err is None:
             fix = GpsFix(utc=utc, quality=0, satellites=int(self.rng.integers(0, 4)), hdop=99.99)
             return fix, None
-        lat, lon, alt = enu_to_geodetic(truth_enu[0] + err[0], truth_enu[1] + err[1], truth_enu[2] + err[2],
-                                        self.datum)
+        lat, lon = local_to_geodetic(truth_enu[0] + err[0], truth_enu[1] + err[1], self.datum)
+        alt = self.datum.alt_m + truth_enu[2] + err[2]
         speed = max(speed_mps + self.rng.normal(0, 0.05), 0.0)
         course = (heading_deg + self.rng.normal(0, 3.0)) % 360.0 if speed > 0.3 else None
         fix = GpsFix(utc=utc, lat_deg=float(lat), lon_deg=float(lon), alt_msl_m=float(alt), geoid_sep_m=36.7,
-                     quality=1, satellites=sats, hdop=round(hdop, 2), pdop=round(hdop * 1.6, 2),
+                     quality=self._quality, satellites=sats, hdop=round(hdop, 2), pdop=round(hdop * 1.6, 2),
                      vdop=round(hdop * 1.3, 2), speed_mps=round(speed, 3), course_deg=course, mag_var_deg=-7.6)
         return fix, err
 

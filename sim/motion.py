@@ -72,9 +72,31 @@ def _waypoints(area: Area, crossings: list[float], rng: np.random.Generator, n: 
     return pts
 
 
+def survey_waypoints(area: Area, crossings: list[float]) -> list[tuple[float, float]]:
+    """A survey of the street's sidewalks: along one to the end and back (both directions: the
+    facades face one way, the signs both), across at a crosswalk, the other one the same way."""
+    half = area.length_m / 2 - 4.0
+    cross = crossings[0] if crossings else 0.0
+    pts = []
+    for side in (1.0, -1.0):
+        pts += [(half, side * 4.8), (half - 1.5, side * 4.0), (-half, side * 5.0), (-half + 1.5, side * 4.2)]
+        if side > 0:
+            pts += [(cross, side * 4.8), (cross, -side * 4.8), (-half, -side * 4.8), (-half + 1.5, -side * 4.0)]
+    return pts
+
+
+def survey_path(area: Area, crossings: list[float], duration_s: float, rng: np.random.Generator,
+                dt: float = 0.01) -> Trajectory:
+    """The survey drive (:func:`survey_waypoints`), no stops; at the end the robot waits."""
+    return _follow(area, survey_waypoints(area, crossings), duration_s, rng, dt, stops=False)
+
+
 def wheelchair_path(area: Area, crossings: list[float], duration_s: float, rng: np.random.Generator,
                     dt: float = 0.01) -> Trajectory:
-    pts = _waypoints(area, crossings, rng)
+    return _follow(area, _waypoints(area, crossings, rng), duration_s, rng, dt, stops=True)
+
+
+def _follow(area: Area, pts, duration_s: float, rng: np.random.Generator, dt: float, stops: bool) -> Trajectory:
     start_u, start_v = -(area.length_m / 2 - 4.0), pts[0][1]
     e, n = area.to_enu(start_u, start_v)
     e, n = float(e), float(n)
@@ -92,13 +114,14 @@ def wheelchair_path(area: Area, crossings: list[float], duration_s: float, rng: 
         dist = math.hypot(te - e, tn - n)
         if dist < 1.2 and k < len(pts) - 1:
             k += 1
+        done = k == len(pts) - 1 and dist < 1.2 and not stops   # the survey's last waypoint: wait there
         desired = math.degrees(math.atan2(te - e, tn - n))
         err = float(wrap_180(desired - heading))
-        rate_cmd = float(np.clip(1.5 * err, -MAX_YAW_RATE_DPS, MAX_YAW_RATE_DPS))
+        rate_cmd = 0.0 if done else float(np.clip(1.5 * err, -MAX_YAW_RATE_DPS, MAX_YAW_RATE_DPS))
         yaw_rate += float(np.clip(rate_cmd - yaw_rate, -90 * dt, 90 * dt))
-        if t >= stop_until and rng.random() < 0.015 * dt and t > 5:
+        if stops and t >= stop_until and rng.random() < 0.015 * dt and t > 5:
             stop_until = t + float(rng.uniform(3, 10))
-        speed_cmd = 0.0 if t < stop_until else min(cruise * max(math.cos(math.radians(err)), 0.15), MAX_SPEED_MPS)
+        speed_cmd = 0.0 if t < stop_until or done else min(cruise * max(math.cos(math.radians(err)), 0.15), MAX_SPEED_MPS)
         speed += float(np.clip(speed_cmd - speed, -0.8 * dt, 0.4 * dt))
         heading = float(wrap_360(heading + yaw_rate * dt))
         e += speed * dt * math.sin(math.radians(heading))

@@ -23,18 +23,19 @@ from pathlib import Path
 import numpy as np
 
 from edge.compass.calibration import fit_calibration
-from edge.geodesy import enu_to_geodetic
+from edge.geodesy import local_to_geodetic
 from edge.session.writer import SessionWriter
 from firmware_bridge.nmea.encode import encode_epoch
 
 from .camera import CameraPose, Intrinsics
 from .compass_model import HMC_LSB_PER_GAUSS, CompassSimulator, MetalObject, magnetic_from_true, metal_from_quads, to_hmc_counts
 from .gps_model import GpsSimulator, schedule
-from .motion import wheelchair_path
+from .motion import survey_path, wheelchair_path
 from .render import Conditions, Renderer
 from .world import World, build_world, car_quads, person_quad
 
-SCENARIOS = ("clear", "urban-canyon", "outage", "drift", "magnetic-disturbance")
+SCENARIOS = ("clear", "urban-canyon", "outage", "drift", "magnetic-disturbance", "survey")
+GPS_GRADES = ("consumer", "rtk")
 WORLD_SEED = 0  # sessions happen in the surveyed world (sim/data/landmarks-seed0.json)
 COMPASS_HZ = 75.0
 GPS_BAUD = 4800
@@ -110,13 +111,17 @@ def _compass_spans(t, errors) -> list[dict]:
 
 
 def generate_session(out: str | Path, scenario: str, duration_s: float, seed: int, camera_hz: float = 10.0,
-                     workers: int = 2, progress=print, camera: bool = True, outage_s: float | None = None) -> dict:
+                     workers: int = 2, progress=print, camera: bool = True, outage_s: float | None = None,
+                     gps_grade: str = "consumer") -> dict:
     """Write a session; ``camera=False`` leaves the camera out (sensor studies only);
-    ``outage_s`` fixes the length of the first GPS outage (scenario ``outage``)."""
+    ``outage_s`` fixes the length of the first GPS outage (scenario ``outage``). Scenario
+    ``survey``: a mapping drive along both sidewalks of the seed's area (even: area1, odd:
+    area2), both ways, no stops, open sky (about 240 s; ``edge map build`` takes it);
+    ``gps_grade``: ``consumer`` (the paper's receiver) or ``rtk`` (a survey-grade receiver)."""
     if scenario not in SCENARIOS:
         raise ValueError(f"unknown scenario {scenario!r}; choose from {', '.join(SCENARIOS)}")
-    if not 10 <= camera_hz <= 30:
-        raise ValueError("camera rate must be 10-30 frames/s")
+    if not 2 <= camera_hz <= 30:
+        raise ValueError("camera rate must be 2-30 frames/s")
     if duration_s <= 2:
         raise ValueError("a session lasts more than 2 s")
     started = time.monotonic()
@@ -124,7 +129,8 @@ def generate_session(out: str | Path, scenario: str, duration_s: float, seed: in
     rng = np.random.default_rng(seed)
     area = world.areas[seed % 2]
     half = area.length_m / 2
-    traj = wheelchair_path(area, world.crossings.get(area.name, []), duration_s, np.random.default_rng(seed + 1))
+    path = survey_path if scenario == "survey" else wheelchair_path
+    traj = path(area, world.crossings.get(area.name, []), duration_s, np.random.default_rng(seed + 1))
     start_utc = dt.datetime(2026, 12, 13, 1, 0, tzinfo=dt.timezone.utc) + dt.timedelta(minutes=7 * (seed % 300))
     t0_ns = int((start_utc - EPOCH).total_seconds() * 1e9)
 
@@ -135,7 +141,7 @@ def generate_session(out: str | Path, scenario: str, duration_s: float, seed: in
     if outage_s is not None and scenario != "outage":
         raise ValueError("--outage-s belongs to the outage scenario")
     gps_spans = schedule(scenario, duration_s, np.random.default_rng(seed + 2), tuple(area.left), outage_s)
-    gps = GpsSimulator(world.datum, start_utc, np.random.default_rng(seed + 3), gps_spans)
+    gps = GpsSimulator(world.datum, start_utc, np.random.default_rng(seed + 3), gps_spans, grade=gps_grade)
     metal = metal_from_quads(world.quads)
     if scenario == "magnetic-disturbance":
         for _ in range(8):  # steel plates, bins, parked machinery by the path
@@ -155,7 +161,9 @@ def generate_session(out: str | Path, scenario: str, duration_s: float, seed: in
         "scenario": scenario, "seed": seed, "duration_s": duration_s, "start_utc": start_utc.isoformat(),
         "area": area.name, "datum": world.landmark_map()["datum"], "world_seed": WORLD_SEED,
         "camera": intr.to_json(), "camera_hz": camera_hz, "camera_height_m": mount_h,
-        "gps": {"receiver": "simulated SiRF IV (BU-353-S4 class)", "baud": GPS_BAUD, "sentences": list(GPS_SENTENCES)},
+        "gps": {"receiver": "simulated SiRF IV (BU-353-S4 class)" if gps_grade == "consumer" else
+                "simulated RTK-fixed survey receiver", "grade": gps_grade, "baud": GPS_BAUD,
+                "sentences": list(GPS_SENTENCES)},
         "compass": {"chip": "hmc5883l", "lsb_per_gauss": HMC_LSB_PER_GAUSS, "rate_hz": COMPASS_HZ},
         "conditions": cond.__dict__, "generator": "edge simulate session",
     }
@@ -247,7 +255,8 @@ def _write_event(writer: SessionWriter, ns, world: World, event) -> None:
         writer.write("/labels/degradation", ns(t), payload)
     elif kind == "truth":
         s = payload
-        lat, lon, alt = enu_to_geodetic(s["east"], s["north"], 0.0, world.datum)
+        lat, lon = local_to_geodetic(s["east"], s["north"], world.datum)
+        alt = world.datum.alt_m
         writer.location(ns(t), float(lat), float(lon), float(alt), s["heading_deg"])
         writer.write("/truth/state", ns(t), {
             "east_m": s["east"], "north_m": s["north"], "up_m": 0.0, "heading_true_deg": s["heading_deg"],

@@ -24,7 +24,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from edge.geodesy import Datum, enu_to_geodetic
+from edge.geodesy import Datum, enu_to_geodetic, local_to_geodetic
 from edge.jsonfile import write_json
 
 from . import landmark_art, textures
@@ -524,7 +524,7 @@ def _ground_landmark(b: _Builder, cls: str, u: float, v: float, direction_u: flo
     center = b.enu3(u, v, 0.01)
     origin = center - ax / 2 - ay / 2
     b.add(Quad(origin, ax, ay, art, "ground_mark", landmark=lm_id, two_sided=False))
-    lat, lon, _ = enu_to_geodetic(center[0], center[1], 0.0, b.w.datum)
+    lat, lon = local_to_geodetic(center[0], center[1], b.w.datum)
     lm = Landmark(lm_id, cls, b.area.name, float(center[0]), float(center[1]), 0.0, w_m, h_m, None, "ground",
                   False, float(lat), float(lon))
     b.w.landmarks.append(lm)

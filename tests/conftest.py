@@ -76,7 +76,7 @@ def road_signs_or_none() -> Path | None:
 # recording or start processes: `pytest -m "not slow"` leaves them out (under a minute here).
 SLOW_MODULES = {
     "test_cli", "test_cli_reference", "test_compass_real", "test_detector_cli", "test_detector_runtime",
-    "test_detector_training", "test_gpsd", "test_layers", "test_localization_suite", "test_localizer_training",
+    "test_detector_training", "test_gpsd", "test_layers", "test_localization_suite", "test_localizer_training", "test_map", "test_real_clip",
     "test_loop_core", "test_nmea_output", "test_nmea_recordings", "test_place_recognition", "test_record_import",
     "test_replay", "test_results_pages", "test_service", "test_session", "test_sim_dataset", "test_sim_world",
 }

@@ -17,7 +17,9 @@ from edge.geodesy import (
     ellipsoidal_distance_m,
     enu_to_geodetic,
     geodetic_to_enu,
+    geodetic_to_local,
     haversine_m,
+    local_to_geodetic,
 )
 
 lat = st.floats(-89.0, 89.0, allow_nan=False)
@@ -46,6 +48,46 @@ def test_local_enu_matches_distance_and_bearing(east, north):
     # bearing_deg is spherical: it differs from the ellipsoid's by under 0.2 degrees.
     assert abs_angle_error(bearing_deg(KOGANEI.lat_deg, KOGANEI.lon_deg, la, lo),
                            math.degrees(math.atan2(east, north))) < 0.2
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.floats(-80.0, 80.0), lon, st.floats(-300e3, 300e3), st.floats(-300e3, 300e3), st.floats(-100, 3000))
+def test_the_plane_is_exact_far_from_the_datum(la0, lo0, east, north, alt):
+    """The loop's plane round-trips to a micrometre at 300 km (the up component is solved for,
+    not dropped) and the point keeps the datum's altitude."""
+    datum = Datum(la0, lo0, alt)
+    la, lo = local_to_geodetic(east, north, datum)
+    assert -180.0 <= lo < 180.0
+    e2, n2 = geodetic_to_local(la, lo, datum)
+    assert e2 == pytest.approx(east, abs=1e-6) and n2 == pytest.approx(north, abs=1e-6)
+    assert enu_to_geodetic(east, north, geodetic_to_enu(la, lo, alt, datum)[2], datum)[2] == pytest.approx(alt, abs=1e-4)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.floats(-60.0, 60.0), st.floats(179.0, 180.0), st.floats(-2.5, 2.5), st.floats(-2.5, 2.5))
+def test_a_fix_across_the_antimeridian_comes_back_unchanged(la0, lo0, dlat, dlon):
+    datum = Datum(la0, lo0, 40.0)
+    la, lo = la0 + dlat, wrap_180(lo0 + dlon)
+    e, n = geodetic_to_local(la, lo, datum)
+    assert math.hypot(e, n) < 400e3                       # the short way round, not 40,000 km
+    la2, lo2 = local_to_geodetic(e, n, datum)
+    assert la2 == pytest.approx(la, abs=1e-9) and abs(wrap_180(lo2 - lo)) < 1e-9
+
+
+def test_dropping_the_up_component_was_330_m_wrong_at_300_km():
+    """The regression: the old conversion (ENU with up = 0) against the plane's, at 300 km."""
+    la, lo = local_to_geodetic(300e3, 0.0, KOGANEI)
+    la_old, lo_old, _ = enu_to_geodetic(300e3, 0.0, 0.0, KOGANEI)
+    assert ellipsoidal_distance_m(la, lo, la_old, lo_old) > 300.0
+    e, n = geodetic_to_local(la, lo, KOGANEI)
+    assert e == pytest.approx(300e3, abs=1e-6)
+
+
+def test_local_conversions_take_arrays():
+    la, lo = local_to_geodetic(np.array([0.0, 1e5]), np.array([0.0, -2e5]), KOGANEI)
+    assert la.shape == (2,) and la[0] == pytest.approx(KOGANEI.lat_deg) and lo[0] == pytest.approx(KOGANEI.lon_deg)
+    e, n = geodetic_to_local(la, lo, KOGANEI)
+    assert np.allclose(e, [0.0, 1e5], atol=1e-6) and np.allclose(n, [0.0, -2e5], atol=1e-6)
 
 
 def test_haversine_uses_the_papers_radius():

@@ -12,7 +12,7 @@ import pytest
 
 from edge.adapters.compass import CompassSample
 from edge.angles import magnetic_from_true_deg
-from edge.geodesy import Datum, enu_to_geodetic
+from edge.geodesy import Datum, local_to_geodetic
 from edge.localization.suite import Estimate
 from edge.loop.config import LoopConfig
 from edge.loop.events import CompassEvent, GgaEvent, GpsEpochEvent, VisionEvent
@@ -21,6 +21,7 @@ from edge.loop.vision import VisionResult
 from firmware_bridge.nmea.fix import GpsFix
 
 DATUM = Datum(35.71, 139.523, 60.0)
+PLACE_SUPPORT = 60          # a frame's place match: inliers behind a vision fix
 HEADING, SPEED = 60.0, 1.2
 T0 = dt.datetime(2026, 12, 13, 1, 0, tzinfo=dt.timezone.utc)
 
@@ -30,8 +31,8 @@ def truth(t):
     return 10 + SPEED * t * math.sin(h), -20 + SPEED * t * math.cos(h)
 
 
-def gps_fix(t, e, n, hdop=0.95, sats=9, quality=1):
-    lat, lon, _ = enu_to_geodetic(e, n, 0.0, DATUM)
+def gps_fix(t, e, n, hdop=0.95, sats=9, quality=1, datum=DATUM):
+    lat, lon = local_to_geodetic(e, n, datum)
     return GpsFix(utc=T0 + dt.timedelta(seconds=t), lat_deg=float(lat), lon_deg=float(lon), alt_msl_m=60.0,
                   quality=quality, satellites=sats, hdop=hdop, rmc_status="A", speed_mps=SPEED, course_deg=HEADING,
                   t_mono=t + 0.2)
@@ -40,7 +41,8 @@ def gps_fix(t, e, n, hdop=0.95, sats=9, quality=1):
 def vision(t, rng, sigma=1.0, offset=(0.0, 0.0)):
     e, n = truth(t)
     e, n = e + offset[0] + rng.normal(0, sigma), n + offset[1] + rng.normal(0, sigma)
-    return Estimate("landmarks", 0.0, 0.0, 0.0, e, n, HEADING + rng.normal(0, 1.0), sigma, 1.5, "landmarks")
+    return Estimate("landmarks", 0.0, 0.0, 0.0, e, n, HEADING + rng.normal(0, 1.0), sigma, 1.5, "landmarks",
+                    support=PLACE_SUPPORT)
 
 
 def compass(t, true_deg, field_ut):
@@ -52,7 +54,7 @@ def seen(t_frame, estimate, latency=0.05):
     return VisionEvent(t_frame + latency, VisionResult(t_frame, latency, {"landmarks": estimate}, None))
 
 
-def drive(core, seconds, rng, gps_error=None, gps_kw=None, vision_on=True, field=None, start=0.0):
+def drive(core, seconds, rng, gps_error=None, gps_kw=None, vision_on=True, field=None, start=0.0, gps_datum=DATUM):
     """Feeds the core as the loop does (compass 75 Hz, GPS 1 Hz arriving 0.8 s late, vision 3 Hz);
     returns [(t, fused error m, gps state)] at 5 Hz."""
     bias = rng.normal(0, 3.0, 2)
@@ -72,7 +74,7 @@ def drive(core, seconds, rng, gps_error=None, gps_kw=None, vision_on=True, field
                 dx = (0.0, 0.0) if extra is None else extra
                 core.handle(GpsEpochEvent(t, gps_fix(tv, e + bias[0] + dx[0] + rng.normal(0, 1.0),
                                                      n + bias[1] + dx[1] + rng.normal(0, 1.0),
-                                                     **(gps_kw(tv) if gps_kw else {}))))
+                                                     **(gps_kw(tv) if gps_kw else {}), datum=gps_datum)))
         if k % 15 == 0:
             s = core.publish(t)
             e, n = truth(t)

@@ -20,7 +20,7 @@ from firmware_bridge.nmea.fix import GpsFix
 from ..fusion.gps_health import GpsEpoch
 from ..fusion.measurements import Measurement, Model
 from ..fusion.noise import gps_sigma_m
-from ..geodesy import Datum, geodetic_to_enu
+from ..geodesy import Datum, Plane
 
 
 def time_of_validity(fix: GpsFix, t_arrival: float, latency_s: float) -> float:
@@ -54,9 +54,16 @@ class GpsReading:
 
 
 class GpsAdapter:
-    def __init__(self, datum: Datum, cfg):
-        """``cfg``: the loop's :class:`~edge.loop.config.GpsConfig`."""
-        self.datum, self.cfg = datum, cfg
+    def __init__(self, plane: Plane | Datum, cfg):
+        """``plane``: the loop's :class:`~edge.geodesy.Plane` (its datum chosen at the first fix
+        with a position, like navsat_transform's), or a fixed datum; ``cfg``: the loop's
+        :class:`~edge.loop.config.GpsConfig`."""
+        self.plane = plane if isinstance(plane, Plane) else Plane(plane, far_m=math.inf)
+        self.cfg = cfg
+
+    @property
+    def datum(self) -> Datum:
+        return self.plane.datum
 
     def reading(self, fix: GpsFix, t_arrival: float) -> GpsReading:
         g = self.cfg
@@ -69,7 +76,8 @@ class GpsAdapter:
                          None if fix.rmc_status is None else fix.rmc_status == "A")
         if not fix.has_fix:
             return GpsReading(fix, t_arrival, t, epoch)
-        e, n, _ = geodetic_to_enu(fix.lat_deg, fix.lon_deg, self.datum.alt_m, self.datum)
+        self.plane.choose(fix.lat_deg, fix.lon_deg, fix.alt_msl_m)
+        e, n = self.plane.to_local(fix.lat_deg, fix.lon_deg)
         e, n = float(e), float(n)
         sigma = gps_sigma_m(fix.sigma_lat_m, fix.sigma_lon_m, fix.hdop, uere_m=g.uere_m) or g.uere_m
         white = max(g.white_fraction * sigma, g.white_floor_m)

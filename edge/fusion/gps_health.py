@@ -40,6 +40,8 @@ class HealthConfig:
                                       # two summed past it (4 dof): degraded
     vision_disagree_sigma: float = 4.0  # |gps - vision| / combined sigma above this, two fixes running: degraded
     recover_s: float = 5.0
+    reanchor_s: float = 10.0          # degraded on innovations alone this long, with nothing else placing the
+                                      # filter: the loop re-anchors on GPS (its dead reckoning is no referee)
 
 
 @dataclass
@@ -81,6 +83,8 @@ class GpsHealth:
         self.state = LOST
         self.transitions: list[Transition] = []
         self._nis: deque = deque(maxlen=2)
+        self._verdict_by_nis = False
+        self.nis_degraded_since: float | None = None   # degraded on innovations alone, since (s)
         self._disagree: deque = deque(maxlen=2)     # one wrong but confident vision fix is no proof
         self._good_since: float | None = None
         self._last_t: float | None = None
@@ -112,10 +116,12 @@ class GpsHealth:
         if bad:
             return DEGRADED, bad
         recent = list(self._nis)
+        self._verdict_by_nis = False
         for k in (1, 2):
             limit = chi2_quantile(c.nis_probability, 2 * k)
             if len(recent) >= k and sum(recent[-k:]) > limit:
                 which = "the last fix" if k == 1 else f"the last {k} fixes"
+                self._verdict_by_nis = True
                 return DEGRADED, f"innovations of {which} inconsistent with the filter (NIS {sum(recent[-k:]):.0f})"
         limit = c.vision_disagree_sigma
         if len(self._disagree) == 2 and all(d is not None and d > limit for d in self._disagree):
@@ -142,6 +148,12 @@ class GpsHealth:
     def _set(self, t: float, new: str, reason: str) -> None:
         self.transitions.append(Transition(t, self.state, new, reason))
         self.state = new
+        self.nis_degraded_since = t if new == DEGRADED and self._verdict_by_nis else None
+
+    def forget_innovations(self) -> None:
+        """Clear the innovation history (the filter was re-anchored: old innovations say nothing)."""
+        self._nis.clear()
+        self._verdict_by_nis = False
 
     @property
     def trusted(self) -> bool:

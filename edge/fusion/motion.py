@@ -24,12 +24,12 @@ def wrap_pi(a):
 def ctrv(x: np.ndarray, dt: float) -> np.ndarray:
     """The state after ``dt`` seconds of constant speed and yaw rate."""
     e, n, psi, v, w = (float(c) for c in x)
-    if abs(w) > 1e-6:
-        e2 = e + v / w * (math.cos(psi) - math.cos(psi + w * dt))
-        n2 = n + v / w * (math.sin(psi + w * dt) - math.sin(psi))
-    else:                                   # the straight-line limit
-        e2 = e + v * dt * math.sin(psi)
-        n2 = n + v * dt * math.cos(psi)
+    # the arc's chord: v/w (cos psi - cos(psi + w dt)) = v dt sinc(w dt / 2) sin(psi + w dt / 2), and
+    # likewise north; this form keeps its digits as w -> 0 (the straight line is its limit)
+    half = 0.5 * w * dt
+    chord = v * dt * (math.sin(half) / half if abs(half) > 1e-8 else 1.0 - half * half / 6.0)
+    e2 = e + chord * math.sin(psi + half)
+    n2 = n + chord * math.cos(psi + half)
     return np.array([e2, n2, float(wrap_pi(psi + w * dt)), v, w])
 
 

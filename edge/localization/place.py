@@ -74,17 +74,21 @@ class PlaceDatabase:
 
     @classmethod
     def build(cls, images, poses, camera: dict, features: int = 400, progress=None) -> PlaceDatabase:
+        """``images``: paths, or (name, image array) pairs (keyframes already decoded)."""
         extract = ORBFeatures(features)
         pts, desc, owner, names = [], [], [], []
-        for i, path in enumerate(images):
-            img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-            if img is None:
-                raise OSError(f"{path}: cannot read the image")
+        for i, item in enumerate(images):
+            if isinstance(item, tuple):
+                name, img = item
+            else:
+                name, img = Path(item).name, cv2.imread(str(item), cv2.IMREAD_GRAYSCALE)
+                if img is None:
+                    raise OSError(f"{item}: cannot read the image")
             p, d = extract(img)
             pts.append(p)
             desc.append(d)
             owner.append(np.full(len(d), i, np.int32))
-            names.append(Path(path).name)
+            names.append(str(name))
             if progress and (i + 1) % 200 == 0:
                 progress(f"  place database: {i + 1}/{len(images)} images")
         return cls(np.concatenate(pts), np.concatenate(desc), np.concatenate(owner), np.asarray(poses, np.float64),

@@ -17,7 +17,7 @@ Methods (keys):
 - ``edge_compass``: the same with the compass reading as the heading measurement;
 - ``landmarks``: the pose the detected landmarks alone fix, the association (which mapped
   landmark each detection is) chosen with a prior (the caller's filter prior, else the place
-  fix, else the edge CNN) and vetoed where the landmarks alone put the pose outside that
+  fix) and vetoed where the landmarks alone put the pose outside that
   prior's gate: the measurement the loop fuses, independent of the filter.
   Nothing where the landmarks alone cannot fix the pose.
 
@@ -25,8 +25,15 @@ A caller's :class:`Prior` (the loop's filter) only chooses candidates (the place
 and associates landmarks; no estimate is computed from it.
 
 The suite file (``localization-*.json`` in the models folder, listed in the manifest) names
-the member models, the map's datum and declination, the camera intrinsics and the fusion
-settings, so a folder of models is self-contained.
+the member models, the fusion settings and its own street (the datum and declination, the camera
+intrinsics, the landmark map and the place database the simulated street's models were trained
+with). A map (:class:`~edge.map.folder.MapFolder`, ``edge map build``) replaces the place: its
+datum, declination, camera, landmarks, place database and footprint; the models trained on the
+suite's street (``PLACE_BOUND``: they regress its coordinates) are then left out.
+
+Evidence: ``landmarks`` associates detections with a prior (the caller's, else this frame's
+place match), never with a regressor's guess, so detections alone never make a fix; every
+estimate carries ``support``, the inliers of this frame's place match (0: none).
 """
 
 from __future__ import annotations
@@ -44,15 +51,18 @@ from ..angles import magnetic_from_true_deg, true_from_magnetic_deg
 from ..detection.manifest import entry_for
 from ..detection.runtime import Detections, Detector
 from ..detection.selection import top_two_per_class
-from ..geodesy import Datum, enu_to_geodetic, geodetic_to_enu
+from ..geodesy import Datum, geodetic_to_local, local_to_geodetic
 from .combine import CombineSettings, Pose, landmarks_alone, with_prior
 from .geometric import GeometricConfig, Observation, load_landmark_map, locate
 from .place import PlaceDatabase, PlaceRecognizer
+from ..map.folder import MapFolder
+from ..map.footprint import DEFAULT_RADIUS_M, Footprint
 from .regressors import EdgeCNN, PaperFFNN, WholeImageRegressor
 
 PAPER_METHODS = ("frcnn_ffnn", "cnn", "alexnet")
 EDGE_METHODS = ("edge_cnn", "place", "geometric", "edge", "edge_compass", "landmarks")
 ALL_METHODS = PAPER_METHODS + EDGE_METHODS
+PLACE_BOUND = ("frcnn_ffnn", "cnn", "alexnet", "edge_cnn")   # trained on the suite's street: its coordinates
 
 
 @dataclass
@@ -72,6 +82,7 @@ class Estimate:
     sigma_m: float | None = None
     sigma_heading_deg: float | None = None
     source: str = ""
+    support: int = 0              # inliers of this frame's place match behind it (0: none)
 
 
 @dataclass(frozen=True)
@@ -101,16 +112,23 @@ class LocalizationSuite:
     order. The fusion policy (how the fixes and the landmarks combine) is :mod:`.combine`'s."""
 
     def __init__(self, suite_file, *, precision: str = "int8", threads: int | None = None,
-                 methods: tuple[str, ...] | None = None):
+                 methods: tuple[str, ...] | None = None, map_dir=None):
         self.file = Path(suite_file)
         self.entry = entry_for(self.file)
         cfg = json.loads(self.file.read_text())
         self.config = cfg
         root = self.file.parent
-        d = cfg["datum"]
-        self.datum = Datum(float(d["lat_deg"]), float(d["lon_deg"]), float(d.get("alt_m", 0.0)))
-        self.declination_deg = float(cfg["declination_deg"])
+        self.map = MapFolder.load(map_dir) if map_dir else None
+        if self.map is not None:
+            self.datum, self.declination_deg = self.map.datum, self.map.declination_deg
+        else:
+            d = cfg["datum"]
+            self.datum = Datum(float(d["lat_deg"]), float(d["lon_deg"]), float(d.get("alt_m", 0.0)))
+            self.declination_deg = float(cfg["declination_deg"])
         self.precision = precision
+        # a built map's own error (its survey GPS's bias, averaged): part of every fix made in it
+        self.map_sigma_m = float((self.map.manifest.get("stats") or {}).get("georegistration_sigma_m", 0.0)) \
+            if self.map is not None else 0.0
 
         def member(name):
             return root / cfg["models"][name].format(precision=precision)
@@ -124,6 +142,9 @@ class LocalizationSuite:
         self.missing = {m: member(m) for m in PAPER_METHODS
                         if methods is None and not member(m).is_file()}
         wanted -= set(self.missing)
+        # on a map of another place, the models that regress the suite's street say nothing
+        self.place_bound_left_out = sorted(wanted & set(PLACE_BOUND)) if self.map is not None else []
+        wanted -= set(self.place_bound_left_out)
         self.methods = [m for m in ALL_METHODS if m in wanted]
         needs_detector = wanted & {"frcnn_ffnn", "geometric", "edge", "edge_compass", "landmarks"}
         self.detector = Detector(member("detector"), threads=threads) if needs_detector else None
@@ -135,37 +156,54 @@ class LocalizationSuite:
         self.cnn = WholeImageRegressor(member("cnn"), threads=threads) if "cnn" in wanted else None
         self.alexnet = WholeImageRegressor(member("alexnet"), threads=threads) if "alexnet" in wanted else None
         needs_edge_cnn = wanted & {"edge_cnn", "place", "edge", "edge_compass", "landmarks"}   # place: its prior
-        self.edge_cnn = EdgeCNN(member("edge_cnn"), threads=threads) if needs_edge_cnn else None
+        # its guess is the place search's hint on its own street only; on a map of another place it says nothing
+        self.edge_cnn = EdgeCNN(member("edge_cnn"), threads=threads) if needs_edge_cnn and self.map is None else None
         place_cfg = cfg.get("place", {})
         self.place = None
+        if self.map is not None:
+            db_file, map_file, cam = self.map.file("place_db"), self.map.file("landmarks"), self.map.camera
+        else:
+            db_file, map_file, cam = root / cfg["models"]["place"], root / cfg["landmark_map"], cfg["camera"]
+            if db_file.is_file() or wanted & {"place", "edge", "edge_compass", "landmarks"}:
+                entry_for(db_file)
+            entry_for(map_file)                      # the surveyed map is checked like a model
+        db = None
         if wanted & {"place", "edge", "edge_compass", "landmarks"}:
-            db_file = root / cfg["models"]["place"]
-            entry_for(db_file)
-            self.place = PlaceRecognizer(PlaceDatabase.load(db_file), **place_cfg.get("recognizer", {}))
+            db = PlaceDatabase.load(db_file)
+            self.place = PlaceRecognizer(db, **place_cfg.get("recognizer", {}))
+        self.landmarks = load_landmark_map(map_file)
+        if self.map is not None:
+            self.footprint = self.map.footprint
+        else:                                    # the suite's street: where its survey images were taken
+            radius = float(cfg.get("footprint_radius_m", DEFAULT_RADIUS_M))
+            if db is None and db_file.is_file():
+                db = PlaceDatabase.load(db_file)
+            where = db.poses[:, :2] if db is not None else \
+                np.array([(lm.east_m, lm.north_m) for lm in self.landmarks])   # no survey images: its landmarks
+            self.footprint = Footprint(where, radius if db is not None else 2.0 * radius)
         self.k_place_pos = float(place_cfg.get("position_factor", 1.0))
         self.k_place_heading = float(place_cfg.get("heading_factor", 1.0))
         geo = cfg["geometric"]
-        map_file = root / cfg["landmark_map"]
-        entry_for(map_file)                          # the surveyed map is checked like a model
-        self.landmarks = load_landmark_map(map_file)
-        cam = cfg["camera"]
         self.geometric_cfg = GeometricConfig(fx=float(cam["fx"]), fy=float(cam["fy"]), cx=float(cam["cx"]),
                                              width=int(cam["width"]), **geo.get("solver", {}))
         self.camera_width = int(cam["width"])
         self.combine = CombineSettings.from_suite(cfg)
 
     # -- frames -------------------------------------------------------------------------
-    def _estimate(self, method: str, pose: Pose, source: str) -> Estimate:
-        return self._from_enu(method, pose.east_m, pose.north_m, pose.heading_deg, pose.sigma_m,
-                              pose.sigma_heading_deg, source)
+    def _estimate(self, method: str, pose: Pose, source: str, support: int = 0) -> Estimate:
+        sigma = pose.sigma_m if pose.sigma_m is None else math.hypot(pose.sigma_m, self.map_sigma_m)
+        est = self._from_enu(method, pose.east_m, pose.north_m, pose.heading_deg, sigma,
+                             pose.sigma_heading_deg, source)
+        est.support = int(support)
+        return est
 
     def _from_enu(self, method, e, n, heading_true, sigma=None, sigma_h=None, source="") -> Estimate:
-        lat, lon, _ = enu_to_geodetic(e, n, 0.0, self.datum)
+        lat, lon = local_to_geodetic(e, n, self.datum)
         return Estimate(method, float(lat), float(lon), float(magnetic_from_true_deg(heading_true, self.declination_deg)),
                         float(e), float(n), float(heading_true % 360.0), sigma, sigma_h, source)
 
     def _from_geodetic(self, method, lat, lon, compass_mag) -> Estimate:
-        e, n, _ = geodetic_to_enu(lat, lon, self.datum.alt_m, self.datum)
+        e, n = geodetic_to_local(lat, lon, self.datum)
         return Estimate(method, float(lat), float(lon), float(compass_mag % 360.0), float(e), float(n),
                         float(true_from_magnetic_deg(compass_mag, self.declination_deg)), source="network")
 
@@ -241,12 +279,13 @@ class LocalizationSuite:
         pose = Pose(fix.east_m, fix.north_m, fix.heading_deg, fix.sigma_m * self.k_place_pos,
                     fix.sigma_heading_deg * self.k_place_heading, fix.support)
         if "place" in self.methods:
-            est["place"] = self._estimate("place", pose, "place")
+            est["place"] = self._estimate("place", pose, "place", fix.support)
         return pose
 
     def _geometric(self, obs: list[Observation], place: Pose | None, cnn: Pose | None, prior: Prior | None,
                    compass_deg: float | None, est: dict) -> None:
         s = self.combine
+        support = place.support if place is not None else 0
         if "geometric" in self.methods:
             g = locate(obs, self.landmarks, self.geometric_cfg)
             if g is not None:
@@ -263,13 +302,16 @@ class LocalizationSuite:
             compass_true = float(true_from_magnetic_deg(compass_deg, self.declination_deg)) if use_compass else None
             fused = with_prior(method, obs, self.landmarks, self.geometric_cfg, s, base, source, compass_true)
             if fused is not None:
-                est[method] = self._estimate(method, *fused)
+                est[method] = self._estimate(method, *fused, support=support)
         if "landmarks" in self.methods and obs:
+            # the association's prior: the filter's, else this frame's place match; never a
+            # regressor's guess (it answers somewhere on its street for any image, and detections
+            # of look-alike classes would then "confirm" it)
             hint = (Pose(prior.east_m, prior.north_m, prior.heading_deg, prior.sigma_m, prior.heading_sigma_deg)
-                    if prior is not None else place if place is not None else cnn)
+                    if prior is not None else place)
             own = landmarks_alone(obs, self.landmarks, self.geometric_cfg, s, hint) if hint is not None else None
             if own is not None:
-                est["landmarks"] = self._estimate("landmarks", own, "landmarks")
+                est["landmarks"] = self._estimate("landmarks", own, "landmarks", support)
 
 
 _NO_DETECTIONS = Detections(np.zeros((0, 4), np.float32), np.zeros(0, np.float32), np.zeros(0, np.int64), [])

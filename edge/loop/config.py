@@ -49,6 +49,8 @@ class GpsConfig:
     min_speed_mps: float = 0.5  # course over ground is used above this speed
     speed_sigma_mps: float = 0.1
     course_sigma_deg: float = 5.0
+    plane_far_m: float = 20000.0   # a first fix farther than this from the map's datum: the loop's plane
+                                # moves there (the map is of another place; the filter works where it is)
 
 
 @dataclass
@@ -73,6 +75,10 @@ DEFAULT_STAGE_LATENCY_MS = {"decode": 1.0, "detector": 11.0, "edge_cnn": 1.7, "p
 @dataclass
 class VisionConfig:
     models: str = "models"
+    map: str = ""               # a map folder (edge map build); empty: the models' own simulated street
+    min_support: int = 8        # a fused vision fix needs this frame's place match with this many inliers
+                                # (detections alone never confirm a fix)
+    init_min_support: int = 40  # ... and this many to place a filter that nothing else placed
     precision: str = "int8"
     threads: int = 2
     methods: list[str] = field(default_factory=lambda: ["edge_cnn", "place", "edge", "landmarks"])
@@ -136,7 +142,8 @@ _RANGES = {
     **{f"filter.gate_{s}": (0.5, 0.999999) for s in SENSORS}, "vision.budget_ms": (10, 2000), "vision.max_rate_hz": (0.1, 30),
     "vision.threads": (1, 64), "vision.max_sigma_m": (0.5, 100), "vision.unverified_sigma_floor_m": (0, 100),
     "vision.sigma_scale": (0.5, 10), "vision.unverified_below_sigma_m": (0, 100), "vision.reset_window_s": (1, 120), "vision.min_sigma_m": (0.0, 20), "vision.prior_sigma_floor_m": (0.5, 50),
-    "gps.latency_s": (0.0, 2.0), "health.recover_s": (0, 120), "health.timeout_s": (0.5, 60),
+    "vision.min_support": (0, 10000), "vision.init_min_support": (0, 10000),
+    "gps.latency_s": (0.0, 2.0), "gps.plane_far_m": (1000.0, 2.1e7), "health.recover_s": (0, 120), "health.timeout_s": (0.5, 60), "health.reanchor_s": (1, 600),
     "output.rate_hz": (1, 10), "filter.gps_bias_tau_s": (1, 3600), "filter.gps_bias_sigma_m": (0.1, 100),
     "gps.speed_sigma_mps": (0.01, 10), "gps.course_sigma_deg": (0.1, 90), "gps.min_speed_mps": (0, 10),
     "vision.reset_after": (1, 100), "output.max_sigma_m": (1, 1000), "output.vision_satellites": (0, 99),
@@ -277,6 +284,12 @@ def check_devices(cfg: LoopConfig) -> list[str]:
         problems.append(f"compass.calibration {cfg.compass.calibration}: no such file")
     if not Path(cfg.vision.models).is_dir():
         problems.append(f"vision.models {cfg.vision.models}: no such folder")
+    if cfg.vision.map:
+        from ..map.folder import MapError, MapFolder
+        try:
+            MapFolder.load(cfg.vision.map)
+        except MapError as exc:
+            problems.append(f"vision.map: {exc}")
     if not cfg.output.nmea and not cfg.output.mcap:
         problems.append("output: neither output.nmea nor output.mcap is set: the service would publish nothing")
     return problems

@@ -2,8 +2,9 @@
 live driver (:mod:`.service`, ``edge run``) and the replay driver (:mod:`.replay`, ``edge
 replay``) both feed it, so what replay measures is what the robot runs.
 
-Frames: positions in the local ENU frame of the vision suite's datum (the surveyed map's),
-metres; headings true, degrees clockwise from north.
+Frames: positions in the loop's plane (:class:`~edge.geodesy.Plane`: the ENU frame of the map's
+datum, or of the first fix where the drive begins far from the map), metres; headings true,
+degrees clockwise from north. Vision works in the map's plane; the loop converts.
 
 Per sensor (the adapters in :mod:`edge.adapters` turn raw input into measurements):
 - GPS: the receiver's indicators, the fix's NIS against the filter (tested, not applied) and
@@ -19,13 +20,20 @@ Per sensor (the adapters in :mod:`edge.adapters` turn raw input into measurement
   Where GPS is not trusted and ``reset_after`` landmark-confirmed fixes that agree with one
   another are refused by the gate within ``reset_window_s``, the filter has lost its way: it
   is moved onto vision (a filter reset), counted and published.
+
+Off the map (:mod:`edge.map.footprint`): where the newest GPS fix or the filter places the robot
+outside the map's footprint (by more than three of its own sigmas), vision sleeps (the drivers
+ask :meth:`Loop.vision_wanted`) and no vision fix is fused; a GPS fix off the map that meets a
+filter only vision placed overrules that placement instead of being condemned by it. A vision
+fix needs this frame's place match (``vision.min_support`` inliers; ``init_min_support`` to
+place the filter): detections alone never confirm a fix. Every refusal is counted.
 """
 
 from __future__ import annotations
 
 import math
 from collections import Counter, defaultdict, deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -36,7 +44,7 @@ from ..fusion.compass_health import CompassHealth
 from ..fusion.ekf import FusionFilter
 from ..fusion.gps_health import GpsHealth
 from ..fusion.measurements import Measurement
-from ..geodesy import Datum
+from ..geodesy import Datum, Plane
 from ..localization.suite import Prior
 from .config import LoopConfig
 from .events import CompassEvent, GgaEvent, GpsEpochEvent, VisionEvent
@@ -44,6 +52,8 @@ from .events import CompassEvent, GgaEvent, GpsEpochEvent, VisionEvent
 CONTRIBUTION_WINDOW_S = 2.0   # a sensor counts as feeding the fix if it updated the filter this recently
 COMPASS_RECENT_S = 1.0        # a compass heading this recent may set the heading of a first fix
 PRIOR_MAX_SIGMA_M = 10.0      # the filter offers vision its position while at least this certain
+GPS_PLACES_S = 3.0            # a GPS fix this recent says where the robot is, for the map's footprint
+OFF_MAP_SIGMAS = 3.0          # off the map: farther than this many of the source's sigmas past its edge
 
 
 @dataclass(frozen=True)
@@ -145,11 +155,16 @@ class Loop:
     ``vision(result)`` and ``fused(state, health_events, status)`` (the publisher, a replay
     trace); each is told what the loop saw and did."""
 
-    def __init__(self, datum: Datum, config: LoopConfig | None = None, sinks: tuple = ()):
-        self.datum = datum
+    def __init__(self, plane: Plane | Datum, config: LoopConfig | None = None, sinks: tuple = (), footprint=None):
+        """``plane``: the loop's :class:`~edge.geodesy.Plane` (the map's datum, moved to the first
+        fix where that lies far from it), or a fixed datum; ``footprint``: the map's
+        (:class:`~edge.map.footprint.Footprint`, in the map's plane); None: vision is trusted
+        everywhere (tests of the filter alone)."""
+        self.plane = plane if isinstance(plane, Plane) else Plane(plane, far_m=math.inf)
+        self.footprint = footprint
         self.config = config = config or LoopConfig()
         self.filter = FusionFilter(config.filter)
-        self.gps = GpsAdapter(datum, config.gps)
+        self.gps = GpsAdapter(self.plane, config.gps)
         self.compass = CompassAdapter(config.compass)
         self.vision = VisionAdapter(config.vision)
         self.gps_health = GpsHealth(config.health)
@@ -168,6 +183,8 @@ class Loop:
         self._gga: tuple | None = None            # (time of day, accepted) of the GGA taken early
         self._compass_refused = 0
         self._vision_last: tuple[float, float, float, float] | None = None   # t, e, n, sigma (accepted)
+        self._gps_last: tuple[float, float, float, float] | None = None      # t, e, n, sigma of the newest fix
+        self._placed_by_vision = False           # the filter's position came from vision and no GPS since
         self._seen = {"gps": 0, "compass": 0}
         self._published = 0
 
@@ -182,6 +199,10 @@ class Loop:
     @property
     def initialised(self) -> bool:
         return self.filter.initialised
+
+    @property
+    def datum(self) -> Datum:
+        return self.plane.datum
 
     def _log_transitions(self) -> None:
         for sensor, monitor in (("gps", self.gps_health), ("compass", self.compass_health)):
@@ -225,6 +246,25 @@ class Loop:
             self.gps_health.assess(r.epoch)
             self._log_transitions()
             return False
+        self._gps_last = (r.t_valid, r.east_m, r.north_m, max(r.sigma_m, 1.0))
+        if self.plane.moved and not self.counts["plane_moved"]:
+            self.counts["plane_moved"] += 1
+            d = self.plane.datum
+            self.events.append(HealthEvent(r.t_arrival, "filter", "map plane", "own plane",
+                                           f"first fix {self.plane.far_m / 1000:.0f}+ km from the map's datum: the "
+                                           f"loop's plane moved to {d.lat_deg:.6f}, {d.lon_deg:.6f}"))
+        if self.initialised and self._placed_by_vision and self._off_map(r.east_m, r.north_m, r.sigma_m):
+            verdict = self.gps_health.assess(r.epoch)      # the receiver's own indicators only
+            self._log_transitions()
+            if verdict in ("ok", "suspect"):
+                # the GPS places the robot off the map that vision placed it on: the map was wrong
+                self.filter.initialise(r.t_valid, r.east_m, r.north_m, r.sigma_m, reason="GPS off the map "
+                                       "overrules a placement by vision", keep_motion=False)
+                self._placed_by_vision = False
+                self.counts["vision_placement_overruled"] += 1
+                self.events.append(HealthEvent(r.t_arrival, "filter", "vision", "gps",
+                                               "a GPS fix off the map overruled vision's placement"))
+            return False
         if not self.initialised:
             verdict = self.gps_health.assess(r.epoch)
             self._log_transitions()
@@ -235,6 +275,7 @@ class Loop:
                                        *((compass[1], self.config.compass.sigma_deg) if use else ()),
                                        reason="first GPS fix")
                 self.heading_known = use
+                self._placed_by_vision = False
                 self.counts["initialised_by_gps"] += 1
             return False
         test = self.filter.test(r.position)
@@ -246,11 +287,25 @@ class Loop:
                                vision_disagreement_sigma=disagreement)
         self._log_transitions()
         if not self.gps_health.trusted:
+            since = self.gps_health.nis_degraded_since
+            quiet = self.config.health.reanchor_s
+            if since is not None and r.t_arrival - since >= quiet and \
+                    r.t_valid - self.last_update.get("vision", -math.inf) > quiet:
+                # only the filter's own dead reckoning disputes a receiver that says it is fine
+                self.filter.initialise(r.t_valid, r.east_m, r.north_m, r.sigma_m, reason="re-anchored on GPS",
+                                       keep_motion=True)
+                self.gps_health.forget_innovations()
+                self.counts["reanchored_on_gps"] += 1
+                self.events.append(HealthEvent(r.t_arrival, "filter", "dead-reckoning", "gps",
+                                               f"GPS disputed by innovations alone for {r.t_arrival - since:.0f} s "
+                                               "with nothing else placing the filter: re-anchored on GPS"))
+                self.gps_health.nis_degraded_since = None
             self.counts["gps_left_out"] += 1
             return False
         if not self._update(r.position).accepted:
             return False                                 # a refused position: its velocity is suspect too
         self.last_update["gps"] = r.t_valid
+        self._placed_by_vision = False
         return True
 
     # -- compass ------------------------------------------------------------------------------
@@ -303,6 +358,16 @@ class Loop:
         if estimate is None:
             return
         self.counts["vision_fixes"] += 1
+        if not self.vision_wanted(result.t_frame):
+            self.counts["vision_refused_off_map"] += 1
+            return
+        if self.plane.moved:                     # the estimate is in the map's plane: bring it to the loop's
+            e, n = self.plane.from_home(estimate.east_m, estimate.north_m)
+            estimate = replace(estimate, east_m=float(e), north_m=float(n))
+        need = v.min_support if self.initialised else max(v.min_support, v.init_min_support)
+        if estimate.support < need:
+            self.counts["vision_refused_weak_evidence"] += 1
+            return
         sigma_now = self.filter.state_at(ev.t).position_sigma_m if self.initialised else None
         vf = self.vision.fix(estimate, result.t_frame, ev.t, sigma_now)
         if vf.measurement is None:
@@ -311,12 +376,16 @@ class Loop:
         m = vf.measurement
         e, n, h = float(m.z[0]), float(m.z[1]), math.degrees(m.z[2]) % 360.0
         sigma, sigma_h = math.sqrt(m.r[0, 0]), math.degrees(math.sqrt(m.r[2, 2]))
+        if self.footprint is not None and not self.footprint.contains(e, n):
+            self.counts["vision_refused_fix_off_map"] += 1     # a solve extrapolated past the survey
+            return
         if not self.initialised:
             compass = self.last_compass_true
             if compass is not None and result.t_frame - compass[0] < COMPASS_RECENT_S:
                 h, sigma_h = compass[1], self.config.compass.sigma_deg       # the compass knows better
             self.filter.initialise(result.t_frame, e, n, sigma, h, sigma_h, reason="first vision fix")
             self.heading_known = True
+            self._placed_by_vision = True
             self.counts["initialised_by_vision"] += 1
             return
         res = self._update(m)
@@ -333,10 +402,41 @@ class Loop:
         if onto is not None:
             self.filter.initialise(onto.t, onto.east_m, onto.north_m, onto.sigma_m, onto.heading_deg,
                                    onto.sigma_heading_deg, reason="consistent vision fixes refused", keep_motion=True)
+            self._placed_by_vision = True
             self.counts["vision_resets"] += 1
             self.events.append(HealthEvent(ev.t, "filter", "lost", "vision",
                                            f"{self.config.vision.reset_after} consistent vision fixes refused: "
                                            "moved onto vision"))
+
+    # -- the map --------------------------------------------------------------------------------
+    def _off_map(self, east_m: float, north_m: float, sigma_m: float) -> bool:
+        if self.footprint is None:
+            return False
+        e, n = self.plane.to_home(east_m, north_m)
+        return self.footprint.distance_m(e, n) > OFF_MAP_SIGMAS * max(sigma_m, 1.0)
+
+    def where(self, t: float) -> str:
+        """``on`` or ``off`` the map's footprint, as the newest GPS fix (within ``GPS_PLACES_S``)
+        and the filter place the robot (off where either places it off), or ``unknown``."""
+        if self.footprint is None:
+            return "on"
+        said = False
+        g = self._gps_last
+        if g is not None and abs(t - g[0]) <= GPS_PLACES_S:
+            said = True
+            if self._off_map(g[1], g[2], g[3]):
+                return "off"
+        if self.initialised and not self._placed_by_vision:
+            f = self.filter.state_at(t)
+            if math.isfinite(f.position_sigma_m):
+                said = True
+                if self._off_map(f.east_m, f.north_m, f.position_sigma_m):
+                    return "off"
+        return "on" if said else "unknown"
+
+    def vision_wanted(self, t: float) -> bool:
+        """Whether vision may run on a frame at ``t``: not where the robot is off the map."""
+        return self.where(t) != "off"
 
     # -- out ----------------------------------------------------------------------------------
     def state(self, t: float) -> FusedState:
@@ -372,7 +472,8 @@ class Loop:
         f = self.filter.state_at(t)
         if f.position_sigma_m > PRIOR_MAX_SIGMA_M:
             return None
-        return Prior(f.east_m, f.north_m, max(f.position_sigma_m, self.config.vision.prior_sigma_floor_m),
+        e, n = self.plane.to_home(f.east_m, f.north_m)           # vision works in the map's plane
+        return Prior(float(e), float(n), max(f.position_sigma_m, self.config.vision.prior_sigma_floor_m),
                      f.heading_deg, max(f.heading_sigma_deg, 2.0))
 
     def nis_report(self) -> dict:

@@ -17,7 +17,7 @@ from firmware_bridge.nmea.fix import GpsFix
 from firmware_bridge.nmea_out.sinks import FileSink, PtySink, SerialSink, Sink, TcpSink
 
 from ..fusion.noise import error_ellipse, hdop_for
-from ..geodesy import Datum, enu_to_geodetic
+from ..geodesy import Datum, Plane, local_to_geodetic
 from ..session import format as fmt
 from ..session.writer import SessionWriter
 from .config import OutputConfig
@@ -45,7 +45,7 @@ def nmea_fix(state: FusedState, datum: Datum, utc: dt.datetime, cfg: OutputConfi
     valid = state.initialised and state.sigma_m <= cfg.max_sigma_m
     if not valid:
         return GpsFix(utc=utc, quality=0, satellites=0, hdop=99.99, rmc_status="V")
-    lat, lon, _ = enu_to_geodetic(state.east_m, state.north_m, 0.0, datum)
+    lat, lon = local_to_geodetic(state.east_m, state.north_m, datum)
     gps_feeds = state.mode in ("gps", "gps+vision") and last_gps is not None
     if gps_feeds:
         quality = last_gps.quality or 1
@@ -75,12 +75,16 @@ class OutputSession:
     annotations over the processed frames (copied to ``/camera/image`` so the file stands alone),
     health transitions and the loop's status."""
 
-    def __init__(self, path, metadata: dict, datum: Datum):
+    def __init__(self, path, metadata: dict, plane: Plane | Datum):
         self.writer = SessionWriter(path, metadata)
-        self.datum = datum
+        self.plane = plane if isinstance(plane, Plane) else Plane(plane, far_m=float("inf"))
+
+    @property
+    def datum(self) -> Datum:
+        return self.plane.datum
 
     def _ll(self, e, n):
-        lat, lon, _ = enu_to_geodetic(e, n, 0.0, self.datum)
+        lat, lon = local_to_geodetic(e, n, self.datum)
         return float(lat), float(lon)
 
     def fused(self, t_ns: int, state: FusedState, extra: dict | None = None) -> None:

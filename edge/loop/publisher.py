@@ -12,7 +12,7 @@ from collections.abc import Callable
 from firmware_bridge.nmea.fix import GpsFix
 from firmware_bridge.nmea_out.emitter import NmeaEmitter
 
-from ..geodesy import Datum
+from ..geodesy import Datum, Plane
 from .config import LoopConfig
 from .loop import FusedState, HealthEvent
 from .outputs import OutputSession, nmea_fix
@@ -21,10 +21,11 @@ log = logging.getLogger("edge.health")
 
 
 class Publisher:
-    def __init__(self, cfg: LoopConfig, datum: Datum, emitter: NmeaEmitter,
+    def __init__(self, cfg: LoopConfig, plane: Plane | Datum, emitter: NmeaEmitter,
                  utc_of: Callable[[float], dt.datetime], ns_of: Callable[[float], int],
                  session: OutputSession | None = None, score_threshold: float = 0.5):
-        self.cfg, self.datum, self.emitter = cfg, datum, emitter
+        self.cfg, self.emitter = cfg, emitter
+        self.plane = plane if isinstance(plane, Plane) else Plane(plane, far_m=float("inf"))
         self.utc_of, self.ns_of = utc_of, ns_of
         self.session = session
         self.score_threshold = score_threshold
@@ -46,7 +47,7 @@ class Publisher:
             self.session.frame(ns, result.jpeg, result.detections, self.score_threshold)
 
     def fused(self, state: FusedState, events: list[HealthEvent], status: dict) -> None:
-        fix = nmea_fix(state, self.datum, self.utc_of(state.t), self.cfg.output, self.cfg.gps.uere_m, self.last_gps)
+        fix = nmea_fix(state, self.plane.datum, self.utc_of(state.t), self.cfg.output, self.cfg.gps.uere_m, self.last_gps)
         data = self.emitter.emit(fix)
         for event in events:
             log.info("%s: %s -> %s (%s)", event.sensor, event.old, event.new, event.reason)

@@ -54,6 +54,7 @@ class Trace:
     latencies: list[float] = field(default_factory=list)     # per processed frame, as applied (s)
     frames: int = 0
     frames_taken: int = 0
+    frames_off_map: int = 0                                  # frames vision slept through (off the map)
     duration_s: float = 0.0
     wall_s: float = 0.0
 
@@ -66,18 +67,21 @@ class Trace:
 
 
 class _TraceSink:
-    """The loop's sink protocol (gps, vision, fused) onto a :class:`Trace`."""
+    """The loop's sink protocol (gps, vision, fused) onto a :class:`Trace`; vision estimates (in
+    the map's plane) are put in the loop's, where the two differ."""
 
     def __init__(self, trace: Trace):
         self.trace = trace
+        self.plane = None                  # the loop's, once built
 
     def gps(self, reading) -> None:
         self.trace.gps_reading(reading)
 
     def vision(self, result: VisionResult) -> None:
         for method, est in result.estimates.items():
+            e, n = (est.east_m, est.north_m) if self.plane is None else self.plane.from_home(est.east_m, est.north_m)
             self.trace.vision.setdefault(method, []).append(
-                TrackPoint(result.t_frame, est.east_m, est.north_m, est.heading_deg,
+                TrackPoint(result.t_frame, float(e), float(n), est.heading_deg,
                            est.sigma_m if est.sigma_m is not None else math.nan))
 
     def fused(self, state: FusedState, events: list[HealthEvent], status: dict) -> None:
@@ -103,7 +107,8 @@ class ReplayRun:
 
     @property
     def datum(self) -> Datum:
-        return self.runtime.vision.datum
+        """The loop's plane's datum (the map's, unless the drive began far from it)."""
+        return self.runtime.loop.datum
 
     @property
     def config(self) -> LoopConfig:
@@ -139,6 +144,11 @@ class ReplayDriver:
     def _start_vision(self, t: float) -> None:
         frame, self.latest = self.latest, None
         loop = self.rt.loop
+        if not loop.vision_wanted(frame.t):
+            self.trace.frames_off_map += 1         # vision sleeps off the map
+            self.next_start = t + self.min_gap
+            self.free_at = t
+            return
         result = self.rt.vision.process(frame.frame, frame.t, prior=loop.prior(t), compass_deg=loop.last_compass_magnetic)
         self.next_start = t + self.min_gap
         if result is None:
@@ -203,7 +213,8 @@ def replay_session(path: str | Path, cfg: LoopConfig | None = None, models_dir: 
     trace = Trace(duration_s=duration)
     rt = build_runtime(cfg, ns_of=lambda t: t0_ns + int(round(t * 1e9)), mcap=None if out_mcap is None else str(out_mcap),
                        metadata={"source_session": str(path), "generator": "edge replay"}, vision=vision,
-                       models_dir=models_dir, latency=latency, sinks=(_TraceSink(trace),))
+                       models_dir=models_dir, latency=latency, sinks=(sink := _TraceSink(trace),))
+    sink.plane = rt.loop.plane
     driver = ReplayDriver(rt, trace)
     wall0 = time.perf_counter()
     next_progress = PROGRESS_EVERY_S

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 from firmware_bridge.nmea_out.emitter import NmeaEmitter
 
+from ..geodesy import Plane
 from .config import LoopConfig
 from .loop import Loop
 from .outputs import OutputSession
@@ -43,10 +44,11 @@ def build_runtime(cfg: LoopConfig, *, ns_of: Callable[[float], int], nmea_sinks=
             return emitter.next_utc(ns_of(t) / 1e9, resolution_s=0.01)
         return dt.datetime.fromtimestamp(ns_of(t) / 1e9, dt.timezone.utc)
 
+    plane = Plane(vision.datum, far_m=cfg.gps.plane_far_m)   # the map's, until a first fix far from it
     session = None
     if mcap:
         session = OutputSession(mcap, {**(metadata or {}), "config": cfg.to_json(),
-                                       "datum": vision.datum.__dict__}, vision.datum)
-    publisher = Publisher(cfg, vision.datum, emitter, utc_of, ns_of, session, vision.suite.score_threshold)
-    loop = Loop(vision.datum, cfg, sinks=(publisher, *sinks))
+                                       "datum": vision.datum.__dict__}, plane)
+    publisher = Publisher(cfg, plane, emitter, utc_of, ns_of, session, vision.suite.score_threshold)
+    loop = Loop(plane, cfg, sinks=(publisher, *sinks), footprint=vision.footprint)
     return Runtime(cfg, vision, loop, emitter, publisher)

@@ -59,8 +59,10 @@ class Service:
         self.compass = CompassSource(cfg.compass, self.queue)
         self.sources = [CameraSource(cfg.camera, self.slot), GpsSource(cfg.gps, self.queue), self.compass]
         self.prior = None
+        self.vision_awake = True          # the fusion thread's verdict: off the map, vision sleeps
         self.epochs = 0
         self.vision_frames = 0
+        self.frames_off_map = 0
 
     # -- vision thread --------------------------------------------------------------------------
     def _vision_loop(self) -> None:
@@ -77,6 +79,9 @@ class Service:
                 continue
             frame, t_frame = item
             next_start = time.monotonic() + gap
+            if not self.vision_awake:
+                self.frames_off_map += 1
+                continue
             try:
                 result = self.vision.process(frame, t_frame, prior=self.prior, compass_deg=self.compass.last_magnetic_deg)
             except Exception as exc:          # a bad frame must not stop vision
@@ -116,6 +121,7 @@ class Service:
                 if now >= next_out:
                     self.loop.publish(now, {"vision_level": self.vision.scheduler.level})
                     self.prior = self.loop.prior(now)
+                    self.vision_awake = self.loop.vision_wanted(now)
                     self.epochs += 1
                     next_out += period
                     if now - next_out > period:           # fell behind: skip, never burst
@@ -141,11 +147,15 @@ class Service:
         where = "no fix yet" if s is None or not s.initialised else f"{s.mode}, sigma {s.sigma_m:.1f} m"
         errors = [f"{x.name}: {x.error}" for x in self.sources if x.error]
         return (f"GPS {self.loop.gps_health.state}, compass {self.loop.compass_health.state}, {where}; "
-                f"{self.vision_frames} frames localized" + (f"; {'; '.join(errors)}" if errors else ""))
+                f"{self.vision_frames} frames localized" + (f", {self.frames_off_map} asleep off the map"
+                                                      if self.frames_off_map else "")
+                + (f"; {'; '.join(errors)}" if errors else ""))
 
     def summary(self, seconds: float) -> dict:
         return {"seconds": seconds, "epochs": self.epochs, "vision_frames": self.vision_frames,
-                "frames_dropped": self.slot.dropped, "sources": {s.name: {"count": s.count, "error": s.error}
+                "frames_dropped": self.slot.dropped, "frames_off_map": self.frames_off_map,
+                "refusals": {k: v for k, v in sorted(self.loop.counts.items()) if "refused" in k or "overruled" in k},
+                "sources": {s.name: {"count": s.count, "error": s.error}
                                                                  for s in self.sources},
                 "gps": self.loop.gps_health.state, "compass": self.loop.compass_health.state,
                 "nmea": dict(self.rt.emitter.stats.__dict__), "scheduler": self.vision.scheduler.report(),

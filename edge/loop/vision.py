@@ -37,13 +37,16 @@ class VisionResult:
 
 
 class VisionStage:
-    def __init__(self, cfg: VisionConfig, models_dir: str | None = None, latency: str = "measured"):
+    def __init__(self, cfg: VisionConfig, models_dir: str | None = None, latency: str = "measured",
+                 map_dir: str | None = None):
+        """``map_dir``: the map to localize in (default ``cfg.map``; empty: the suite's own street)."""
         if latency not in ("measured", "modelled"):
             raise ValueError(f"latency must be measured or modelled, not {latency!r}")
         self.config = cfg
         self.latency = latency
         self.suite = LocalizationSuite(find_suite(models_dir or cfg.models), precision=cfg.precision,
-                                       threads=cfg.threads, methods=tuple(dict.fromkeys(cfg.methods)))
+                                       threads=cfg.threads, methods=tuple(dict.fromkeys(cfg.methods)),
+                                       map_dir=map_dir or cfg.map or None)
         stages = ["detector", "place", "geometric"]
         if self.suite.edge_cnn is not None:
             stages.append("edge_cnn")
@@ -57,6 +60,10 @@ class VisionStage:
     @property
     def datum(self):
         return self.suite.datum
+
+    @property
+    def footprint(self):
+        return self.suite.footprint
 
     def process(self, frame: np.ndarray | bytes, t_frame: float, prior: Prior | None = None,
                 compass_deg: float | None = None) -> VisionResult | None:

@@ -37,7 +37,8 @@ HMC_LSB_PER_GAUSS = 1090.0
 
 
 def import_gopro(mp4: str | os.PathLike, out: str | os.PathLike, keep_size: bool = False, jpeg_quality: int = 90,
-                 progress=print) -> dict:
+                 progress=print, with_gps: bool = True) -> dict:
+    """``with_gps=False`` leaves the GPS out (a camera-and-compass session, to try vision alone)."""
     data = Path(mp4).read_bytes()
     all_tracks = tracks(data)
     meta_track = next((t for t in all_tracks if t.codec == b"gpmd"), None)
@@ -77,7 +78,9 @@ def import_gopro(mp4: str | os.PathLike, out: str | os.PathLike, keep_size: bool
                 "gps": {"receiver": "GoPro GPS5 converted to NMEA"}}
     events: list[tuple[float, int, str, object]] = []
     prev = None
-    for t, s in gps:
+    if not with_gps:
+        metadata["gps"] = {"receiver": "none (left out at import)"}
+    for t, s in gps if with_gps else []:
         course = None
         if prev is not None and haversine_m(prev.lat_deg, prev.lon_deg, s.lat_deg, s.lon_deg) > 0.05:
             course = bearing_deg(prev.lat_deg, prev.lon_deg, s.lat_deg, s.lon_deg)

@@ -19,7 +19,7 @@ import numpy as np
 
 from edge.angles import wrap_180
 from ..detection.datasets import load_detection_set
-from edge.geodesy import Datum, enu_to_geodetic, geodetic_to_enu
+from edge.geodesy import Datum, geodetic_to_local, local_to_geodetic
 
 
 @dataclass
@@ -103,7 +103,7 @@ def load_geo_set(root, split: str = "test", classes: list[str] | None = None) ->
             th, tm = float(r["heading_true_deg"]), float(r["heading_mag_deg"])
         else:
             tlat, tlon, tm = lat, lon, comp
-            e, n, _ = geodetic_to_enu(lat, lon, datum.alt_m, datum)
+            e, n = geodetic_to_local(lat, lon, datum)
             e, n = float(e), float(n)
             th = (comp + declination) % 360.0
         samples.append(GeoSample(s.image, s.boxes, s.labels, lat, lon, comp, tlat, tlon, tm, e, n, th,
@@ -115,7 +115,7 @@ def load_geo_set(root, split: str = "test", classes: list[str] | None = None) ->
 
 def enu_to_latlon(east_m, north_m, datum: Datum):
     """Latitude, longitude (degrees) of ENU points on the datum's height."""
-    lat, lon, _ = enu_to_geodetic(np.asarray(east_m), np.asarray(north_m), np.zeros_like(np.asarray(east_m)), datum)
+    lat, lon = local_to_geodetic(np.asarray(east_m), np.asarray(north_m), datum)
     return lat, lon
 
 

@@ -19,12 +19,12 @@ def reference(gs: GeoSet, datum, kind: str = "truth") -> dict[str, np.ndarray]:
     """What estimates are scored against: the simulator's truth (default, where the set has
     it) or the recorded geotags (what the paper's phone recorded); east and north in the
     frame of ``datum`` (the suite's, where the estimates are)."""
-    from edge.geodesy import geodetic_to_enu
+    from edge.geodesy import geodetic_to_local
     if kind == "truth" and gs.has_truth:
         lat, lon, comp = gs.array("true_latitude"), gs.array("true_longitude"), gs.array("true_mag_deg")
     else:
         lat, lon, comp = gs.array("latitude"), gs.array("longitude"), gs.array("compass_deg")
-    e, n, _ = geodetic_to_enu(lat, lon, np.full_like(lat, datum.alt_m), datum)
+    e, n = geodetic_to_local(lat, lon, datum)
     return {"latitude": lat, "longitude": lon, "compass": comp, "east": np.asarray(e), "north": np.asarray(n)}
 
 

@@ -18,7 +18,7 @@ from firmware_bridge.nmea.reader import NmeaReader
 from edge.angles import abs_angle_error, unwrap_deg, wrap_360
 from edge.compass.calibration import CompassCalibration
 from edge.compass.replay import replay_recording
-from edge.geodesy import Datum, geodetic_to_enu
+from edge.geodesy import Datum, geodetic_to_local
 from edge.session.channels import compass_recording, nmea_chunks, truth
 from edge.session.reader import SessionReader
 
@@ -48,7 +48,7 @@ def gps_against_truth(reader: SessionReader) -> GpsTrack:
         if not fix.has_fix or fix.utc is None:
             continue
         t = (fix.utc - start).total_seconds()
-        e, n, _ = geodetic_to_enu(fix.lat_deg, fix.lon_deg, 0.0, datum)
+        e, n = geodetic_to_local(fix.lat_deg, fix.lon_deg, datum)
         err = math.hypot(e - np.interp(t, tt, tr["east_m"]), n - np.interp(t, tt, tr["north_m"]))
         rows.append((t, float(e), float(n), err, fix.hdop if fix.hdop is not None else np.nan))
     arr = np.array(rows, float).reshape(-1, 5)

@@ -1,0 +1,1 @@
+"""Camera calibration (OpenCV) and its report."""

@@ -1,0 +1,180 @@
+"""``edge map build``: survey sessions to a map folder.
+
+Steps (each with progress): read each session (GPS, compass, frames, intrinsics); smooth its
+trajectory over the whole drive (:mod:`.survey`); pick keyframes every ``spacing_m`` of travel or
+``turn_deg`` of turning (sharp frames only: the variance of the Laplacian); build the place
+database from them (ORB, :class:`edge.localization.place.PlaceDatabase`); detect landmarks in
+them and triangulate (:mod:`.landmarks`); the footprint is the keyframes' positions with
+``radius_m``. The map's datum is the first session's first good fix unless given.
+
+Structure from motion (pycolmap) is not used yet: the keyframes are geotagged by the smoothed
+GPS and the compass alone, so the map's georegistration is the survey GPS's (a consumer receiver's
+wandering bias stays in the map); see the README's status.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import math
+import platform
+import subprocess
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from edge.angles import wrap_180
+from edge.detection.runtime import Detector
+from edge.geodesy import Datum
+from edge.intrinsics import CameraIntrinsics
+from edge.localization.place import PlaceDatabase
+from edge.localization.suite import find_suite
+from edge.map.folder import MapFolder, write_manifest
+from edge.map.footprint import DEFAULT_RADIUS_M, Footprint
+
+from .landmarks import Ray, triangulate
+from .survey import Survey, Trajectory, read_survey, smooth
+
+SHARP_MIN = 15.0                 # variance of the Laplacian below this: a blurred frame, no keyframe
+BIAS_TAU_S = 60.0                # a receiver's bias wanders on about this time scale (a consumer GPS's)
+
+
+def select_keyframes(s: Survey, tr: Trajectory, spacing_m: float, turn_deg: float) -> list[int]:
+    """Indices of ``s.frames``: a frame once the drive has moved ``spacing_m`` or turned
+    ``turn_deg`` since the last keyframe, inside the smoothed track's time span, and sharp."""
+    chosen, last = [], None
+    for i, (t, jpeg) in enumerate(s.frames):
+        if t < tr.t[0] or t > tr.t[-1]:
+            continue
+        e, n, h = (float(v) for v in tr.at(t))
+        if last is not None and math.hypot(e - last[0], n - last[1]) < spacing_m and \
+                abs(wrap_180(h - last[2])) < turn_deg:
+            continue
+        grey = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_GRAYSCALE)
+        if grey is None or cv2.Laplacian(grey, cv2.CV_64F).var() < SHARP_MIN:
+            continue
+        chosen.append(i)
+        last = (e, n, h)
+    return chosen
+
+
+def _git_commit() -> str | None:
+    try:
+        r = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                           cwd=Path(__file__).resolve().parent, timeout=5)
+        return r.stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def build_map(sessions, out, models_dir="models", *, intrinsics: CameraIntrinsics | None = None,
+              declination_deg: float | None = None, datum: Datum | None = None, spacing_m: float = 1.0,
+              turn_deg: float = 10.0, radius_m: float = DEFAULT_RADIUS_M, camera_height_m: float = 1.25,
+              features: int = 400, name: str | None = None, command: str = "", progress=print) -> dict:
+    started = time.monotonic()
+    out = Path(out)
+    if out.exists() and any(out.iterdir()):
+        raise ValueError(f"{out}: exists and is not empty (a map is written to a new folder)")
+    if not sessions:
+        raise ValueError("give at least one survey session")
+    if not (spacing_m > 0 and radius_m > 0 and turn_deg > 0):
+        raise ValueError("--spacing-m, --radius-m and --turn-deg must be positive")
+    suite = json.loads(find_suite(models_dir).read_text())
+    detector = Detector(Path(models_dir) / suite["models"]["detector"].format(precision="int8"))
+    threshold = float(suite.get("score_threshold", 0.5))
+    surveys, trajectories, keyframes = [], [], []
+    for path in sessions:
+        progress(f"reading {path}...")
+        s = read_survey(path, datum, intrinsics, declination_deg)
+        datum = datum or s.datum
+        tr = smooth(s)
+        ks = select_keyframes(s, tr, spacing_m, turn_deg)
+        progress(f"  {len(s.gps_t)} GPS fixes ({int((~tr.inlier).sum())} refused as outliers), "
+                 f"{len(s.frames)} frames -> {len(ks)} keyframes")
+        surveys.append(s)
+        trajectories.append(tr)
+        keyframes.append(ks)
+    cams = {(s.camera.width, s.camera.height, round(s.camera.fx, 3)) for s in surveys}
+    if len(cams) > 1:
+        raise ValueError(f"the sessions' cameras differ ({sorted(cams)}): map one camera at a time")
+    cam = surveys[0].camera
+    images, poses, names, rays = [], [], [], []
+    n_total = sum(len(k) for k in keyframes)
+    done = 0
+    for si, (s, tr, ks) in enumerate(zip(surveys, trajectories, keyframes, strict=True)):
+        for i in ks:
+            t, jpeg = s.frames[i]
+            bgr = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+            e, n, h = (float(v) for v in tr.at(t))
+            k = len(poses)
+            poses.append((e, n, h))
+            names.append(f"s{si}-{t:08.2f}")
+            images.append((names[-1], cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)))
+            det = detector.detect(bgr)
+            scale = bgr.shape[1] / cam.width
+            for box, label, score in zip(det.boxes, det.labels, det.scores):
+                if score < threshold:
+                    continue
+                x0, y0, x1, y1 = (float(v) / scale for v in box)
+                u = 0.5 * (x0 + x1)
+                rays.append(Ray(det.classes[int(label) - 1], k, e, n,
+                                (h + math.degrees(math.atan2(u - cam.cx, cam.fx))) % 360.0,
+                                x1 - x0, y1 - y0, 0.5 * (y0 + y1), cam.fx, cam.fy, cam.cy))
+            done += 1
+            if done % 100 == 0 or done == n_total:
+                progress(f"  keyframes: {done}/{n_total} (detector and features)")
+    if len(poses) < 2:
+        raise ValueError(f"{len(poses)} keyframe(s): the survey did not move (a map needs a drive)")
+    progress("place database...")
+    cam_dict = {"fx": cam.fx, "fy": cam.fy, "cx": cam.cx, "cy": cam.cy, "width": cam.width, "height": cam.height}
+    db = PlaceDatabase.build(images, np.array(poses), cam_dict, features)
+    progress(f"triangulating {len(rays)} detections...")
+    landmarks, lm_stats = triangulate(rays, camera_height_m)
+    footprint = Footprint(np.array(poses)[:, :2], radius_m)
+    out.mkdir(parents=True, exist_ok=True)
+    db.save(out / "place-db.npz")
+    classes = list(detector.classes)
+    (out / "landmarks.json").write_text(json.dumps({
+        "datum": datum.__dict__, "frame": "ENU metres from the datum; facing_deg: bearing the face looks toward, "
+        "degrees clockwise from true north (null: a ground marking)", "classes": classes,
+        "source": "triangulated from the detector's boxes across keyframes (edge map build)",
+        "landmarks": landmarks}, indent=1) + "\n")
+    (out / "footprint.json").write_text(json.dumps(footprint.to_json()) + "\n")
+    np.savez_compressed(out / "keyframes.npz", poses=np.array(poses), names=np.array(names),
+                        points=np.diff(db.starts))
+    georeg = np.concatenate([tr.residual_m[tr.inlier] for tr in trajectories])
+    # the map's own error: the survey receiver's slow bias, averaged over the drives (one
+    # independent draw per BIAS_TAU_S of driving), is in every keyframe and every landmark
+    stated = float(np.mean(np.concatenate([s.gps_sigma_m for s in surveys])))
+    driven = sum(float(s.gps_t[-1] - s.gps_t[0]) for s in surveys)
+    map_sigma = stated / math.sqrt(max(1.0, driven / BIAS_TAU_S))
+    stats = {
+        "sessions": len(sessions), "keyframes": len(poses),
+        "gps_fixes": int(sum(len(s.gps_t) for s in surveys)),
+        "gps_refused": int(sum((~tr.inlier).sum() for tr in trajectories)),
+        "georegistration_residual_m": {"mean": float(georeg.mean()), "p95": float(np.percentile(georeg, 95)),
+                                       "note": "the survey GPS's fixes about the smoothed track: its scatter; "
+                                               "the receiver's slow bias is not in it (no SfM yet)"},
+        "compass_bias_deg": [tr.compass_bias_deg for tr in trajectories],
+        "georegistration_sigma_m": round(map_sigma, 3),
+        "points_per_keyframe": {"mean": float(np.mean(np.diff(db.starts))),
+                                "min": int(np.min(np.diff(db.starts)))},
+        "landmarks": lm_stats, "footprint_area_m2": footprint.area_m2(),
+        "footprint_radius_m": radius_m, "spacing_m": spacing_m,
+        "seconds": round(time.monotonic() - started, 1),
+    }
+    built = {"command": command, "sessions": [str(p) for p in sessions], "commit": _git_commit(),
+             "machine": f"{platform.node()} ({platform.machine()}, {platform.python_version()})",
+             "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+             "detector": suite["models"]["detector"].format(precision="int8"),
+             "sfm": "none: keyframes geotagged by the smoothed GPS and the compass"}
+    write_manifest(out, name=name or out.name, datum=datum, declination_deg=surveys[0].declination_deg,
+                   camera={**cam_dict, "distortion": list(cam.distortion)},
+                   files={"place_db": "place-db.npz", "landmarks": "landmarks.json", "footprint": "footprint.json",
+                          "keyframes": "keyframes.npz"}, built=built, stats=stats)
+    stats["bytes"] = sum(f.stat().st_size for f in out.iterdir() if f.is_file())
+    MapFolder.load(out)                      # what was written is a map
+    return {"map": str(out), "datum": datum.__dict__, **stats, "trajectories": trajectories, "surveys": surveys,
+            "rays": rays, "landmark_rows": landmarks}

@@ -1,0 +1,174 @@
+"""A survey drive as the map builder needs it: the GPS fixes and compass headings on the session's
+clock, smoothed over the whole drive into a trajectory (outliers refused), and the camera frames.
+
+Smoothing (the geotags of the keyframes): east and north are each a Gaussian-kernel local-linear
+regression on time (``window_s``), iteratively reweighted: fixes more than ``OUTLIER_SIGMAS``
+robust sigmas (1.4826 MAD) from the curve get no weight, and the fit is repeated. Headings: the
+compass (true: magnetic plus the declination) smoothed on the circle; the drive's apparent compass
+bias, the median of (track course - compass) while moving straight, is reported (not applied: at
+walking speed the smoothed course carries the receiver's wandering bias); without a compass, the
+track's course. Frames: ENU metres of the survey's datum (the first
+session's first good fix, unless given); times seconds from each session's start.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from edge.adapters.gps import time_of_validity
+from edge.angles import true_from_magnetic_deg, wrap_180
+from edge.geodesy import Datum, geodetic_to_local
+from edge.intrinsics import CameraIntrinsics
+from edge.loop.events import CompassEvent, FrameEvent, GpsEpochEvent
+from edge.loop.playback import merged, session_start_ns
+from edge.session import format as fmt
+from edge.session.reader import SessionReader
+
+OUTLIER_SIGMAS = 4.0
+GPS_LATENCY_S = 0.2
+MOVING_MPS = 0.5
+
+
+@dataclass
+class Survey:
+    path: str
+    datum: Datum
+    camera: CameraIntrinsics
+    declination_deg: float
+    gps_t: np.ndarray              # time of validity (s)
+    gps_en: np.ndarray             # (k, 2) m
+    gps_sigma_m: np.ndarray
+    compass_t: np.ndarray
+    compass_true_deg: np.ndarray
+    frames: list[tuple[float, bytes]] = field(repr=False, default_factory=list)
+    duration_s: float = 0.0
+
+
+def session_intrinsics(reader: SessionReader, given: CameraIntrinsics | None) -> CameraIntrinsics:
+    """The intrinsics given, else the session's camera calibration (``edge record --intrinsics``,
+    the simulator), else an error naming the fix."""
+    if given is not None:
+        return given
+    for m in reader.messages([fmt.TOPIC_CALIBRATION]):
+        d = m.data
+        if d is not None and len(d.K) == 9 and d.K[0] > 0:
+            return CameraIntrinsics(int(d.width), int(d.height), d.K[0], d.K[4], d.K[2], d.K[5],
+                                    tuple(d.D) if len(d.D) == 5 else (0.0,) * 5, {"source": "session calibration"})
+    cam = reader.metadata.get("camera", {})
+    if all(k in cam for k in ("fx", "fy", "cx", "cy", "width", "height")):
+        return CameraIntrinsics.from_json(cam)
+    raise ValueError(f"{reader.path}: no camera intrinsics in the session; calibrate the camera "
+                     "(edge calibrate camera) and give --intrinsics FILE")
+
+
+def read_survey(path, datum: Datum | None = None, intrinsics: CameraIntrinsics | None = None,
+                declination_deg: float | None = None) -> Survey:
+    reader = SessionReader(path)
+    t0 = session_start_ns(reader)
+    cam = session_intrinsics(reader, intrinsics)
+    decl = declination_deg
+    if decl is None:
+        for m in reader.messages([fmt.TOPIC_COMPASS_CONFIG]):
+            if m.data and m.data.get("declination_deg") is not None:
+                decl = float(m.data["declination_deg"])
+    gps, compass, frames = [], [], []
+    for ev in merged(reader, t0):
+        if isinstance(ev, GpsEpochEvent):
+            f = ev.fix
+            if f.has_fix and f.lat_deg is not None and f.lon_deg is not None and (f.quality or 1) not in (0, 6):
+                gps.append((time_of_validity(f, ev.t, GPS_LATENCY_S), f.lat_deg, f.lon_deg, f.alt_msl_m,
+                            max((f.hdop or 1.0) * 5.8 / math.sqrt(2.0), 0.5)))
+        elif isinstance(ev, CompassEvent):
+            compass.append((ev.t, ev.sample.magnetic_deg))
+        elif isinstance(ev, FrameEvent):
+            frames.append((ev.t, ev.frame))
+    if len(gps) < 3:
+        raise ValueError(f"{path}: {len(gps)} GPS fixes; a survey drive needs its GPS to geotag the keyframes")
+    if not frames:
+        raise ValueError(f"{path}: no camera frames")
+    if datum is None:
+        _, lat, lon, alt, _ = gps[0]
+        datum = Datum(float(lat), float(lon), float(alt) if alt is not None else 0.0)
+    g = np.array([(t, lat, lon, s) for t, lat, lon, _, s in gps], float)
+    e, n = geodetic_to_local(g[:, 1], g[:, 2], datum)
+    if compass and decl is None:
+        raise ValueError(f"{path}: the session does not state the compass's declination; give --declination")
+    c = np.array(compass, float).reshape(-1, 2)
+    return Survey(str(path), datum, cam, float(decl or 0.0), g[:, 0], np.column_stack([e, n]), g[:, 3],
+                  c[:, 0], np.asarray(true_from_magnetic_deg(c[:, 1], decl or 0.0), float) if len(c) else c[:, 1],
+                  frames, float(max(frames[-1][0], g[-1, 0])))
+
+
+def _kernel_fit(t_query, t, y, w, window_s):
+    """Local-linear Gaussian-kernel regression of y(t) (weights w) at t_query."""
+    out = np.empty(len(t_query))
+    for i, tq in enumerate(t_query):
+        k = w * np.exp(-0.5 * ((t - tq) / window_s) ** 2)
+        sw = k.sum()
+        if sw < 1e-9:
+            out[i] = np.nan
+            continue
+        tm = (k * t).sum() / sw
+        ym = (k * y).sum() / sw
+        var = (k * (t - tm) ** 2).sum()
+        slope = (k * (t - tm) * (y - ym)).sum() / var if var > 1e-9 else 0.0
+        out[i] = ym + slope * (tq - tm)
+    return out
+
+
+@dataclass
+class Trajectory:
+    """The smoothed drive: position and true heading as functions of time."""
+
+    t: np.ndarray
+    en: np.ndarray
+    heading_deg: np.ndarray
+    speed_mps: np.ndarray
+    inlier: np.ndarray             # per GPS fix: used (True) or refused as an outlier
+    residual_m: np.ndarray         # per GPS fix: its distance from the smoothed track
+    compass_bias_deg: float | None
+
+    def at(self, tq):
+        e = np.interp(tq, self.t, self.en[:, 0])
+        n = np.interp(tq, self.t, self.en[:, 1])
+        h = np.degrees(np.interp(tq, self.t, np.unwrap(np.radians(self.heading_deg)))) % 360.0
+        return e, n, h
+
+
+def smooth(s: Survey, window_s: float = 2.0, step_s: float = 0.1) -> Trajectory:
+    w = 1.0 / np.maximum(s.gps_sigma_m, 0.5) ** 2
+    keep = np.ones(len(s.gps_t), bool)
+    for _ in range(4):
+        fit_e = _kernel_fit(s.gps_t, s.gps_t, s.gps_en[:, 0], w * keep, window_s)
+        fit_n = _kernel_fit(s.gps_t, s.gps_t, s.gps_en[:, 1], w * keep, window_s)
+        r = np.hypot(s.gps_en[:, 0] - fit_e, s.gps_en[:, 1] - fit_n)
+        scale = max(1.4826 * float(np.median(r[keep])), 0.3)
+        new = r <= OUTLIER_SIGMAS * scale
+        if np.array_equal(new, keep):
+            break
+        keep = new
+    t = np.arange(max(s.gps_t[0], 0.0), s.gps_t[-1] + 1e-9, step_s)
+    en = np.column_stack([_kernel_fit(t, s.gps_t, s.gps_en[:, 0], w * keep, window_s),
+                          _kernel_fit(t, s.gps_t, s.gps_en[:, 1], w * keep, window_s)])
+    v = np.gradient(en, step_s, axis=0)
+    speed = np.hypot(v[:, 0], v[:, 1])
+    course = np.degrees(np.arctan2(v[:, 0], v[:, 1])) % 360.0
+    bias = None
+    if len(s.compass_t) > 10:
+        ang = np.radians(s.compass_true_deg)
+        cs = _kernel_fit(t, s.compass_t, np.cos(ang), np.ones(len(ang)), 0.3)
+        sn = _kernel_fit(t, s.compass_t, np.sin(ang), np.ones(len(ang)), 0.3)
+        compass = np.degrees(np.arctan2(sn, cs)) % 360.0
+        turn = np.abs(np.gradient(np.unwrap(np.radians(course)), step_s))
+        straight = (speed > MOVING_MPS) & (turn < math.radians(5.0))
+        if straight.sum() > 20:
+            bias = float(np.median(wrap_180(course[straight] - compass[straight])))
+        heading = compass          # the bias is reported, not applied: at walking speed the smoothed
+                                   # GPS course carries the receiver's wandering bias (degrees per 100 m)
+    else:
+        heading = course
+    return Trajectory(t, en, heading, speed, keep, r, bias)

@@ -1,0 +1,93 @@
+"""``edge map build`` / ``edge map info`` / ``--map``: a short simulated survey drive to a map
+folder (keyframes geotagged by its GPS and compass, place database, triangulated landmarks,
+footprint, report), checked like the models, and a replay against it."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from edge.geodesy import Datum, geodetic_to_local, local_to_geodetic
+from edge.loop.playback import session_start_ns
+from edge.map.folder import MapError, MapFolder
+from edge.session.channels import truth
+from edge.session.reader import SessionReader
+from edge_cli.main import main
+from tests.cli_runner import run_cli
+from sim.session import generate_session
+
+ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.timeout(900)         # renders, builds and replays: minutes on a loaded 2-core machine
+
+
+@pytest.fixture(scope="module")
+def survey(tmp_path_factory):
+    work = tmp_path_factory.mktemp("map")
+    session = work / "survey.mcap"
+    generate_session(session, "clear", 30.0, seed=16, progress=None)
+    rc, out = run_cli(["map", "build", str(session), "--out", str(work / "street"), "--models", str(ROOT / "models"),
+                    "--json"])
+    assert rc == 0
+    return json.loads(out), work, session
+
+
+def test_the_map_is_a_checked_folder_with_a_report(survey):
+    report, work, _ = survey
+    m = MapFolder.load(work / "street")
+    assert set(m.manifest["files"]) >= {"place_db", "landmarks", "footprint", "keyframes"}
+    assert report["keyframes"] >= 20 and report["gps_fixes"] >= 25
+    assert m.manifest["built"]["sessions"] and m.manifest["built"]["commit"]
+    assert (work / "street" / "report.png").stat().st_size > 20_000
+    assert json.loads((work / "street" / "report.json").read_text())["keyframes"] == report["keyframes"]
+    rc, out = run_cli(["map", "info", str(work / "street"), "--json"])
+    info = json.loads(out)
+    assert rc == 0 and info["footprint"]["keyframes"] == report["keyframes"]
+
+
+def test_the_keyframes_are_geotagged_near_the_truth_and_the_footprint_covers_the_drive(survey):
+    _, work, session = survey
+    m = MapFolder.load(work / "street")
+    reader = SessionReader(session)
+    tr = truth(reader)
+    lat, lon = local_to_geodetic(tr["east_m"], tr["north_m"], Datum(**reader.metadata["datum"]))
+    e, n = geodetic_to_local(lat, lon, m.datum)
+    assert all(m.footprint.contains(a, b) for a, b in zip(e[30:-30], n[30:-30]))
+    kf = np.load(work / "street" / "keyframes.npz")
+    t_true = (tr["t_ns"] - session_start_ns(reader)) / 1e9
+    t_kf = np.array([float(name.split("-")[1]) for name in kf["names"]])
+    err = np.hypot(kf["poses"][:, 0] - np.interp(t_kf, t_true, e), kf["poses"][:, 1] - np.interp(t_kf, t_true, n))
+    assert np.median(err) < 8.0          # the survey GPS's error, smoothed: a consumer receiver's bias stays
+
+
+def test_a_tampered_or_missing_map_is_a_one_line_error(survey, tmp_path, capsys):
+    import shutil
+
+    _, work, session = survey
+    bad = tmp_path / "bad"
+    shutil.copytree(work / "street", bad)
+    (bad / "landmarks.json").write_text((bad / "landmarks.json").read_text() + " ")
+    with pytest.raises(MapError, match="sha256"):
+        MapFolder.load(bad)
+    assert main(["replay", str(session), "--map", str(bad), "--quiet"]) == 2
+    assert "sha256" in capsys.readouterr().err
+    assert main(["map", "info", str(tmp_path)]) == 2
+    assert "not a map" in capsys.readouterr().err
+    assert main(["map", "build", str(session), "--out", str(work / "street")]) == 2      # not over a map
+    assert "not empty" in capsys.readouterr().err
+
+
+def test_a_replay_against_the_map_localizes_in_it(survey):
+    _, work, session = survey
+    rc, out = run_cli(["replay", str(session), "--map", str(work / "street"), "--models", str(ROOT / "models"),
+                    "--json", "--quiet"])
+    rep = json.loads(out)
+    assert rc == 0 and rep["map"]["name"] == "street" and rep["reference"] == "truth"
+    assert "edge_cnn" in rep["map"]["models_left_out"]           # trained on the models' own street
+    assert rep["vision"]["place"]["position_error_m"]["n"] > 10
+    assert rep["map"]["refused_off_map"] == 0
+    # the map is the survey GPS's, bias and all: vision in it is about as good as that GPS was
+    assert rep["vision"]["place"]["position_error_m"]["mean"] < 8.0
+    assert rep["vision_fused"]["wrong_place"] == 0

@@ -1,0 +1,124 @@
+"""Safety off the map: the footprint (pure geometry, property-tested) and the loop's policy:
+off the map vision sleeps and nothing of it is fused, a GPS fix off the map overrules a
+placement by vision instead of being condemned by it, weak evidence is refused, and every
+refusal is counted."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from edge.geodesy import Datum, Plane, geodetic_to_local
+from edge.loop.config import LoopConfig
+from edge.loop.events import GpsEpochEvent
+from edge.loop.loop import Loop
+from edge.map.footprint import Footprint
+from tests.test_loop_core import DATUM, compass, drive, gps_fix, seen, truth, vision
+
+coord = st.floats(-500, 500)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(coord, coord), min_size=1, max_size=30), coord, coord, st.floats(1.0, 40.0))
+def test_the_footprint_is_the_union_of_discs(points, e, n, radius):
+    fp = Footprint(np.array(points), radius)
+    nearest = min(math.hypot(e - a, n - b) for a, b in points)
+    assert fp.distance_m(e, n) == pytest.approx(nearest - radius, abs=1e-6)
+    assert fp.contains(e, n) == (nearest <= radius + 1e-9) or abs(nearest - radius) < 1e-6
+    for a, b in points:
+        assert fp.contains(a, b)
+    assert fp.distance_m(float("nan"), 0.0) == math.inf and not fp.contains(float("inf"), 0.0)
+
+
+def test_a_footprint_round_trips_and_refuses_nonsense():
+    fp = Footprint(np.array([[0.0, 0.0], [10.0, 0.0]]), 5.0)
+    assert Footprint.from_json(fp.to_json()) .distance_m(20.0, 0.0) == pytest.approx(5.0)
+    assert 150 < fp.area_m2(0.25) < 200          # two discs of r 5 m, 10 m apart: 78.5 * 2 - overlap
+    for bad in (np.zeros((0, 2)), np.array([[np.nan, 0.0]])):
+        with pytest.raises(ValueError):
+            Footprint(bad, 5.0)
+    with pytest.raises(ValueError):
+        Footprint(np.zeros((1, 2)), 0.0)
+
+
+def _street():
+    """The map of the synthetic drive: keyframes every 2 m along it."""
+    t = np.linspace(0, 120, 200)
+    return Footprint(np.array([truth(x) for x in t]), 15.0)
+
+
+FAR_DATUM = Datum(48.1173, 11.5167, 545.0)   # 9,000 km from the street, as a real clip was from the simulated one
+
+
+def _far_loop():
+    return Loop(Plane(DATUM), LoopConfig(), footprint=_street())
+
+
+def test_gps_off_the_map_puts_vision_to_sleep_and_is_never_condemned():
+    """The drive happens 9,000 km from the map; vision (which only knows the map) keeps matching
+    the map. The first vision result comes before the first GPS fix: GPS overrules it."""
+    rng = np.random.default_rng(1)
+    loop = _far_loop()
+    trace = drive(loop, 60, rng, gps_datum=FAR_DATUM)
+    assert loop.plane.moved and loop.counts["plane_moved"] == 1
+    assert loop.counts["vision_refused_off_map"] > 150 and loop.counts.get("initialised_by_vision", 0) <= 1
+    assert loop.counts["vision_placement_overruled"] == loop.counts.get("initialised_by_vision", 0)
+    # no vision fix reached the filter once the first GPS fix (0.8 s) said where the robot is
+    assert all(r.t < 0.8 for r in loop.nis.get("vision", []))
+    assert not loop.vision_wanted(60.0) and loop.where(60.0) == "off"
+    assert trace[-1][2] == "ok" and all(m in ("gps", "none", "vision", "dead-reckoning") for *_, m in trace)
+    assert not [e for e in loop.events if e.sensor == "gps" and e.new in ("suspect", "degraded")]
+    # the fused track follows the GPS (in the loop's own plane, about the far datum)
+    s = loop.state(60.0)
+    e, n = geodetic_to_local(*loop.plane.to_geodetic(s.east_m, s.north_m), FAR_DATUM)
+    assert math.hypot(e - truth(60.0)[0], n - truth(60.0)[1]) < 8.0
+
+
+def test_a_gps_fix_off_the_map_overrules_a_placement_by_vision():
+    rng = np.random.default_rng(2)
+    loop = _far_loop()
+    for k in range(1, 76):                                    # a second of compass and vision, no GPS yet
+        loop.handle(compass(k / 75, 60.0, 46.0))
+        if k % 25 == 0:
+            loop.handle(seen(k / 75 - 0.1, vision(k / 75 - 0.1, rng)))
+    assert loop.counts["initialised_by_vision"] == 1
+    for s in range(2, 12):
+        loop.handle(GpsEpochEvent(s + 0.8, gps_fix(s, *truth(s), datum=FAR_DATUM)))
+        loop.publish(s + 0.9)
+    assert loop.counts["vision_placement_overruled"] == 1
+    st = loop.state(12.0)
+    e, n = geodetic_to_local(*loop.plane.to_geodetic(st.east_m, st.north_m), FAR_DATUM)
+    assert math.hypot(e - truth(12.0)[0], n - truth(12.0)[1]) < 10.0
+    assert loop.gps_health.state == "ok" and not loop.vision_wanted(12.0)
+
+
+def test_weak_evidence_and_fixes_past_the_footprint_are_refused_and_counted():
+    rng = np.random.default_rng(3)
+    loop = Loop(DATUM, LoopConfig(), footprint=_street())
+    drive(loop, 20, rng)
+    before = len(loop.nis["vision"])
+    weak = vision(20.0, rng)
+    weak.support = 3                                      # a look-alike: a few chance inliers
+    loop.handle(seen(20.0, weak))
+    assert loop.counts["vision_refused_weak_evidence"] == 1
+    beyond = vision(20.1, rng)
+    beyond.east_m += 60.0                                 # the solve extrapolated off the survey
+    loop.handle(seen(20.1, beyond))
+    assert loop.counts["vision_refused_fix_off_map"] == 1
+    assert len(loop.nis["vision"]) == before
+
+
+def test_vision_alone_needs_strong_evidence_to_place_the_filter():
+    rng = np.random.default_rng(4)
+    loop = Loop(DATUM, LoopConfig(), footprint=_street())
+    fix = vision(1.0, rng)
+    fix.support = LoopConfig().vision.init_min_support - 1
+    loop.handle(seen(1.0, fix))
+    assert not loop.initialised and loop.counts["vision_refused_weak_evidence"] == 1
+    fix = vision(1.5, rng)
+    loop.handle(seen(1.5, fix))
+    assert loop.initialised and loop.counts["initialised_by_vision"] == 1
