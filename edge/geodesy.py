@@ -62,20 +62,30 @@ def geodetic_to_local(lat_deg, lon_deg, datum: Datum):
     return e, n
 
 
-def local_to_geodetic(east_m, north_m, datum: Datum, iterations: int = 6):
+def local_to_geodetic(east_m, north_m, datum: Datum, iterations: int = 40):
     """(latitude, longitude) in degrees of a point of the loop's plane: the point whose ENU east
-    and north are these and whose altitude is the datum's (the up component found by fixed-point
-    iteration; each step shrinks the altitude error by 1 - cos(d / R), under 1e-3 at 300 km).
-    Longitudes in [-180, 180)."""
+    and north are these and whose altitude is the datum's, the up component found by the secant
+    method on the altitude error (converged to 1e-7 m; exact wherever the plane's vertical through
+    the point meets the ellipsoid's near side, i.e. within a quarter of the globe). Longitudes in
+    [-180, 180)."""
     e, n = np.asarray(east_m, float), np.asarray(north_m, float)
-    u = np.zeros(np.broadcast(e, n).shape)
+    shape = np.broadcast(e, n).shape
+
+    def alt_error(u):
+        return np.asarray(pymap3d.enu2geodetic(e, n, u, datum.lat_deg, datum.lon_deg, datum.alt_m)[2], float) \
+            - datum.alt_m
+
+    u0 = np.zeros(shape)
+    f0 = alt_error(u0)
+    u1 = u0 - f0
     for _ in range(iterations):
-        lat, lon, h = pymap3d.enu2geodetic(e, n, u, datum.lat_deg, datum.lon_deg, datum.alt_m)
-        err = np.asarray(h, float) - datum.alt_m
-        u = u - err
-        if np.all(np.abs(err) < 1e-7):
+        f1 = alt_error(u1)
+        if np.all(np.abs(f1) < 1e-7):
             break
-    lat, lon, _ = pymap3d.enu2geodetic(e, n, u, datum.lat_deg, datum.lon_deg, datum.alt_m)
+        slope = np.where(np.abs(u1 - u0) > 1e-12, (f1 - f0) / np.where(u1 == u0, 1.0, u1 - u0), 1.0)
+        slope = np.where(np.abs(slope) < 1e-3, 1.0, slope)
+        u0, f0, u1 = u1, f1, u1 - f1 / slope
+    lat, lon, _ = pymap3d.enu2geodetic(e, n, u1, datum.lat_deg, datum.lon_deg, datum.alt_m)
     if np.ndim(lat) == 0:
         return float(lat), _wrap_lon(float(lon))
     return np.asarray(lat, float), _wrap_lon(lon)

@@ -6,7 +6,7 @@ from .common import eprint, needs_extra, print_json
 
 # sim.session.SCENARIOS, written out so that building the parser imports no simulator
 # (tests/test_layers.py checks that the two agree).
-SCENARIOS = ("clear", "urban-canyon", "outage", "drift", "magnetic-disturbance")
+SCENARIOS = ("clear", "urban-canyon", "outage", "drift", "magnetic-disturbance", "survey")
 
 
 def register(groups, simulate_sub=None) -> None:

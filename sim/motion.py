@@ -91,6 +91,14 @@ def survey_path(area: Area, crossings: list[float], duration_s: float, rng: np.r
     return _follow(area, survey_waypoints(area, crossings), duration_s, rng, dt, stops=False)
 
 
+def survey_duration_s(area: Area, crossings: list[float], seed: int) -> float:
+    """How long the survey route of a session of ``seed`` takes (s; its cruise speed is drawn from
+    the session's generator, seed + 1), with 5 s of waiting at the end."""
+    tr = survey_path(area, crossings, 900.0, np.random.default_rng(seed + 1))
+    moving = np.flatnonzero(tr.speed_mps > 0.05)
+    return float(tr.t[moving[-1]]) + 5.0
+
+
 def wheelchair_path(area: Area, crossings: list[float], duration_s: float, rng: np.random.Generator,
                     dt: float = 0.01) -> Trajectory:
     return _follow(area, _waypoints(area, crossings, rng), duration_s, rng, dt, stops=True)

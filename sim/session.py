@@ -30,7 +30,7 @@ from firmware_bridge.nmea.encode import encode_epoch
 from .camera import CameraPose, Intrinsics
 from .compass_model import HMC_LSB_PER_GAUSS, CompassSimulator, MetalObject, magnetic_from_true, metal_from_quads, to_hmc_counts
 from .gps_model import GpsSimulator, schedule
-from .motion import survey_path, wheelchair_path
+from .motion import survey_duration_s, survey_path, wheelchair_path
 from .render import Conditions, Renderer
 from .world import World, build_world, car_quads, person_quad
 
@@ -129,6 +129,11 @@ def generate_session(out: str | Path, scenario: str, duration_s: float, seed: in
     rng = np.random.default_rng(seed)
     area = world.areas[seed % 2]
     half = area.length_m / 2
+    if scenario == "survey":
+        need = survey_duration_s(area, world.crossings.get(area.name, []), seed)
+        if duration_s < need:
+            raise ValueError(f"the survey of {area.name} (seed {seed}) takes {need:.0f} s: give --duration "
+                             f"{math.ceil(need)} or more")
     path = survey_path if scenario == "survey" else wheelchair_path
     traj = path(area, world.crossings.get(area.name, []), duration_s, np.random.default_rng(seed + 1))
     start_utc = dt.datetime(2026, 12, 13, 1, 0, tzinfo=dt.timezone.utc) + dt.timedelta(minutes=7 * (seed % 300))

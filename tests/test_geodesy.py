@@ -131,3 +131,18 @@ def test_unwrap_and_circular_statistics():
     assert np.allclose(unwrap_deg(seq), [350, 355, 360, 365, 370])
     assert abs_angle_error(circular_mean_deg([359.0, 1.0]), 0.0) < 1e-9
     assert circular_std_deg(np.random.default_rng(0).normal(0, 2.0, 20000) % 360) == pytest.approx(2.0, rel=0.05)
+
+
+def test_the_plane_moves_only_for_a_first_fix_far_from_the_map():
+    from edge.geodesy import Plane
+
+    near = Plane(KOGANEI)
+    assert not near.choose(*local_to_geodetic(500.0, -300.0, KOGANEI), 70.0) and not near.moved
+    far = Plane(KOGANEI)
+    lat, lon = 33.1268, -117.3273                      # San Diego: 8,956 km away
+    assert far.choose(lat, lon, 20.0) and far.moved and far.datum.lat_deg == lat
+    assert not far.choose(0.0, 0.0, 0.0) and far.datum.lat_deg == lat      # chosen once
+    e, n = far.to_home(12.0, -7.0)                      # a point of the robot's plane in the map's
+    assert math.hypot(e, n) > 5e6                       # (a chord, foreshortened: the plane means nothing there)
+    back = far.from_home(e, n)
+    assert back[0] == pytest.approx(12.0, abs=1e-3) and back[1] == pytest.approx(-7.0, abs=1e-3)

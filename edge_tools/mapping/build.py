@@ -145,11 +145,12 @@ def build_map(sessions, out, models_dir="models", *, intrinsics: CameraIntrinsic
     np.savez_compressed(out / "keyframes.npz", poses=np.array(poses), names=np.array(names),
                         points=np.diff(db.starts))
     georeg = np.concatenate([tr.residual_m[tr.inlier] for tr in trajectories])
-    # the map's own error: the survey receiver's slow bias, averaged over the drives (one
-    # independent draw per BIAS_TAU_S of driving), is in every keyframe and every landmark
-    stated = float(np.mean(np.concatenate([s.gps_sigma_m for s in surveys])))
+    # the map's own error: the survey receiver's slow bias (a Gauss-Markov process of time
+    # constant BIAS_TAU_S), averaged over the time driven T, keeps a variance of sigma^2 2 tau / T;
+    # it is in every keyframe and every landmark
+    stated = float(np.median(np.concatenate([s.gps_sigma_m for s in surveys])))
     driven = sum(float(s.gps_t[-1] - s.gps_t[0]) for s in surveys)
-    map_sigma = stated / math.sqrt(max(1.0, driven / BIAS_TAU_S))
+    map_sigma = stated * math.sqrt(min(1.0, 2.0 * BIAS_TAU_S / max(driven, 1.0)))
     stats = {
         "sessions": len(sessions), "keyframes": len(poses),
         "gps_fixes": int(sum(len(s.gps_t) for s in surveys)),

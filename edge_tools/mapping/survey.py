@@ -21,6 +21,7 @@ import numpy as np
 
 from edge.adapters.gps import time_of_validity
 from edge.angles import true_from_magnetic_deg, wrap_180
+from edge.fusion.noise import gps_sigma_m
 from edge.geodesy import Datum, geodetic_to_local
 from edge.intrinsics import CameraIntrinsics
 from edge.loop.events import CompassEvent, FrameEvent, GpsEpochEvent
@@ -29,6 +30,8 @@ from edge.session import format as fmt
 from edge.session.reader import SessionReader
 
 OUTLIER_SIGMAS = 4.0
+UERE_M = 5.8                    # a consumer receiver's range error (the loop's default)
+RTK_SIGMA_M = {4: 0.03, 5: 0.5}  # GGA quality 4 (RTK fixed), 5 (RTK float): per axis; HDOP says nothing of them
 GPS_LATENCY_S = 0.2
 MOVING_MPS = 0.5
 
@@ -80,8 +83,9 @@ def read_survey(path, datum: Datum | None = None, intrinsics: CameraIntrinsics |
         if isinstance(ev, GpsEpochEvent):
             f = ev.fix
             if f.has_fix and f.lat_deg is not None and f.lon_deg is not None and (f.quality or 1) not in (0, 6):
-                gps.append((time_of_validity(f, ev.t, GPS_LATENCY_S), f.lat_deg, f.lon_deg, f.alt_msl_m,
-                            max((f.hdop or 1.0) * 5.8 / math.sqrt(2.0), 0.5)))
+                sigma = RTK_SIGMA_M.get(f.quality) or gps_sigma_m(f.sigma_lat_m, f.sigma_lon_m, f.hdop,
+                                                                   uere_m=UERE_M) or UERE_M
+                gps.append((time_of_validity(f, ev.t, GPS_LATENCY_S), f.lat_deg, f.lon_deg, f.alt_msl_m, sigma))
         elif isinstance(ev, CompassEvent):
             compass.append((ev.t, ev.sample.magnetic_deg))
         elif isinstance(ev, FrameEvent):
@@ -140,13 +144,13 @@ class Trajectory:
 
 
 def smooth(s: Survey, window_s: float = 2.0, step_s: float = 0.1) -> Trajectory:
-    w = 1.0 / np.maximum(s.gps_sigma_m, 0.5) ** 2
+    w = 1.0 / np.maximum(s.gps_sigma_m, 0.01) ** 2
     keep = np.ones(len(s.gps_t), bool)
     for _ in range(4):
         fit_e = _kernel_fit(s.gps_t, s.gps_t, s.gps_en[:, 0], w * keep, window_s)
         fit_n = _kernel_fit(s.gps_t, s.gps_t, s.gps_en[:, 1], w * keep, window_s)
         r = np.hypot(s.gps_en[:, 0] - fit_e, s.gps_en[:, 1] - fit_n)
-        scale = max(1.4826 * float(np.median(r[keep])), 0.3)
+        scale = max(1.4826 * float(np.median(r[keep])), 0.05)
         new = r <= OUTLIER_SIGMAS * scale
         if np.array_equal(new, keep):
             break
