@@ -182,6 +182,8 @@ def main() -> int:
     ap.add_argument("--maps", default="one,three,rtk")
     ap.add_argument("--repeat", default=",".join(REPEAT))
     ap.add_argument("--render-only", action="store_true")
+    ap.add_argument("--replay-args", default="", help="more arguments for edge replay (e.g. '--methods "
+                    "place,landmarks': the fused method and its place match only)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--record", default=str(ROOT / "docs" / "results" / "maps.json"))
     ap.add_argument("--page", default=str(ROOT / "docs" / "results" / "maps.md"))
@@ -217,7 +219,7 @@ def main() -> int:
         for rep_name in [x for x in args.repeat.split(",") if x]:
             print(f"  replaying {rep_name} against {name}...", file=sys.stderr, flush=True)
             r = edge("replay", (sessions / f"{rep_name}.mcap").resolve(), "--map", map_dir, "--json", "--quiet",
-                     "--report", out / f"{name}-{rep_name}")
+                     "--report", out / f"{name}-{rep_name}", *shlex.split(args.replay_args))
             if r.returncode:
                 raise SystemExit(r.stderr)
             rep = json.loads(r.stdout)
