@@ -5,7 +5,7 @@ jump 10-60 m near facades, an HMC5883L compass) and replay it through the loop w
 models, as ``edge replay`` does: GPS alone, each vision method and the fused fix against the
 truth, the health monitor against the labelled jumps, the plots and an output session for
 Foxglove. Then a user's own street: a survey drive of the same area, its map (``edge map
-build``), and the session replayed against that map (``--survey-s 0`` leaves this out). Then:
+build``), and the session replayed against that map (``--no-map`` leaves this out). Then:
 
 1. Inspect a real GPS recording (the paper's receiver, a GlobalSat BU-353-S4, when
    ../shared/data is present; otherwise the project's own sample recording).
@@ -41,8 +41,8 @@ def register(groups) -> None:
     p.add_argument("--seed", type=int, default=42, help="the session's seed (default 42)")
     p.add_argument("--models", help="models folder (default: the shipped)")
     p.add_argument("--detector", action="store_true", help="also check the detectors on images of another street")
-    p.add_argument("--survey-s", type=float, default=170.0,
-                   help="length of the survey drive that maps the street (default 170 s; 0: no map step)")
+    p.add_argument("--no-map", action="store_true",
+                   help="leave out the survey drive, its map and the replay against it")
     p.add_argument("--detector-images", type=int, choices=(16, 120), default=120,
                    help="new simulated images for the detector check (default 120)")
     p.set_defaults(func=cmd_demo)
@@ -188,7 +188,7 @@ def demo_replay(out: Path, seconds: float, seed: int, models: str) -> dict:
     return {k: report[k] for k in ("fused", "gps", "vision", "degradation", "realtime_factor", "latency_ms")}
 
 
-def demo_map(out: Path, session: Path, seed: int, models: str, survey_s: float) -> dict:
+def demo_map(out: Path, session: Path, seed: int, models: str) -> dict:
     """A user's own street: a survey drive of the session's area, its map (edge map build) and the
     session replayed against that map."""
     from edge.loop.config import LoopConfig
@@ -196,11 +196,19 @@ def demo_map(out: Path, session: Path, seed: int, models: str, survey_s: float) 
     from edge_tools.mapping.build import build_map
     from edge_tools.mapping.report import report_json, write_report
     from edge_tools.replay_report import build_report, comparison_table, save_report, write_plots
-    from sim.session import generate_session
+    import math
+
+    from sim.motion import survey_duration_s
+    from sim.session import WORLD_SEED, generate_session
+    from sim.world import build_world
 
     survey_seed = 200 + seed % 2              # the same area as the session
+    world = build_world(WORLD_SEED)
+    area = world.areas[survey_seed % 2]
+    survey_s = math.ceil(survey_duration_s(area, world.crossings.get(area.name, []), survey_seed))
     path = out / "survey.mcap"
-    _heading(f"a user's own street: a {survey_s:g} s survey drive (seed {survey_seed}, 5 frames/s), its map")
+    _heading(f"a user's own street: a {survey_s:g} s survey drive of {area.name}'s sidewalks (seed {survey_seed}, "
+             "5 frames/s), its map")
     generate_session(path, "survey", survey_s, seed=survey_seed, camera_hz=5.0, progress=print)
     map_dir = out / "street-map"
     if map_dir.exists():
@@ -269,8 +277,8 @@ def cmd_demo(args) -> int:
     print(f"edge demo: real recordings from {shared_data_dir()} "
           f"({'present' if shared_data_dir().exists() else 'absent: using project samples'})")
     report = {"replay": demo_replay(out, args.session_s, args.seed, models)}
-    if args.survey_s > 0:
-        report["map"] = demo_map(out, out / "urban-canyon.mcap", args.seed, models, args.survey_s)
+    if not args.no_map:
+        report["map"] = demo_map(out, out / "urban-canyon.mcap", args.seed, models)
     report.update(gps=demo_gps(out, args.speed), compass=demo_compass(out))
     if args.detector:
         report["detector"] = demo_detector(out, args.detector_images)

@@ -139,8 +139,9 @@ def test_gps_read_prints_fixes_as_json(tmp_path):
 
 @pytest.mark.timeout(400)
 def test_demo_runs_end_to_end(tmp_path):
-    result = edge("demo", "--out", tmp_path / "demo", "--session-s", "20", "--detector", "--detector-images", "16",
-                  timeout=380)
+    # the map step (a survey of minutes) is tested by tests/test_map.py on a short drive
+    result = edge("demo", "--out", tmp_path / "demo", "--session-s", "20", "--no-map", "--detector",
+                  "--detector-images", "16", timeout=380)
     assert result.returncode == 0, result.stdout + result.stderr
     report = json.loads((tmp_path / "demo" / "demo.json").read_text())
     replay = report["replay"]
