@@ -222,6 +222,9 @@ def demo_map(out: Path, session: Path, seed: int, models: str) -> dict:
     _heading("the urban-canyon session replayed against that map (edge replay --map)")
     cfg = LoopConfig()
     cfg.vision.map = str(map_dir)
+    # the fused method and its place match only: on a triangulated map the `edge` diagnostic's
+    # association search can take seconds a frame (duplicated landmarks; see docs/maps.md)
+    cfg.vision.methods = ["place", "landmarks"]
     run = replay_session(session, cfg, models_dir=models)
     report = build_report(run)
     replay_dir = out / "against-map"
