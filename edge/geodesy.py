@@ -114,6 +114,11 @@ class Plane:
                            np.isfinite(alt_m) else self.home.alt_m)
         return True
 
+    @classmethod
+    def of(cls, where) -> Plane:
+        """``where`` itself if a plane, else a plane fixed at that datum (it never moves)."""
+        return where if isinstance(where, Plane) else cls(where, far_m=float("inf"))
+
     @property
     def moved(self) -> bool:
         return self.datum != self.home

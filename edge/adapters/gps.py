@@ -58,7 +58,7 @@ class GpsAdapter:
         """``plane``: the loop's :class:`~edge.geodesy.Plane` (its datum chosen at the first fix
         with a position, like navsat_transform's), or a fixed datum; ``cfg``: the loop's
         :class:`~edge.loop.config.GpsConfig`."""
-        self.plane = plane if isinstance(plane, Plane) else Plane(plane, far_m=math.inf)
+        self.plane = Plane.of(plane)
         self.cfg = cfg
 
     @property

@@ -154,6 +154,7 @@ class GpsHealth:
         """Clear the innovation history (the filter was re-anchored: old innovations say nothing)."""
         self._nis.clear()
         self._verdict_by_nis = False
+        self.nis_degraded_since = None
 
     @property
     def trusted(self) -> bool:

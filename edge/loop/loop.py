@@ -160,7 +160,7 @@ class Loop:
         fix where that lies far from it), or a fixed datum; ``footprint``: the map's
         (:class:`~edge.map.footprint.Footprint`, in the map's plane); None: vision is trusted
         everywhere (tests of the filter alone)."""
-        self.plane = plane if isinstance(plane, Plane) else Plane(plane, far_m=math.inf)
+        self.plane = Plane.of(plane)
         self.footprint = footprint
         self.config = config = config or LoopConfig()
         self.filter = FusionFilter(config.filter)
@@ -299,7 +299,6 @@ class Loop:
                 self.events.append(HealthEvent(r.t_arrival, "filter", "dead-reckoning", "gps",
                                                f"GPS disputed by innovations alone for {r.t_arrival - since:.0f} s "
                                                "with nothing else placing the filter: re-anchored on GPS"))
-                self.gps_health.nis_degraded_since = None
             self.counts["gps_left_out"] += 1
             return False
         if not self._update(r.position).accepted:

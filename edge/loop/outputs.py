@@ -77,7 +77,7 @@ class OutputSession:
 
     def __init__(self, path, metadata: dict, plane: Plane | Datum):
         self.writer = SessionWriter(path, metadata)
-        self.plane = plane if isinstance(plane, Plane) else Plane(plane, far_m=float("inf"))
+        self.plane = Plane.of(plane)
 
     @property
     def datum(self) -> Datum:

@@ -25,7 +25,7 @@ class Publisher:
                  utc_of: Callable[[float], dt.datetime], ns_of: Callable[[float], int],
                  session: OutputSession | None = None, score_threshold: float = 0.5):
         self.cfg, self.emitter = cfg, emitter
-        self.plane = plane if isinstance(plane, Plane) else Plane(plane, far_m=float("inf"))
+        self.plane = Plane.of(plane)
         self.utc_of, self.ns_of = utc_of, ns_of
         self.session = session
         self.score_threshold = score_threshold
