@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 from edge.compass.mounting import DEFAULT_ORIENTATION
 from edge.compass.replay import REPLAY_RATE_HZ
 
@@ -51,7 +53,7 @@ def cmd_calibrate(args) -> int:
     if args.plot:
         with needs_extra("edge calibrate compass --plot", "tools"):
             from edge_tools.compass.plots import plot_calibration
-    recording = load_counts_csv(args.file, args.gain)
+    recording = load_counts_csv(args.file, args.gain)      # a bad row: RecordingError, one line, exit 2
     cal = fit_calibration(recording.gauss, orientation=args.orientation, source=str(args.file))
     cal.save(args.out)
     if args.plot:
@@ -78,6 +80,8 @@ def cmd_replay(args) -> int:
     if args.plot:
         with needs_extra("edge compass replay --plot", "tools"):
             from edge_tools.compass.plots import plot_heading
+    if not math.isfinite(args.declination) or not -60.0 <= args.declination <= 60.0:
+        raise ValueError(f"--declination {args.declination}: expected degrees east within -60..60")
     calibration = CompassCalibration.load(args.calib) if args.calib else None
     result = replay_recording(args.file, args.chip, calibration, args.orientation,
                               args.declination, args.rate, args.gain)
@@ -92,13 +96,23 @@ def cmd_replay(args) -> int:
         print_json(summary)
     else:
         if not summary["samples"]:
+            _warn_refusals(summary)
             print("no samples")
             return 1
         print(f"{summary['samples']} samples over {summary['duration_s']:.1f} s via {args.chip}; "
               f"health {summary['health']['state']}")
+        _warn_refusals(summary)
         print(f"  heading {summary['heading_start_deg']:.1f} -> {summary['heading_end_deg']:.1f} deg magnetic, "
               f"change {summary['unwrapped_change_deg']:+.1f}, swing {summary['swing_deg']:.1f}, "
               f"std {summary['heading_std_deg']:.2f}")
         if not summary["calibrated"]:
             print("  (uncalibrated: give --calib for hard/soft-iron correction)")
     return 0
+
+
+def _warn_refusals(summary: dict) -> None:
+    """Samples the driver refused or read frozen: said, never dropped in silence."""
+    for reason, n in sorted(summary["refused"].items()):
+        eprint(f"warning: {n} samples refused by the driver: {reason}")
+    if summary["frozen_samples"]:
+        eprint(f"warning: {summary['frozen_samples']} samples read while the output registers were frozen")

@@ -25,7 +25,7 @@ def register(groups) -> None:
 
 def _line(fix) -> str:
     when = fix.utc.isoformat() if fix.utc else (fix.time_of_day.isoformat() if fix.time_of_day else "-")
-    if fix.lat_deg is None:
+    if not fix.has_position:
         return f"{when}  no position  quality {fix.quality}  status {fix.rmc_status}"
     extra = []
     for label, value, fmt in (("sats", fix.satellites, "d"), ("hdop", fix.hdop, ".1f"),
@@ -55,6 +55,9 @@ def cmd_read(args) -> int:
         if args.count is not None and n >= args.count:
             stop.set()
     stats = reader.reader.stats.to_json()
+    refused = stats["malformed_by_reason"]
     eprint(f"edge gps read: {n} fixes; baud {reader.stats.baud}; connects {reader.stats.connects}, "
-           f"disconnects {reader.stats.disconnects}; valid {stats['valid']}, rejected {stats['rejected']}")
+           f"disconnects {reader.stats.disconnects}; valid {stats['valid']}, rejected {stats['rejected']}"
+           + (f" (malformed: {refused})" if refused else "")
+           + f"; stale dropped: {reader.stats.stale_epochs} fixes, {reader.stats.stale_sentences} GGA")
     return 0

@@ -2,16 +2,16 @@
 
 from __future__ import annotations
 
-import datetime as dt
 import math
 import time
 from dataclasses import replace
 
-from firmware_bridge.nmea.encode import SENTENCE_ORDER
+from firmware_bridge.nmea.encode import DEFAULT_SENTENCES, SENTENCE_ORDER
 from firmware_bridge.nmea.fix import GpsFix
 from firmware_bridge.nmea.framing import DEFAULT_MAX_LENGTH
 from firmware_bridge.nmea.reader import read_nmea_file
-from firmware_bridge.nmea_out.emitter import NmeaEmitter, line_budget, replay_fixes
+from firmware_bridge.nmea_out.budget import ardupilot_warning, check_config
+from firmware_bridge.nmea_out.emitter import NmeaEmitter, replay_fixes
 
 from .common import add_sink_options, build_sinks, eprint, print_json, stop_on_signals
 
@@ -35,11 +35,14 @@ def register(groups) -> None:
     fix.add_argument("--lat", type=float, required=True, help="latitude, degrees north")
     fix.add_argument("--lon", type=float, required=True, help="longitude, degrees east")
     fix.add_argument("--alt", type=float, default=0.0, help="altitude above mean sea level, m (default 0)")
+    fix.add_argument("--geoid-sep", type=float,
+                     help="geoid separation, m: geoid above the WGS84 ellipsoid (Koganei: 36.7; default: empty)")
     fix.add_argument("--heading", type=float, help="true heading, degrees clockwise from north (sent in HDT)")
     fix.add_argument("--speed", type=float, default=0.0, help="speed over ground, m/s (default 0)")
     fix.add_argument("--course", type=float, help="course over ground, degrees true (default: --heading)")
     fix.add_argument("--move", action="store_true", help="advance the position along the course at --speed")
-    fix.add_argument("--quality", type=int, default=1, help="GGA fix quality (default 1; 6 = dead reckoning)")
+    fix.add_argument("--quality", type=int, default=1,
+                     help="GGA fix quality (default 1; 6 = dead reckoning; 0 = no fix: sent without a position)")
     fix.add_argument("--satellites", type=int, default=10, help="satellites used (default 10)")
     fix.add_argument("--hdop", type=float, default=0.9, help="HDOP (default 0.9)")
     fix.add_argument("--sigma", type=float, help="horizontal position sigma, m (enables GST)")
@@ -47,8 +50,9 @@ def register(groups) -> None:
     stream = p.add_argument_group("the stream")
     stream.add_argument("--rate", type=float, default=1.0, help="epochs per second, 1-10 (default 1)")
     stream.add_argument("--talker", choices=("GP", "GN"), default="GN")
-    stream.add_argument("--sentences", default=",".join(SENTENCE_ORDER),
-                        help=f"comma-separated set (default {','.join(SENTENCE_ORDER)})")
+    stream.add_argument("--sentences", default=",".join(DEFAULT_SENTENCES),
+                        help=f"comma-separated set of {','.join(SENTENCE_ORDER)} (default {','.join(DEFAULT_SENTENCES)}; "
+                             "GST with HDT breaks gpsd 3.22)")
     stream.add_argument("--duration", type=float, help="stop after this many seconds")
     p.set_defaults(func=cmd_serve)
 
@@ -58,7 +62,8 @@ def register(groups) -> None:
     p.add_argument("--speed", type=float, default=1.0, help="playback speed factor (default 1)")
     p.add_argument("--keep-time", action="store_true", help="send recorded times instead of the current time")
     p.add_argument("--talker", choices=("GP", "GN"), default="GN")
-    p.add_argument("--sentences", default=",".join(SENTENCE_ORDER))
+    p.add_argument("--sentences", default=",".join(DEFAULT_SENTENCES),
+                   help=f"comma-separated set (default {','.join(DEFAULT_SENTENCES)})")
     p.set_defaults(func=cmd_replay)
 
 
@@ -115,19 +120,15 @@ def cmd_inspect(args) -> int:
 # -- serve -----------------------------------------------------------------------------
 
 
-def _check_serial(emitter: NmeaEmitter, sample: GpsFix, baud: int) -> None:
-    budget = line_budget(emitter.encode(sample), baud, emitter.rate_hz)
-    if not budget.fits:
-        raise ValueError(
-            f"an epoch of {budget.epoch_bytes} bytes takes {budget.epoch_s * 1000:.0f} ms at {baud} baud, "
-            f"longer than the {budget.period_s * 1000:.0f} ms period: raise --baud, lower --rate "
-            "or send fewer --sentences"
-        )
-    if not budget.ardupilot_ok:
-        eprint(
-            f"warning: at {baud} baud GGA, RMC and VTG span {budget.fix_window_s * 1000:.0f} ms; "
-            "ArduPilot needs them within 150 ms (use 9600 baud or more)"
-        )
+def _check_serial(emitter: NmeaEmitter, baud: int) -> None:
+    """Refuse a line too slow for the epochs at their worst-case length (exit 2)."""
+    problem = check_config(emitter.sentences, baud, emitter.rate_hz)
+    if problem:
+        raise ValueError(f"--serial at {baud} baud: {problem.replace('output.sentences', '--sentences')}"
+                         .replace("output.rate_hz", "--rate").replace("raise the baud", "raise --baud"))
+    warning = ardupilot_warning(emitter.sentences, baud)
+    if warning:
+        eprint(f"warning: {warning}")
 
 
 def cmd_serve(args) -> int:
@@ -139,7 +140,7 @@ def cmd_serve(args) -> int:
     datum = Datum(args.lat, args.lon, args.alt)
     sigma = args.sigma
     base = GpsFix(
-        lat_deg=args.lat, lon_deg=args.lon, alt_msl_m=args.alt, quality=args.quality,
+        lat_deg=args.lat, lon_deg=args.lon, alt_msl_m=args.alt, geoid_sep_m=args.geoid_sep, quality=args.quality,
         satellites=args.satellites, hdop=args.hdop, speed_mps=args.speed, course_deg=course,
         heading_deg=args.heading, mag_var_deg=args.mag_var,
         sigma_lat_m=sigma, sigma_lon_m=sigma, sigma_alt_m=None if sigma is None else 1.5 * sigma,
@@ -158,7 +159,7 @@ def cmd_serve(args) -> int:
 
     try:
         if args.serial:
-            _check_serial(emitter, fix_at(dt.datetime.now(dt.timezone.utc)), args.baud)
+            _check_serial(emitter, args.baud)
         stop = stop_on_signals()
         for sink in sinks:
             eprint(f"edge nmea serve: {sink.describe()}")

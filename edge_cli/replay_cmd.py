@@ -35,6 +35,12 @@ def cmd_replay(args) -> int:
         with needs_extra("edge replay --report", "tools"):
             import matplotlib  # noqa: F401  (the plots)
 
+    from edge.session.reader import SessionReader
+
+    integrity = SessionReader(args.session, quiet=True).integrity    # refuses what is no session (exit 2)
+    if not integrity.intact:
+        eprint(f"edge replay: {args.session}: {integrity.summary()}; replaying the {integrity.messages} "
+               f"messages intact")
     cfg = load_config(args.config) if args.config else LoopConfig()
     if args.map:
         cfg.vision.map = args.map
@@ -58,4 +64,4 @@ def cmd_replay(args) -> int:
         print(comparison_table(report))
         if args.out:
             print(f"output session: {args.out} (open it in Foxglove beside {args.session})")
-    return 0
+    return 0 if integrity.intact else 1   # 1: the report is of the part of the session that was intact

@@ -37,15 +37,19 @@ def register(groups) -> None:
     p = groups.add_parser("run", help="run the loop on the robot: camera, GPS, compass in; NMEA out")
     p.add_argument("--config", required=True, help="the loop configuration (TOML; see systemd/edge.toml)")
     p.add_argument("--map", metavar="MAPDIR", help="the map to localize in (edge map build; overrides vision.map)")
-    p.add_argument("--check", action="store_true", help="validate the configuration and the devices, then exit")
+    p.add_argument("--check", action="store_true", help="validate the configuration and what it needs here (devices, files, "
+                   "models: loaded once, camera: one frame read, TCP ports: bound), then exit")
     p.add_argument("--duration", type=float, help="stop after this many seconds (tests, bench)")
     p.add_argument("--json", action="store_true", help="print the run's summary as JSON at the end")
     p.set_defaults(func=cmd_run)
 
 
 def cmd_run(args) -> int:
+    """Start and ``--check`` run the same checks (the configuration, then what it needs of this
+    machine); ``--check`` also probes (loads the models, opens the camera, binds TCP ports). Each
+    problem is one line naming its key; any is exit 2."""
     from edge.loop.config import ConfigError, check_devices, load_config
-    from edge.loop.service import MissingDevices, Service
+    from edge.loop.preflight import probe_problems
 
     logging.getLogger().setLevel(min(logging.getLogger().level, logging.INFO))
     try:
@@ -55,17 +59,26 @@ def cmd_run(args) -> int:
         return 2
     if args.map:
         cfg.vision.map = args.map
+    problems = check_devices(cfg)
+    if args.check and not problems:
+        problems = probe_problems(cfg)
+    for p in problems:
+        eprint(f"edge run: {p}")
+    if problems:
+        return 2
     if args.check:
-        problems = check_devices(cfg)
-        for p in problems:
-            eprint(f"edge run: {p}")
-        if not problems:
-            eprint(f"edge run: {args.config} is valid and every device is present")
-        return 2 if problems else 0
+        eprint(f"edge run: {args.config} is valid and every device is present")
+        return 0
+    return _start(cfg, args)
+
+
+def _start(cfg, args) -> int:
+    from edge.loop.service import Service
+
     try:
         service = Service(cfg)
-    except MissingDevices as exc:
-        eprint(f"edge run: {exc}")
+    except (OSError, ValueError, OverflowError) as exc:     # what no check could foresee (a race)
+        eprint(f"edge run: cannot start: {exc}")
         return 2
     eprint(f"edge run: started ({service.status_line()})")
     summary = service.run(args.duration)

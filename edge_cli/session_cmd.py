@@ -52,18 +52,30 @@ def cmd_simulate_session(args) -> int:
 
 
 def cmd_info(args) -> int:
+    """Exit 0: intact; 1: readable but incomplete (damaged or truncated: every message read
+    passed its CRC, some are missing, and the report says which); 2: not a session."""
     from edge.session.reader import SessionReader
 
-    info = SessionReader(args.file).info()
+    reader = SessionReader(args.file, quiet=True)
+    info = reader.info()
+    integrity = reader.integrity
     if args.json:
         print_json(info)
-        return 0
+        return 0 if integrity.intact else 1
     meta = info["metadata"]
-    print(f"{info['file']}: {info['duration_s']:.1f} s" + (" (recovered: the file was cut short)" if info["recovered"] else ""))
+    print(f"{info['file']}: {info['duration_s']:.1f} s, {integrity.state}")
     if meta:
         print(f"  {meta.get('generator', 'recorded')}: scenario {meta.get('scenario', '-')}, seed {meta.get('seed', '-')}, "
               f"start {meta.get('start_utc', '-')}")
     for topic, c in info["channels"].items():
         rate = f"{c['rate_hz']:.2f} Hz" if c["rate_hz"] else "-"
         print(f"  {topic:24s} {c['messages']:7d} messages  {rate}")
-    return 0
+    print(f"  {integrity.headline()}")
+    for topic, e in sorted(integrity.lost.items()):
+        n = e["messages"] if e["messages"] is not None else "?"
+        print(f"  lost {topic:19s} {n:>7} messages  {integrity.spans_text(e)}")
+    for line in integrity.problems:
+        print(f"  {line}")
+    if not integrity.intact:
+        eprint(f"edge session info: {args.file}: {integrity.summary()}")
+    return 0 if integrity.intact else 1

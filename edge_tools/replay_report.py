@@ -26,7 +26,7 @@ import numpy as np
 from edge.geodesy import Datum, geodetic_to_local, local_to_geodetic
 from edge.loop.playback import session_start_ns
 from edge.loop.replay import ReplayRun
-from edge.session.channels import labels, truth
+from edge.session.channels import MissingChannel, labels, truth
 from edge.session.reader import SessionReader
 
 # the report's keys that depend on the machine and its load, not on the session and the code
@@ -135,7 +135,7 @@ def reference(run: ReplayRun):
         reader = SessionReader(run.session)
         try:
             ref = Truth(reader, run.datum)
-        except ValueError:                       # a real drive: no truth channel
+        except MissingChannel:                   # a real drive: no truth channel
             ref = GpsReference(run.trace.gps) if len(run.trace.gps) >= 2 else NoReference()
         run.reference = (ref, [s for s in labels(reader) if s.get("sensor") == "gps"])
     return run.reference
@@ -220,9 +220,10 @@ def degradation(run: ReplayRun, spans: list[dict], grace_s: float | None = None)
 
 def time_in_states(run: ReplayRun) -> dict:
     period = 1.0 / run.config.output.rate_hz
-    out = {"gps": {}, "compass": {}, "mode": {}}
+    out = {"gps": {}, "compass": {}, "camera": {}, "mode": {}}
     for s in run.trace.fused:
-        for key, value in (("gps", s.gps_state), ("compass", s.compass_state), ("mode", s.mode)):
+        for key, value in (("gps", s.gps_state), ("compass", s.compass_state), ("camera", s.camera_state),
+                           ("mode", s.mode)):
             out[key][value] = out[key].get(value, 0.0) + period
     return out
 
@@ -273,10 +274,21 @@ def build_report(run: ReplayRun) -> dict:
                    "vision_rate_hz": run.trace.frames_taken / run.trace.duration_s if run.trace.duration_s else None},
         "counts": {"loop": dict(sorted(run.loop.counts.items())), "filter": dict(sorted(run.loop.filter.counts.items()))},
         "nmea_out": run.emitter_stats,
+        "gps_input": _gps_input(run),
+        "session_integrity": SessionReader(run.session, quiet=True).integrity.to_json(),
     }
 
 
 WRONG_PLACE_M = 10.0
+
+
+def _gps_input(run: ReplayRun) -> dict:
+    """What the GPS stream held that the loop refused: sentences by reason (malformed ones named
+    by field, e.g. ``GGA.quality:out_of_range``) and claimed fixes the adapter found unusable."""
+    nmea = run.trace.nmea_in
+    out = nmea.stats.to_json() if nmea is not None else {}
+    out["fixes_refused"] = dict(sorted(run.loop.gps.refused.items()))
+    return out
 
 
 def _vision_fused(run: ReplayRun, tr) -> dict:
@@ -320,6 +332,9 @@ def comparison_table(report: dict) -> str:
     head = f"{'track':<22}{'mean m':>9}{'median':>9}{'p95':>9}{'max':>9}   {'mean deg':>9}{'median':>8}{'p95':>8}{'max':>8}"
     lines = [f"reference: {report.get('reference', 'truth')} ({report.get('reference_note', '')})", head,
              "-" * len(head)]
+    integrity = report.get("session_integrity")
+    if integrity and integrity["state"] != "intact":      # what the replay could not see, first
+        lines.insert(0, f"session {integrity['summary']}")
     for name, r in rows:
         p, h = r["position_error_m"], r["heading_error_deg"]
         lines.append(f"{name:<22}{_fmt(p['mean']):>9}{_fmt(p['median']):>9}{_fmt(p['p95']):>9}{_fmt(p['max']):>9}   "
@@ -348,6 +363,11 @@ def comparison_table(report: dict) -> str:
                      f"{mp['refused_fix_off_map']}; frames asleep off the map {report['frames']['asleep_off_map']}"
                      + (f"; GPS overruled vision's placement {mp['placements_overruled_by_gps']} times"
                         if mp['placements_overruled_by_gps'] else ""))
+    gi = report.get("gps_input") or {}
+    refused = {**gi.get("malformed_by_reason", {}), **{f"fix:{k}": v for k, v in gi.get("fixes_refused", {}).items()}}
+    other = {k: v for k, v in gi.get("rejected", {}).items() if k != "malformed"}
+    if refused or other:
+        lines.append("GPS input refused: " + ", ".join(f"{k} {v}" for k, v in sorted({**other, **refused}.items())))
     lat = report["latency_ms"]
     stages = ", ".join(f"{s} {v['median_ms']:.1f}" for s, v in report["latency_measured_ms"].items())
     lines.append(f"vision: {report['frames']['processed']} of {report['frames']['camera']} frames "

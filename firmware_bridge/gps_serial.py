@@ -6,11 +6,22 @@
   reopened by path with exponential backoff, without restarting the process; the last
   good baud is tried first.
 * Each sentence is stamped on arrival with the host's monotonic clock
-  (``time.monotonic()``, seconds), the time at which the read that completed it returned.
+  (``time.monotonic()``, seconds), the time at which the read that brought its last byte
+  returned.
+* Stale data is dropped, not delivered late (``max_age_s``, 1 s by default; counted in
+  ``GpsSerialStats.stale_epochs`` and ``stale_sentences``). A fix or a GGA is stale when
+  it is delivered more than ``max_age_s`` after its last sentence was read (the reader or
+  its consumer fell behind), or when its first sentence was read more than ``max_age_s``
+  later than its receiver time says it was sent: the bytes waited in the port's buffer
+  while the reader was stalled, and were stamped fresh only when read (see
+  ``LinkDelay``). Epochs without a time of day are judged by the first rule alone. (The
+  age is not counted from an epoch's first sentence: at 4800 baud an epoch takes about
+  a second to arrive.)
 """
 
 from __future__ import annotations
 
+import datetime as dt
 import logging
 import threading
 import time
@@ -21,7 +32,7 @@ import serial
 
 from .nmea.fix import GpsFix
 from .nmea.reader import NmeaReader
-from .nmea.sentences import Sentence
+from .nmea.sentences import GGA, Sentence
 
 log = logging.getLogger(__name__)
 
@@ -44,6 +55,7 @@ class GpsSerialConfig:
     initial_backoff_s: float = 0.05
     max_backoff_s: float = 1.0
     require_checksum: bool = True
+    max_age_s: float | None = 1.0  # None: never drop stale fixes
 
     def idle_for(self, baud: int) -> float:
         """Silence after which an epoch counts as complete: two 82-byte sentences'
@@ -63,6 +75,62 @@ class GpsSerialStats:
     last_error: str | None = None
     last_data_mono: float | None = None
     detect_attempts: dict = field(default_factory=dict)
+    stale_epochs: int = 0  # fixes dropped as stale (see the module docstring)
+    stale_sentences: int = 0  # GGA sentences dropped as stale
+    max_stale_s: float = 0.0  # the oldest data dropped (s)
+
+
+_DAY_S = 86400.0
+
+
+def _seconds_of_day(t: dt.time) -> float:
+    return t.hour * 3600 + t.minute * 60 + t.second + t.microsecond / 1e6
+
+
+class LinkDelay:
+    """How late a time-stamped sentence was read, against the freshest reads so far (s).
+
+    ``offset = t_mono - receiver time of day`` is the link's delay plus a constant; its
+    smallest value (the freshest read) is the baseline, allowed to creep up by
+    ``drift_per_s`` (1 %: a host crystal against GPS time, or an emulator pacing itself with
+    sleeps) so that a clock running slow never accumulates into lateness. When the
+    receiver's time jumps (a restart, a new receiver) or runs slower still (a recording
+    replayed at half speed), reads look late; once that has lasted ``rebase_after_s`` of
+    host time the baseline is taken afresh (a stall's backlog arrives within a moment, a
+    jump does not), so such a stream loses at most the epochs of that second each time.
+    """
+
+    def __init__(self, rebase_after_s: float = 1.0, drift_per_s: float = 0.01):
+        self.rebase_after_s = rebase_after_s
+        self.drift_per_s = drift_per_s
+        self._base: float | None = None
+        self._base_t: float = 0.0
+        self._late_since: float | None = None
+
+    def lateness(self, t_mono: float, tod: dt.time, late_s: float) -> float:
+        """Seconds by which a sentence stamped ``t_mono`` with receiver time ``tod`` was read
+        later than the freshest; ``late_s`` is what counts as late (for the rebase rule)."""
+        offset = t_mono - _seconds_of_day(tod)
+        if self._base is None:
+            self._rebase(offset, t_mono)
+            return 0.0
+        base = self._base + self.drift_per_s * max(t_mono - self._base_t, 0.0)
+        excess = (offset - base + _DAY_S / 2) % _DAY_S - _DAY_S / 2  # across midnight
+        if excess < 0:
+            self._rebase(offset, t_mono)
+            return 0.0
+        if excess <= late_s:
+            self._late_since = None
+            return excess
+        if self._late_since is None:
+            self._late_since = t_mono
+        elif t_mono - self._late_since > self.rebase_after_s:
+            self._rebase(offset, t_mono)
+            return 0.0
+        return excess
+
+    def _rebase(self, offset: float, t_mono: float) -> None:
+        self._base, self._base_t, self._late_since = offset, t_mono, None
 
 
 def _read_available(port: serial.Serial) -> bytes:
@@ -88,6 +156,7 @@ class SerialGpsReader:
         self.reader = NmeaReader(require_checksum=config.require_checksum)
         self._port: serial.Serial | None = None
         self._backoff = config.initial_backoff_s
+        self._link = LinkDelay(rebase_after_s=config.max_age_s or 1.0)
 
     # -- public ----------------------------------------------------------------------
 
@@ -95,13 +164,13 @@ class SerialGpsReader:
         try:
             while not stop.is_set():
                 if self._port is None:
-                    yield from self._connect(stop)
+                    yield from self._fresh(self._connect(stop))
                     if self._port is None:
                         continue
                 try:
                     data = _read_available(self._port)
                 except (serial.SerialException, OSError) as exc:
-                    yield from self._lost(exc)
+                    yield from self._fresh(self._lost(exc))
                     continue
                 now = time.monotonic()
                 if data:
@@ -109,12 +178,12 @@ class SerialGpsReader:
                         self.on_data(data, now)
                     self.stats.bytes += len(data)
                     self.stats.last_data_mono = now
-                    yield from self.reader.feed(data, now)
+                    yield from self._fresh(self.reader.feed(data, now))
                 else:
                     since = self.reader.epoch_open_since()
                     if since is not None and now - since > self._idle_s:
                         self.reader.close_epoch()
-                yield from self.reader.take_fixes()
+                yield from self._fresh(self.reader.take_fixes())
         finally:  # also when the consumer stops iterating
             self.close()
 
@@ -134,6 +203,33 @@ class SerialGpsReader:
         self.stats.state = "closed"
 
     # -- internals -------------------------------------------------------------------
+
+    def _fresh(self, events) -> Iterator[Sentence | GpsFix]:
+        """``events`` less the stale fixes and GGA sentences (see the module docstring)."""
+        max_age = self.config.max_age_s
+        for event in events:
+            if max_age is not None and isinstance(event, (GpsFix, GGA)):
+                age = self._age(event, max_age)
+                if age > max_age:
+                    if isinstance(event, GpsFix):
+                        self.stats.stale_epochs += 1
+                    else:
+                        self.stats.stale_sentences += 1
+                    self.stats.max_stale_s = max(self.stats.max_stale_s, age)
+                    continue
+            yield event
+
+    def _age(self, event: GpsFix | GGA, max_age: float) -> float:
+        """The older of: time since its (last) sentence was read, and its first sentence's
+        lateness on the link (a GGA and its epoch carry the same receiver time and arrival)."""
+        if isinstance(event, GGA):
+            tod, done = event.time, event.t_mono
+        else:
+            tod, done = event.time_of_day, event.t_mono_last
+        lag = time.monotonic() - done if done is not None else 0.0
+        if tod is None or event.t_mono is None:
+            return lag
+        return max(lag, self._link.lateness(event.t_mono, tod, max_age))
 
     @property
     def _idle_s(self) -> float:

@@ -1,7 +1,9 @@
-"""Shared fixtures: the real recordings in ../shared/data, pseudo-terminals."""
+"""Shared fixtures: the real recordings in ../shared/data, pseudo-terminals; and skip_or_fail, the one
+way a test skips for something missing (CI turns each kind into a failure: REQUIREMENTS)."""
 
 from __future__ import annotations
 
+import importlib
 import os
 import shutil
 from pathlib import Path
@@ -13,12 +15,66 @@ from edge_tools.paths import SHARED_DATA_ENV, shared_data_dir
 PROJECT_DATA = Path(__file__).parent / "data"
 
 
+# Each kind of test that skips where something is missing, and the variable that makes it fail
+# instead (.ci/run sets them all: CI has everything, so a skip there is a broken machine).
+REQUIREMENTS = {
+    "SHARED_DATA": "the real recordings in ../shared/data ($EDGE_SHARED_DATA)",
+    "GPSD": "gpsd and gpspipe (Debian gpsd, gpsd-clients)",
+    "SYSTEMD": "systemd-analyze (Debian systemd) and .venv/bin/edge (make test)",
+    "TRAIN": "the train extra (torch, onnx)",
+    "DEV": "the dev extra's test tools (pycocotools, scipy)",
+    "MODELS": "the shipped models in models/",
+}
+
+
+def required(requirement: str) -> bool:
+    """Whether $EDGE_REQUIRE_<requirement> is 1: a missing ``requirement`` is then a failure."""
+    if requirement not in REQUIREMENTS:
+        raise KeyError(f"unknown requirement {requirement!r}; known: {', '.join(REQUIREMENTS)}")
+    return os.environ.get(f"EDGE_REQUIRE_{requirement}") == "1"
+
+
+def skip_or_fail(reason: str, requirement: str):
+    """Skip the test for ``reason``, or fail it where $EDGE_REQUIRE_<requirement>=1 (CI)."""
+    if required(requirement):
+        pytest.fail(f"{reason} (EDGE_REQUIRE_{requirement}=1: {REQUIREMENTS[requirement]} must be present)",
+                    pytrace=False)
+    pytest.skip(reason)
+
+
+def import_or_fail(module: str, requirement: str, reason: str | None = None):
+    """``pytest.importorskip`` that fails where $EDGE_REQUIRE_<requirement>=1."""
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        skip_or_fail(reason or f"could not import {module!r}: {exc}", requirement)
+
+
+def skip_or_fail_unless(condition: bool, reason: str, requirement: str) -> pytest.MarkDecorator:
+    """``pytest.mark.skipif(not condition, reason=reason)`` that fails where
+    $EDGE_REQUIRE_<requirement>=1 (checked as the test is set up)."""
+    required(requirement)
+    return pytest.mark.edge_requires(condition, reason, requirement)
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "edge_requires(condition, reason, requirement): skip_or_fail_unless")
+
+
+def pytest_runtest_setup(item):
+    for mark in item.iter_markers("edge_requires"):
+        condition, reason, requirement = mark.args
+        if not condition:
+            skip_or_fail(reason, requirement)
+
+
 @pytest.fixture(scope="session")
 def shared_data() -> Path:
-    """../shared/data (or $EDGE_SHARED_DATA); the test is skipped where it is absent."""
+    """../shared/data (or $EDGE_SHARED_DATA); the test is skipped where it is absent (fails with
+    EDGE_REQUIRE_SHARED_DATA=1)."""
     path = shared_data_dir()
     if not path.is_dir():
-        pytest.skip(f"real recordings not found at {path} (set {SHARED_DATA_ENV})")
+        skip_or_fail(f"real recordings not found at {path} (set {SHARED_DATA_ENV})", "SHARED_DATA")
     return path
 
 
@@ -26,7 +82,7 @@ def shared_data() -> Path:
 def nmea_logs(shared_data) -> list[Path]:
     logs = sorted((shared_data / "nmea").glob("*/*.log"))
     if not logs:
-        pytest.skip(f"no NMEA logs under {shared_data / 'nmea'}")
+        skip_or_fail(f"no NMEA logs under {shared_data / 'nmea'}", "SHARED_DATA")
     return logs
 
 
@@ -34,7 +90,7 @@ def nmea_logs(shared_data) -> list[Path]:
 def compass_dir(shared_data) -> Path:
     path = shared_data / "compass" / "hmc5883l"
     if not path.is_dir():
-        pytest.skip(f"no HMC5883L recordings at {path}")
+        skip_or_fail(f"no HMC5883L recordings at {path}", "SHARED_DATA")
     return path
 
 
@@ -42,17 +98,14 @@ def require_tools(*names: str) -> None:
     """Skip (or, with EDGE_REQUIRE_GPSD=1 as in CI, fail) where a program is missing."""
     missing = [n for n in names if shutil.which(n) is None]
     if missing:
-        message = f"{', '.join(missing)} not installed (Debian: gpsd gpsd-clients)"
-        if os.environ.get("EDGE_REQUIRE_GPSD") == "1":
-            pytest.fail(message)
-        pytest.skip(message)
+        skip_or_fail(f"{', '.join(missing)} not installed (Debian: gpsd gpsd-clients)", "GPSD")
 
 
 @pytest.fixture(scope="session")
 def road_signs(shared_data) -> Path:
     path = shared_data / "road-signs"
     if not (path / "annotations").is_dir():
-        pytest.skip(f"no road-sign photos at {path}")
+        skip_or_fail(f"no road-sign photos at {path}", "SHARED_DATA")
     return path
 
 
@@ -79,6 +132,7 @@ SLOW_MODULES = {
     "test_detector_training", "test_gpsd", "test_layers", "test_localization_suite", "test_localizer_training", "test_map", "test_real_clip",
     "test_loop_core", "test_nmea_output", "test_nmea_recordings", "test_place_recognition", "test_record_import",
     "test_replay", "test_results_pages", "test_service", "test_session", "test_sim_dataset", "test_sim_world",
+    "test_autopilot_contract", "test_fault_injection", "test_session_faults",
 }
 
 

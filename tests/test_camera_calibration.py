@@ -9,6 +9,7 @@ import math
 import cv2
 import numpy as np
 import pytest
+from conftest import skip_or_fail
 
 from edge.frames import to_320x240
 from edge.intrinsics import CameraIntrinsics
@@ -123,7 +124,7 @@ def test_the_pipeline_intrinsics_follow_the_crop_and_scale():
 def test_real_photos_calibrate_under_half_a_pixel(shared_data):
     folder = shared_data / "camera-calibration" / "stereo-left"
     if not folder.is_dir():
-        pytest.skip(f"{folder} absent")
+        skip_or_fail(f"{folder} absent", "SHARED_DATA")
     cal = calibrate([folder], (9, 6))
     i = cal.intrinsics
     assert len(cal.views) == 25 and cal.rms_px < 0.5

@@ -60,7 +60,9 @@ def test_hmc_range_selects_the_gain_and_flags_overflow():
     assert r.gauss == pytest.approx((3.0, 0.1, -0.2), abs=1 / 440)
     driver, *_ = rig(field=strong, range_ga=1.3)
     driver.start()
-    assert driver.read().overflow
+    r = driver.read()
+    assert r.overflow and r.problem == "x overflow (-4096)"          # 3 gauss at 1090 LSB/gauss
+    assert driver.health.state == "invalid" and driver.health.refused_samples == 1
 
 
 def test_qmc_polls_data_ready_and_skips_nothing():

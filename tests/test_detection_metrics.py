@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
+from conftest import import_or_fail
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -87,7 +89,7 @@ def synthetic_results(seed: int, n_images: int = 40, n_classes: int = 3):
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_coco101_equals_pycocotools(seed):
-    pycocotools = pytest.importorskip("pycocotools", reason="pycocotools is a dev dependency")
+    import_or_fail("pycocotools", "DEV", "pycocotools is a dev dependency")
     from pycocotools.coco import COCO
     from pycocotools.cocoeval import COCOeval
 

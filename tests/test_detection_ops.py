@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
+from conftest import import_or_fail
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-torch = pytest.importorskip("torch", reason="the train extra (torch) is not installed")
-ort = pytest.importorskip("onnxruntime")
+torch = import_or_fail("torch", "TRAIN", "the train extra (torch) is not installed")
+ort = import_or_fail("onnxruntime", "TRAIN")
 
 from edge.detection.postprocess import decode as np_decode  # noqa: E402
 from edge.detection.postprocess import nms as np_nms  # noqa: E402

@@ -10,13 +10,15 @@ from pathlib import Path
 
 import pytest
 
+from conftest import skip_or_fail_unless
+
 from edge_tools.detection.datasets import hash_split, load_detection_set
 
 MODELS = Path(__file__).parents[1] / "models"
 SIM_INT8 = MODELS / "detector-edge-sim.int8.onnx"
 ROAD_INT8 = MODELS / "detector-edge-road-signs.int8.onnx"
-needs_sim_model = pytest.mark.skipif(not SIM_INT8.is_file(), reason="the edge-sim detector is not shipped yet")
-needs_road_model = pytest.mark.skipif(not ROAD_INT8.is_file(), reason="the road-sign detector is not shipped yet")
+needs_sim_model = skip_or_fail_unless(SIM_INT8.is_file(), "the edge-sim detector is not shipped yet", "MODELS")
+needs_road_model = skip_or_fail_unless(ROAD_INT8.is_file(), "the road-sign detector is not shipped yet", "MODELS")
 
 
 def edge_cli(*args, timeout=300):

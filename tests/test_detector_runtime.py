@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from conftest import skip_or_fail, skip_or_fail_unless
 
 from edge.detection.manifest import ModelIntegrityError, entry_for, sha256_file, upsert_entry
 from edge.detection.postprocess import postprocess
@@ -90,7 +91,7 @@ def test_manifest_refuses_a_model_whose_hash_differs(tmp_path):
 SHIPPED = sorted(p for p in (__import__("pathlib").Path(__file__).parents[1] / "models").glob("detector-*.onnx"))
 
 
-@pytest.mark.skipif(not SHIPPED, reason="no shipped detectors in models/")
+@skip_or_fail_unless(bool(SHIPPED), "no shipped detectors in models/", "MODELS")
 def test_shipped_models_match_their_manifest():
     from edge.detection.manifest import load_manifest, manifest_path_for
 
@@ -104,13 +105,13 @@ def test_shipped_models_match_their_manifest():
         assert e["training"]["command"].startswith("edge train detector")
 
 
-@pytest.mark.skipif(not SHIPPED, reason="no shipped detectors in models/")
+@skip_or_fail_unless(bool(SHIPPED), "no shipped detectors in models/", "MODELS")
 def test_detector_loads_only_after_the_check_and_honours_threads(tmp_path):
     from edge.detection.runtime import Detector
 
     int8 = [p for p in SHIPPED if p.name.endswith(".int8.onnx")]
     if not int8:
-        pytest.skip("no int8 detector shipped")
+        skip_or_fail("no int8 detector shipped", "MODELS")
     src = int8[0]
     model = tmp_path / src.name
     shutil.copy(src, model)

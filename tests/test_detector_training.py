@@ -11,8 +11,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from conftest import import_or_fail, skip_or_fail
 
-torch = pytest.importorskip("torch", reason="the train extra (torch) is not installed")
+torch = import_or_fail("torch", "TRAIN", "the train extra (torch) is not installed")
 
 from edge_tools.detection.datasets import load_detection_set  # noqa: E402
 from edge.detection.manifest import sha256_file  # noqa: E402
@@ -119,7 +120,7 @@ def test_shipped_fp32_detections_equal_torch(onnx_path, tiny_sim_dataset, road_s
     det = Detector(onnx_path, threads=2)
     if "road-signs" in name:
         if road_signs_or_none is None:
-            pytest.skip("road-sign photos not available")
+            skip_or_fail("road-sign photos not available", "SHARED_DATA")
         paths = sorted((road_signs_or_none / "images").glob("*.jpg"))[:6]
     else:
         paths = [s.image for s in load_detection_set(tiny_sim_dataset, "all").samples[:6]]

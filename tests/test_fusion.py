@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+
+from conftest import import_or_fail
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -152,7 +154,7 @@ def test_chi2_quantile_inverts_its_cdf(p, dof):
 @settings(max_examples=30, deadline=None)
 @given(st.floats(0.5, 0.9999), st.integers(1, 10))
 def test_chi2_quantile_matches_scipy(p, dof):
-    scipy_stats = pytest.importorskip("scipy.stats")
+    scipy_stats = import_or_fail("scipy.stats", "DEV")
     assert chi2_quantile(p, dof) == pytest.approx(float(scipy_stats.chi2.ppf(p, dof)), rel=1e-7)
 
 

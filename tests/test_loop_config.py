@@ -16,7 +16,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_the_shipped_example_is_valid_and_complete():
     cfg = load_config(ROOT / "systemd" / "edge.toml")
     assert cfg.vision.budget_ms == 100.0 and cfg.vision.fuse == "landmarks"
-    assert cfg.output.nmea == ["serial:/dev/ttyS1@9600"] and cfg.compass.declination_deg == -7.6
+    assert cfg.output.nmea[0].startswith("serial:/dev/ttyS1@") and cfg.compass.declination_deg == -7.6
 
 
 @pytest.mark.parametrize("raw, words", [

@@ -62,16 +62,21 @@ def test_our_reader_reads_back_what_we_send(fix):
     reader.feed(b"".join(encode_epoch(fix)))
     reader.flush()
     (back,) = reader.take_fixes()
+    assert back.quality == fix.quality
+    assert abs((back.utc - fix.utc).total_seconds()) <= 0.005
+    if fix.quality == 0:  # no fix looks like no fix: no position, altitude, speed, 00 satellites
+        assert back.lat_deg is None and back.lon_deg is None and back.alt_msl_m is None
+        assert back.satellites == 0 and back.speed_mps is None and not back.has_fix
+        assert back.rmc_status == "V"
+        return
     assert back.lat_deg == pytest.approx(fix.lat_deg, abs=2e-6)  # >= 4 decimals of minutes
     assert back.lon_deg == pytest.approx(fix.lon_deg, abs=2e-6)
-    assert back.quality == fix.quality and back.satellites == (
-        None if fix.satellites is None else min(fix.satellites, 99))
-    assert abs((back.utc - fix.utc).total_seconds()) <= 0.005
+    assert back.satellites == (None if fix.satellites is None else min(fix.satellites, 99))
     if fix.speed_mps is not None:
         assert back.speed_mps == pytest.approx(fix.speed_mps, abs=1e-3)
     if fix.heading_deg is not None:  # 359.996 goes out as 0.00
         assert abs_angle_error(back.heading_deg, fix.heading_deg) <= 0.006
-    assert back.rmc_status == ("A" if fix.quality > 0 else "V")
+    assert back.rmc_status == "A"
 
 
 def test_koganei_position_keeps_seven_decimals_of_minutes():
@@ -108,7 +113,22 @@ def test_a_void_rmc_epoch_is_resent_as_no_fix():
     (fix,) = reader.take_fixes()
     assert not fix.has_fix
     gga, rmc = encode_epoch(fix, ["GGA", "RMC"])
-    assert b",E,0,," in gga and rmc.split(b",")[2] == b"V"
+    assert gga.split(b",")[2:10] == [b"", b"", b"", b"", b"0", b"00", b"", b""]  # no position, 00 satellites
+    assert rmc.split(b",")[2:9] == [b"V", b"", b"", b"", b"", b"", b""]
+
+
+def test_quality_0_is_sent_as_a_receiver_without_a_fix_sends_it():
+    """Issue 14 item 10: a fix of quality 0 that still has a position and 10 satellites (what
+    ``edge nmea serve --quality 0`` built) goes out with the position blanked."""
+    fix = GpsFix(utc=dt.datetime(2026, 12, 13, 1, 2, 3, tzinfo=dt.timezone.utc), lat_deg=35.71, lon_deg=139.52,
+                 alt_msl_m=55.0, geoid_sep_m=36.7, quality=0, satellites=10, hdop=0.9, speed_mps=1.2,
+                 course_deg=87.5, heading_deg=88.0, sigma_lat_m=2.0, sigma_lon_m=2.0, mag_var_deg=-7.6)
+    sentences = {s[3:6]: s for s in encode_epoch(fix)}
+    assert sentences[b"GGA"].startswith(b"$GNGGA,010203.00,,,,,0,00,0.90,,M,,M,,*")
+    assert sentences[b"RMC"].startswith(b"$GNRMC,010203.00,V,,,,,,,131226,,,N*")
+    assert sentences[b"VTG"].startswith(b"$GNVTG,,T,,M,,N,,K,N*")
+    assert sentences[b"GSA"].split(b",")[2] == b"1"
+    assert b"GST" not in sentences and b"HDT" in sentences     # a heading is not a position
 
 
 def test_bearings_wrap_before_rounding_and_bad_coordinates_are_refused():

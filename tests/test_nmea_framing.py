@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import random
+import time
 from pathlib import Path
 
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -149,3 +152,88 @@ def test_chunk_boundaries_do_not_change_the_result(cuts):
     frames += framer.feed(data[pos:]) + framer.flush()
     assert [f.raw for f in frames] == [f.raw for f in whole]
     assert framer.stats == whole_stats
+
+
+# -- issue 14: crafted bytes must not stall the framer; split frames are reassembled ------
+
+
+def _stream_with_binary_frames() -> bytes:
+    ubx = _ubx(b"$GPRMC,not a sentence*00\r\n" + bytes(range(40)))
+    rtcm = _rtcm3(bytes([0x3E, 0xD0]) + b"$GPGGA" + bytes(30))
+    return GGA + ubx + RMC + rtcm + GGA + b"\xb5" + RMC  # a lone B5 is noise
+
+
+def test_binary_frames_split_at_every_byte_are_reassembled():
+    data = _stream_with_binary_frames()
+    whole, whole_stats = frame_all(data)
+    assert [f.kind for f in whole] == ["GGA", "RMC", "GGA", "RMC"]
+    assert whole_stats.binary_frames == {"UBX": 1, "RTCM3": 1} and whole_stats.noise_bytes == 1
+    for cut in range(1, len(data)):  # between B5 and 62 among them
+        framer = NmeaFramer()
+        frames = framer.feed(data[:cut]) + framer.feed(data[cut:]) + framer.flush()
+        assert [f.raw for f in frames] == [f.raw for f in whole], cut
+        assert framer.stats == whole_stats, cut
+    framer = NmeaFramer()  # and one byte at a time
+    frames = [f for i in range(len(data)) for f in framer.feed(data[i : i + 1])] + framer.flush()
+    assert [f.raw for f in frames] == [f.raw for f in whole] and framer.stats == whole_stats
+
+
+def test_a_ubx_frame_split_between_b5_and_62_after_noise_or_an_over_long_line():
+    ubx = _ubx(b"payload")
+    for lead in (b"\x00\x01 noise", b"$GPTXT," + b"A" * 300):
+        framer = NmeaFramer(max_length=200)
+        cut = len(lead) + 1  # the read ends right after B5
+        frames = framer.feed((lead + ubx)[:cut]) + framer.feed((lead + ubx)[cut:] + GGA) + framer.flush()
+        assert [f.kind for f in frames] == ["GGA"]
+        assert framer.stats.binary_frames == {"UBX": 1}, lead
+
+
+def _throughput(data: bytes, chunk: int = 4096) -> float:
+    framer = NmeaFramer()
+    start = time.perf_counter()
+    for i in range(0, len(data), chunk):
+        framer.feed(data[i : i + chunk])
+    framer.flush()
+    return len(data) / (time.perf_counter() - start)
+
+
+@pytest.mark.parametrize("pattern", [b"\xd3\x03\xff", b"\xb5\x62\x01\x07\xff\x1f"], ids=["rtcm3", "ubx"])
+def test_false_binary_headers_are_framed_far_faster_than_a_115200_baud_line(pattern):
+    burst = pattern * (45_000 // len(pattern))  # the issue's 45 KB burst (5.1 kB/s before)
+    frames, stats = frame_all(burst + GGA)
+    assert [f.kind for f in frames] == ["GGA"] and not stats.binary_frames
+    assert stats.noise_bytes == len(burst) - burst.count(b"\r") - burst.count(b"\n")
+    rate = max(_throughput(burst) for _ in range(3))
+    assert rate > 20 * 11_520, f"{rate / 1e3:.0f} kB/s"  # here about 1 MB/s
+
+
+def test_a_sentence_keeps_the_arrival_time_of_the_chunk_that_held_its_last_byte():
+    framer = NmeaFramer()
+    header = b"\xd3\x00\xff"  # an RTCM 3 header: what follows waits for its 261 bytes, then its CRC
+    assert framer.feed(header + GGA, t_mono=1.0) == []
+    assert framer.feed(bytes(30) + RMC, t_mono=2.0) == []
+    frames = framer.feed(bytes(200), t_mono=3.0)
+    assert [(f.kind, f.t_mono) for f in frames] == [("GGA", 1.0), ("RMC", 2.0)]
+
+
+def test_binary_frames_of_every_length_back_to_back_are_recognised():
+    rng = random.Random(3)
+    data, expected = b"", {"UBX": 0, "RTCM3": 0}
+    for n in list(range(0, 40)) + [255, 256, 1000, 1023]:
+        payload = bytes(rng.randrange(256) for _ in range(n))
+        data += _rtcm3(payload) + (_ubx(payload) if n % 3 == 0 else b"") + bytes([0xD3, 0x00])[: n % 3]
+        expected["RTCM3"] += 1
+        expected["UBX"] += n % 3 == 0
+    frames, stats = frame_all(data + GGA)
+    assert [f.kind for f in frames] == ["GGA"] and stats.binary_frames == expected
+
+
+def test_a_false_binary_header_holds_a_live_line_only_as_long_as_its_frame_could_take():
+    claims_8_kb = b"\xb5\x62\x01\x07\x00\x20"  # six bytes claiming an 8192-byte payload: 17 s at 4800 baud
+    framer = NmeaFramer()
+    assert framer.feed(claims_8_kb + GGA, t_mono=0.0) == []
+    assert framer.feed(RMC, t_mono=2.0) == []  # an 8 KB frame may take 2.1 s at 38400 baud
+    assert [f.kind for f in framer.feed(GGA, t_mono=2.5)] == ["GGA", "RMC", "GGA"]
+    assert framer.stats.binary_abandoned == {"UBX": 1} and framer.stats.noise_bytes == len(claims_8_kb)
+    frames, stats = frame_all(claims_8_kb + GGA + RMC)  # a file (no arrival times) waits for its end
+    assert [f.kind for f in frames] == ["GGA", "RMC"] and not stats.binary_abandoned

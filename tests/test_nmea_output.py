@@ -19,7 +19,7 @@ from firmware_bridge.nmea.fix import GpsFix
 from firmware_bridge.nmea.reader import NmeaReader
 from firmware_bridge.nmea.sentences import GGA, RMC
 from firmware_bridge.nmea_out.emitter import NmeaEmitter, fix_window_s, line_budget
-from firmware_bridge.nmea_out.sinks import PtySink, TcpSink
+from firmware_bridge.nmea_out.sinks import PtySink, SerialSink, TcpSink
 
 
 def koganei(utc: dt.datetime) -> GpsFix:
@@ -180,4 +180,76 @@ def test_serve_refuses_a_serial_line_too_slow_for_its_epochs(tmp_path):
         os.close(master)
         os.close(slave)
     assert result.returncode == 2
-    assert "longer than the 100 ms period" in result.stderr
+    assert "the line carries 480 B/s at 4800 baud" in result.stderr and "Traceback" not in result.stderr
+
+
+def _six_sentence_epochs(n: int) -> list[bytes]:
+    base = dt.datetime(2026, 12, 13, 1, 0, 0, tzinfo=dt.timezone.utc)
+    return [b"".join(encode_epoch(koganei(base + dt.timedelta(seconds=k)))) for k in range(n)]
+
+
+def test_serial_sink_at_9600_baud_sends_whole_epochs_and_drops_the_oldest_never_the_newest():
+    """Issue 14 item 8: six sentences (~310 B, 320 ms at 9600 baud) every 200 ms. The line carries
+    each epoch whole; an epoch still waiting when a newer one comes is dropped and counted; the
+    newest always goes out; nothing queues up behind the line."""
+    master, slave = os.openpty()
+    import tty
+
+    tty.setraw(master)
+    got, stop = [], threading.Event()
+
+    def read():
+        import select
+
+        while not stop.is_set():
+            if not select.select([master], [], [], 0.02)[0]:
+                continue
+            try:
+                data = os.read(master, 4096)
+            except OSError:
+                return
+            got.append((time.monotonic(), data))
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    sink = SerialSink(os.ttyname(slave), 9600)
+    epochs = _six_sentence_epochs(15)
+    sent_at = []
+    start = time.monotonic()
+    for k, epoch in enumerate(epochs):
+        time.sleep(max(start + 0.2 * k - time.monotonic(), 0.0))
+        sent_at.append(time.monotonic())
+        assert sink.write(epoch)
+    sink.close()
+    time.sleep(0.1)
+    stop.set()
+    os.close(slave)
+    reader.join(2)
+    os.close(master)
+    stream = b"".join(d for _, d in got)
+    nmea = NmeaReader()
+    nmea.feed(stream)
+    nmea.flush()
+    assert nmea.stats.rejected == {}                              # no half sentence ever
+    received = [f.utc.second for f in nmea.take_fixes()]
+    assert received == sorted(received) and received[-1] == 14    # in order; the newest arrived
+    assert stream == b"".join(epochs[k] for k in received)        # whole epochs, back to back
+    assert sink.dropped == len(epochs) - len(received) == sink.drops["superseded"] > 0
+    assert sink.epochs == len(received)
+    elapsed = got[-1][0] - got[0][0]
+    assert len(stream) <= 960 * elapsed + len(epochs[0])          # paced at the line's 960 B/s
+    # nothing waits behind the line: the newest epoch is out within two epochs' wire time
+    assert got[-1][0] - sent_at[-1] < 2 * len(epochs[-1]) * 10 / 9600 + 0.1
+
+
+def test_a_serial_sink_whose_port_vanishes_counts_what_it_drops():
+    master, slave = os.openpty()
+    sink = SerialSink(os.ttyname(slave), 115200)
+    sink._serial.close()                       # as a USB unplug leaves it: the next write fails
+    os.close(slave)
+    os.close(master)
+    for epoch in _six_sentence_epochs(3):
+        sink.write(epoch)
+        time.sleep(0.05)
+    sink.close()
+    assert sink.epochs == 0 and sink.dropped == 3 and set(sink.drops) <= {"port_down", "superseded"}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from pathlib import Path
 
@@ -90,3 +91,40 @@ def test_the_damaged_recording_loses_only_what_was_damaged():
     for fix in damaged.fixes:
         if fix.utc in clean_fixes and fix.has_fix and "GGA" in fix.sentence_types:
             assert fix.lat_deg == clean_fixes[fix.utc].lat_deg
+
+
+def test_a_replay_of_a_session_with_the_issues_poison_finishes(tmp_path):
+    """Issue 14, items 1 and 2: a recorded session whose GPS bytes hold a GGA with an empty
+    longitude and an RMC with a 400-digit speed (both with valid checksums) replays to the end."""
+    import json
+
+    from cli_runner import run_cli
+    from edge.session import format as fmt
+    from edge.session.reader import SessionReader
+    from edge.session.writer import SessionWriter
+    from firmware_bridge.nmea.checksum import frame_sentence
+    from firmware_bridge.nmea.reader import NmeaReader
+    from sim.session import generate_session
+
+    clean, poisoned = tmp_path / "clean.mcap", tmp_path / "poisoned.mcap"
+    generate_session(clean, "clear", 9.0, seed=3, camera=False, progress=None)
+    poison = [b"$GPGGA,123510,4807.038,N,,,1,08,0.9,545.4,M,46.9,M,,*27\r\n",
+              frame_sentence("GPRMC,012103.00,A,3542.6993,N,13931.4663,E," + "9" * 400 + ",84.4,131226,,,A")]
+    source = SessionReader(clean)
+    nmea_in = NmeaReader()
+    with SessionWriter(poisoned, source.metadata) as out:
+        for m in source.messages():
+            if m.topic != fmt.TOPIC_NMEA:
+                out.write(m.topic, m.log_time_ns, m.data)
+                continue
+            data = m.data["bytes"] + (poison.pop(0) if poison and b"GSA" in m.data["bytes"] else b"")
+            out.nmea(m.log_time_ns, data)
+            nmea_in.feed(data)
+    assert not poison
+    assert nmea_in.stats.malformed_by_reason == {"GGA.position:half_position": 1, "RMC.speed_mps:out_of_range": 1}
+    rc, stdout = run_cli(["replay", poisoned, "--models", Path(__file__).resolve().parents[1] / "models", "--fast",
+                          "--json", "--quiet"])
+    assert rc == 0
+    report = json.loads(stdout)
+    assert report["counts"]["loop"]["gps_epochs"] >= 8 and report["counts"]["loop"]["initialised_by_gps"] == 1
+    assert all(math.isfinite(report[k]["position_error_m"]["max"]) for k in ("fused", "gps"))

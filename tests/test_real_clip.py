@@ -10,6 +10,7 @@ import math
 from pathlib import Path
 
 import pytest
+from conftest import skip_or_fail
 
 from edge.intrinsics import CameraIntrinsics
 from edge_cli.main import main
@@ -23,7 +24,7 @@ pytestmark = pytest.mark.timeout(900)         # renders, builds and replays: min
 def clip(shared_data, tmp_path_factory):
     mp4 = shared_data / "video" / "gopro-max-heromode.mp4"
     if not mp4.is_file():
-        pytest.skip(f"{mp4} absent")
+        skip_or_fail(f"{mp4} absent", "SHARED_DATA")
     work = tmp_path_factory.mktemp("clip")
     assert main(["import", "gopro", str(mp4), "--out", str(work / "gopro.mcap")]) == 0
     assert main(["import", "gopro", str(mp4), "--no-gps", "--out", str(work / "nogps.mcap")]) == 0

@@ -12,6 +12,7 @@ import cv2
 import numpy as np
 import pytest
 from PIL import Image
+from conftest import skip_or_fail
 
 from edge_tools.importers.dataset import import_dataset
 from edge_tools.importers.gopro import import_gopro
@@ -37,7 +38,7 @@ def fixes_of(chunks) -> list:
 def test_gopro_clip_imports_to_video_gps_and_compass(shared_data, tmp_path):
     clip = shared_data / "video" / "gopro-max-heromode.mp4"
     if not clip.exists():
-        pytest.skip(f"{clip} absent")
+        skip_or_fail(f"{clip} absent", "SHARED_DATA")
     summary = import_gopro(clip, tmp_path / "gopro.mcap", progress=None)
     assert summary["video_s"] == pytest.approx(10.5, abs=0.3) and summary["frames"] >= 300
     assert 180 <= summary["gps_fixes"] <= 200
@@ -98,7 +99,7 @@ def test_dataset_import_from_coco_and_exif(tmp_path):
 def test_dataset_import_of_real_voc_photos_with_csv_geotags(shared_data, tmp_path):
     signs = shared_data / "road-signs"
     if not signs.is_dir():
-        pytest.skip(f"{signs} absent")
+        skip_or_fail(f"{signs} absent", "SHARED_DATA")
     tags = tmp_path / "tags.csv"
     with open(tags, "w", newline="") as handle:
         writer = csv.writer(handle)

@@ -102,4 +102,6 @@ def test_the_output_session_shows_why(replayed):
         nmea.feed(m.data["bytes"])
     nmea.flush()
     fixes = [f for f in nmea.take_fixes() if f.has_fix]
-    assert len(fixes) > 50 and all(f.heading_deg is not None and f.semi_major_m is not None for f in fixes)
+    # the default sentences: heading (HDT) and HDOP (GGA), no GST (it breaks gpsd 3.22 beside HDT)
+    assert len(fixes) > 50 and all(f.heading_deg is not None and f.hdop is not None for f in fixes)
+    assert all(f.semi_major_m is None for f in fixes)

@@ -12,7 +12,7 @@ import threading
 from pathlib import Path
 
 import pytest
-from conftest import require_tools
+from conftest import require_tools, skip_or_fail
 
 from edge.loop.sdnotify import Notifier
 from edge_tools.bench_service import run_check
@@ -22,9 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def require_systemd_analyze() -> None:
     if shutil.which("systemd-analyze") is None:
-        if os.environ.get("EDGE_REQUIRE_SYSTEMD") == "1":
-            pytest.fail("systemd-analyze not installed (Debian: systemd)")
-        pytest.skip("systemd-analyze not installed (Debian: systemd)")
+        skip_or_fail("systemd-analyze not installed (Debian: systemd)", "SYSTEMD")
 
 
 @pytest.mark.gpsd
@@ -93,7 +91,7 @@ def test_the_unit_verifies_and_its_exposure_is_at_most_3(tmp_path):
     require_systemd_analyze()
     unit = _unit_here(tmp_path)
     if not (ROOT / ".venv" / "bin" / "edge").exists():
-        pytest.skip("the unit's ExecStart names .venv/bin/edge: make test creates it")
+        skip_or_fail("the unit's ExecStart names .venv/bin/edge: make test creates it", "SYSTEMD")
     v = subprocess.run(["systemd-analyze", "verify", str(unit)], capture_output=True, text=True, timeout=60)
     assert v.returncode == 0, v.stderr
     s = subprocess.run(["systemd-analyze", "security", "--offline=true", str(unit)], capture_output=True,

@@ -78,6 +78,8 @@ def test_session_info_command(clear_session):
                             capture_output=True, text=True, timeout=60)
     info = json.loads(result.stdout)
     assert info["channels"]["/gps/nmea"]["messages"] > 20 and info["duration_s"] > 7
+    assert result.returncode == 0 and info["integrity"]["state"] == "intact" and info["integrity"]["data_crc"] == "ok"
+    assert info["integrity"]["messages"] == sum(c["messages"] for c in info["channels"].values())
 
 
 def test_urban_canyon_session_labels_its_spans(tmp_path):
@@ -112,6 +114,7 @@ def test_a_recording_killed_with_sigkill_keeps_all_but_the_last_chunk(tmp_path):
     written = max([written] + [int(line) for line in child.stdout.read().split()])
     reader = SessionReader(path)
     assert reader.recovered and reader.metadata["scenario"] == "kill-test"
+    assert reader.integrity.state == "truncated" and "cut short" in reader.integrity.summary()
     got = [int(m.data["east_m"]) for m in reader.messages(["/truth/state"])]
     per_chunk = 64 * 1024 // 6000 + 2  # messages are about 6 kB
     assert got == list(range(len(got)))  # nothing missing or damaged before the tear

@@ -7,6 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from conftest import import_or_fail
+
 from edge_train.localization.trainbr import trainbr
 
 
@@ -103,7 +105,7 @@ def test_ffnn_with_trainbr_learns_a_piecewise_linear_map():
 
 
 def test_ffnn_onnx_graph_equals_numpy(tmp_path):
-    pytest.importorskip("onnx", reason="the train extra (onnx) is not installed")
+    import_or_fail("onnx", "TRAIN", "the train extra (onnx) is not installed")
     import onnxruntime as ort
 
     from edge_train.localization.ffnn import FFNN, MapMinMax

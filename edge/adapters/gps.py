@@ -6,11 +6,19 @@ receiver's indicators for the health monitor.
 
 Time of validity, the one rule: an epoch describes the instant its first sentence left the
 receiver, ``gps.latency_s`` before that sentence arrived (``GpsFix.t_mono``, the loop's clock).
+
+A second line of defence behind the NMEA reader's range checks: a fix claiming a position whose
+numbers the filter cannot use (half a position, a non-finite or impossible coordinate, altitude,
+sigma, HDOP or quality) is refused: its reading has no position, its epoch tells the health
+monitor "no fix", and the refusal is counted by reason in ``GpsAdapter.refused``. A non-finite
+or impossible speed or course only loses the motion (counted too). Nothing non-finite reaches
+the conversion to ENU or the filter.
 """
 
 from __future__ import annotations
 
 import math
+from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,6 +44,33 @@ def fix_from_gga(gga) -> GpsFix:
                   t_mono=gga.t_mono, talker=gga.talker, sentence_types=("GGA",))
 
 
+def _finite(x) -> bool:
+    return x is not None and isinstance(x, (int, float)) and math.isfinite(x)
+
+
+def _unusable(fix: GpsFix) -> str | None:
+    """Why a fix claiming a position cannot enter the filter (None: it can)."""
+    if fix.lat_deg is None or fix.lon_deg is None:
+        return "half_position"
+    if not (_finite(fix.lat_deg) and _finite(fix.lon_deg)) or abs(fix.lat_deg) > 90 or abs(fix.lon_deg) > 180:
+        return "bad_position"
+    if fix.quality is not None and not 0 <= fix.quality <= 8:
+        return "bad_quality"
+    for name in ("alt_msl_m", "hdop", "sigma_lat_m", "sigma_lon_m"):
+        value = getattr(fix, name)
+        if value is not None and not (_finite(value) and (name == "alt_msl_m" or value >= 0)):
+            return f"bad_{name}"
+    return None
+
+
+def _bad_motion(fix: GpsFix) -> str | None:
+    if fix.speed_mps is not None and not (_finite(fix.speed_mps) and fix.speed_mps >= 0):
+        return "bad_speed_mps"
+    if fix.course_deg is not None and not _finite(fix.course_deg):
+        return "bad_course_deg"
+    return None
+
+
 @dataclass(frozen=True)
 class GpsReading:
     """One receiver input in the filter's frame. ``epoch`` (the monitor's input) is stamped
@@ -51,6 +86,7 @@ class GpsReading:
     position: Measurement | None = None
     motion: Measurement | None = None       # GPS_VELOCITY while moving, GPS_SPEED when slow
     moving: bool = False
+    refused: str | None = None              # why a fix that claimed a position gave none
 
 
 class GpsAdapter:
@@ -60,6 +96,7 @@ class GpsAdapter:
         :class:`~edge.loop.config.GpsConfig`."""
         self.plane = Plane.of(plane)
         self.cfg = cfg
+        self.refused: Counter = Counter()    # fixes (or their motion) refused, by reason
 
     @property
     def datum(self) -> Datum:
@@ -68,12 +105,19 @@ class GpsAdapter:
     def reading(self, fix: GpsFix, t_arrival: float) -> GpsReading:
         g = self.cfg
         t = time_of_validity(fix, t_arrival, g.latency_s)
+        claimed = fix.quality > 0 if fix.quality is not None else fix.rmc_status == "A"
+        refused = _unusable(fix) if claimed else None
         gst = None
-        if fix.sigma_lat_m is not None and fix.sigma_lon_m is not None:
+        if _finite(fix.sigma_lat_m) and _finite(fix.sigma_lon_m):
             gst = math.sqrt(0.5 * (fix.sigma_lat_m ** 2 + fix.sigma_lon_m ** 2))
         quality = fix.quality if fix.quality is not None else (1 if fix.has_fix else 0)
-        epoch = GpsEpoch(t_arrival, quality, fix.satellites, fix.hdop, gst,
-                         None if fix.rmc_status is None else fix.rmc_status == "A")
+        if refused is not None:
+            quality = 0                          # the monitor sees no fix
+        epoch = GpsEpoch(t_arrival, quality, fix.satellites, fix.hdop if _finite(fix.hdop) else None, gst,
+                         None if fix.rmc_status is None else fix.rmc_status == "A" and refused is None)
+        if refused is not None:
+            self.refused[refused] += 1
+            return GpsReading(fix, t_arrival, t, epoch, refused=refused)
         if not fix.has_fix:
             return GpsReading(fix, t_arrival, t, epoch)
         self.plane.choose(fix.lat_deg, fix.lon_deg, fix.alt_msl_m)
@@ -83,7 +127,10 @@ class GpsAdapter:
         white = max(g.white_fraction * sigma, g.white_floor_m)
         position = Measurement("gps", Model.GPS_POSITION, (e, n), np.eye(2) * white ** 2, t, t_arrival)
         motion, moving = None, False
-        if fix.speed_mps is not None and fix.course_deg is not None and fix.speed_mps >= g.min_speed_mps:
+        bad_motion = _bad_motion(fix)
+        if bad_motion is not None:
+            self.refused[bad_motion] += 1
+        elif fix.speed_mps is not None and fix.course_deg is not None and fix.speed_mps >= g.min_speed_mps:
             moving = True
             motion = Measurement("gps_velocity", Model.GPS_VELOCITY, (fix.speed_mps, math.radians(fix.course_deg)),
                                  np.diag([g.speed_sigma_mps ** 2, math.radians(g.course_sigma_deg) ** 2]), t,

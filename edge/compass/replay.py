@@ -3,13 +3,17 @@
 The recording drives the emulated chip register for register on a virtual clock; the
 driver configures the chip, paces its reads and decodes the registers exactly as on the
 robot; the heading pipeline (calibration, mounting, declination) turns each sample into
-a heading. What comes out is what the robot would have computed.
+a heading. What comes out is what the robot would have computed: samples the driver refuses
+(impossible counts) are left out and counted by reason in ``refused``; samples read while the
+registers were frozen are kept, as the driver hands them on, and counted in the health.
+``chip_faults`` (:mod:`firmware_bridge.compass.emulator.faults`) inject register-level faults.
 """
 
 from __future__ import annotations
 
 import csv
 import os
+from collections import Counter
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -40,6 +44,7 @@ class CompassReplay:
     heading_true_deg: np.ndarray
     health: dict
     emulator: dict = field(default_factory=dict)
+    refused: dict = field(default_factory=dict)   # samples the driver refused, by reason
 
     def summary(self) -> dict:
         heading = self.heading_mag_deg
@@ -49,7 +54,9 @@ class CompassReplay:
             "chip": self.chip,
             "rate_hz": self.rate_hz,
             "samples": n,
-            "overflow_samples": sum(r.overflow for r in self.readings),
+            "overflow_samples": sum(self.refused.values()),      # refused by the driver, left out
+            "refused": dict(self.refused),
+            "frozen_samples": int(self.health.get("frozen_samples", 0)),   # read while the registers were frozen
             "calibrated": self.calibrated,
             "orientation": self.orientation,
             "declination_deg": self.declination_deg,
@@ -91,25 +98,30 @@ def replay_recording(
     rate_hz: float | None = None,
     lsb_per_gauss: float | None = None,
     fault=None,
+    chip_faults=(),
 ) -> CompassReplay:
     if chip not in EMULATORS:
         raise ValueError(f"unknown chip {chip!r}; choose from {sorted(EMULATORS)}")
     recording = path if isinstance(path, CountsRecording) else load_counts_csv(path, lsb_per_gauss)
     source = RecordedField(recording)
     clock = VirtualClock(source.t_start)
-    emulator = EMULATORS[chip](source, clock.now())
+    emulator = EMULATORS[chip](source, clock.now(), faults=chip_faults)
     bus = EmulatedBus([emulator], clock, fault=fault)
     rate = REPLAY_RATE_HZ[chip] if rate_hz is None else rate_hz
     driver = make_driver(chip, bus, rate_hz=rate, clock=clock, sleep=clock.sleep)
     driver.start()
     readings: list[MagReading] = []
+    refused: Counter = Counter()
     health = driver.health.to_json()
-    while not emulator.exhausted:
+    end = source.t_end + 1.0            # a chip that never measures (bus down) ends here, too
+    while not emulator.exhausted and clock.now() <= end:
         health = driver.health.to_json()  # the read that runs past the end does not count
         reading = driver.read()
         if emulator.exhausted:
             break
-        if reading is not None and not reading.overflow:
+        if reading is not None and reading.overflow:
+            refused[reading.problem or "overflow"] += 1
+        elif reading is not None:
             readings.append(reading)
     pipeline = CompassHeading(calibration, declination_deg, orientation)
     raw = np.array([r.gauss for r in readings]).reshape(-1, 3)
@@ -125,6 +137,7 @@ def replay_recording(
         heading_mag_deg=np.atleast_1d(magnetic),
         heading_true_deg=np.atleast_1d(pipeline.true(raw)) if len(raw) else np.zeros(0),
         health=health,
+        refused=dict(refused),
         emulator={
             "measurements": emulator.measurements,
             "bus_transactions": bus.transactions,

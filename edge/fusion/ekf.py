@@ -363,6 +363,8 @@ class FusionFilter:
         self._replay(later)
         self._prune()
         self.counts["resets"] += 1
+        if r.position is not None:
+            self.counts["position_resets"] += 1      # the filter was placed (the first time included)
         return True
 
     def initialise(self, t: float, east_m: float, north_m: float, sigma_m: float,

@@ -113,6 +113,12 @@ class LocalizationSuite:
 
     def __init__(self, suite_file, *, precision: str = "int8", threads: int | None = None,
                  methods: tuple[str, ...] | None = None, map_dir=None):
+        try:
+            self._load(suite_file, precision, threads, methods, map_dir)
+        except (KeyError, TypeError, AttributeError, IndexError) as exc:   # JSON of the wrong shape
+            raise ValueError(f"{suite_file}: a malformed suite file ({type(exc).__name__}: {exc})") from None
+
+    def _load(self, suite_file, precision, threads, methods, map_dir) -> None:
         self.file = Path(suite_file)
         self.entry = entry_for(self.file)
         cfg = json.loads(self.file.read_text())

@@ -5,12 +5,18 @@ know is an error that suggests the nearest known one (a ``budget_s`` where ``bud
 meant is caught, not silently ignored). ``edge replay`` uses the same settings, with the
 sources taken from the session instead of devices. Sections and defaults are the dataclasses
 below; ``systemd/edge.toml`` is a complete example.
+
+Loading checks what needs no file or device: types, :data:`RANGES` (every number, finite),
+:data:`CHOICES`, the output specs (:mod:`.sinkspec`), each serial output's line budget, and the
+settings that must agree. :func:`check_devices` (:mod:`.preflight`) checks what start needs of the
+machine; ``edge run`` runs both at every start and for ``--check``, which also probes.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import difflib
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -19,9 +25,18 @@ try:
 except ModuleNotFoundError:         # Python 3.10
     import tomli as tomllib
 
+from firmware_bridge.compass.hmc5883l import ADDRESS as HMC_ADDRESS
+from firmware_bridge.compass.hmc5883l import RATES_HZ as HMC_RATES_HZ
+from firmware_bridge.compass.qmc5883l import ADDRESS as QMC_ADDRESS
+from firmware_bridge.compass.qmc5883l import RATES_HZ as QMC_RATES_HZ
+from firmware_bridge.compass.emulator.faults import parse_fault
+from firmware_bridge.nmea.encode import DEFAULT_SENTENCES, validate_sentence_set
+from firmware_bridge.nmea_out.budget import check_config
+
 from ..fusion.compass_health import CompassHealthConfig
 from ..fusion.ekf import SENSORS, FilterConfig
 from ..fusion.gps_health import HealthConfig
+from .sinkspec import SERIAL_BAUDS, SinkSpecError, parse_sink_spec
 
 
 class ConfigError(ValueError):
@@ -33,6 +48,7 @@ class CameraConfig:
     source: str = ""            # /dev/videoN, a video file, or "gst:<GStreamer pipeline>"
     rate_hz: float = 10.0       # frames per second asked of the device; a file plays at this rate
     loop_file: bool = False     # a video file starts over at its end (bench and tests)
+    stale_s: float = 2.0        # no frame for this long: the loop's camera state is stale
 
 
 @dataclass
@@ -49,6 +65,8 @@ class GpsConfig:
     min_speed_mps: float = 0.5  # course over ground is used above this speed
     speed_sigma_mps: float = 0.1
     course_sigma_deg: float = 5.0
+    max_age_s: float = 1.0      # a fix or GGA delivered this long after it was read is dropped (counted),
+                                # never fused late; 0: never dropped
     plane_far_m: float = 20000.0   # a first fix farther than this from the map's datum: the loop's plane
                                 # moves there (the map is of another place; the filter works where it is)
 
@@ -64,6 +82,8 @@ class CompassConfig:
     sigma_deg: float = 2.0      # one sigma of a calibrated heading
     update_hz: float = 10.0     # averaged readings enter the filter at this rate
     emulated_heading_deg: float = 90.0  # bus "emulated": the magnetic heading the emulated chip sees
+    emulated_fault: str = ""    # bus "emulated": a register fault, KIND@T0[-T1] (seconds after start; freeze,
+                                # stop, nack, counts:x=V,...), for fault-injection runs
 
 
 # each vision stage's latency on the reference machine (2 cores, int8 models; the medians of
@@ -110,7 +130,8 @@ class OutputConfig:
     nmea: list[str] = field(default_factory=list)   # "pty:PATH", "serial:DEVICE@BAUD", "tcp:PORT", "file:PATH"
     rate_hz: float = 5.0
     talker: str = "GN"
-    sentences: list[str] = field(default_factory=lambda: ["GGA", "RMC", "VTG", "GSA", "GST", "HDT"])
+    sentences: list[str] = field(default_factory=lambda: list(DEFAULT_SENTENCES))   # GST with HDT breaks
+                                # gpsd 3.22's JSON (docs/autopilot.md): GST is opt-in
     vision_quality: int = 1     # GGA quality of a fix without GPS: 1 for ArduPilot, 6 for dead-reckoning-aware consumers
     vision_satellites: int = 6  # GGA satellites of such a fix (ArduPilot and gpsd want at least 4)
     max_sigma_m: float = 30.0   # a fused sigma above this is sent as no fix
@@ -132,27 +153,79 @@ class LoopConfig:
         return dataclasses.asdict(self)
 
 
-_RANGES = {
-    "camera.rate_hz": (1, 60), "gps.uere_m": (0.5, 50), "compass.rate_hz": (0.75, 200),
-    "compass.sigma_deg": (0.1, 45), "compass.update_hz": (0.5, 50), "compass.declination_deg": (-60, 60),
-    "compass_health.field_tolerance": (0.01, 0.9), "compass_health.recover_s": (0, 120),
-    "compass_health.gate_window": (1, 100), "compass_health.gate_fail_disturbed": (1, 100),
-    "compass_health.reference_samples": (1, 10000), "gps.white_fraction": (0.05, 1.0), "gps.white_floor_m": (0.0, 20),
-    "filter.history_s": (0.0, 10.0), "health.nis_probability": (0.9, 0.999999),
-    **{f"filter.gate_{s}": (0.5, 0.999999) for s in SENSORS}, "vision.budget_ms": (10, 2000), "vision.max_rate_hz": (0.1, 30),
-    "vision.threads": (1, 64), "vision.max_sigma_m": (0.5, 100), "vision.unverified_sigma_floor_m": (0, 100),
-    "vision.sigma_scale": (0.5, 10), "vision.unverified_below_sigma_m": (0, 100), "vision.reset_window_s": (1, 120), "vision.min_sigma_m": (0.0, 20), "vision.prior_sigma_floor_m": (0.5, 50),
-    "vision.min_support": (0, 10000), "vision.init_min_support": (0, 10000),
-    "gps.latency_s": (0.0, 2.0), "gps.plane_far_m": (1000.0, 2.1e7), "health.recover_s": (0, 120), "health.timeout_s": (0.5, 60), "health.reanchor_s": (1, 600),
-    "output.rate_hz": (1, 10), "filter.gps_bias_tau_s": (1, 3600), "filter.gps_bias_sigma_m": (0.1, 100),
-    "gps.speed_sigma_mps": (0.01, 10), "gps.course_sigma_deg": (0.1, 90), "gps.min_speed_mps": (0, 10),
-    "vision.reset_after": (1, 100), "output.max_sigma_m": (1, 1000), "output.vision_satellites": (0, 99),
+# Every numeric key's allowed values, inclusive (floats must also be finite): the one table that
+# the loader enforces, docs/loop.md lists and the fuzzer (edge_tools/faults/config.py) checks
+# loaded configurations against. ``vision.latency_ms.*``: each entry of that table.
+RANGES = {
+    "camera.rate_hz": (1, 60), "camera.stale_s": (0.1, 60),
+    "gps.latency_s": (0.0, 2.0), "gps.uere_m": (0.5, 50), "gps.white_fraction": (0.05, 1.0),
+    "gps.white_floor_m": (0.0, 20), "gps.min_speed_mps": (0, 10), "gps.speed_sigma_mps": (0.01, 10),
+    "gps.course_sigma_deg": (0.1, 90), "gps.plane_far_m": (1000.0, 2.1e7), "gps.max_age_s": (0.0, 10.0),
+    "compass.address": (0, 0x77), "compass.rate_hz": (0.75, 200), "compass.declination_deg": (-60, 60),
+    "compass.sigma_deg": (0.1, 45), "compass.update_hz": (0.5, 50), "compass.emulated_heading_deg": (-360, 360),
+    "vision.min_support": (0, 10000), "vision.init_min_support": (0, 10000), "vision.threads": (1, 64),
+    "vision.budget_ms": (10, 2000), "vision.max_rate_hz": (0.1, 30), "vision.max_sigma_m": (0.5, 100),
+    "vision.sigma_scale": (0.5, 10), "vision.min_sigma_m": (0.0, 20), "vision.prior_sigma_floor_m": (0.5, 50),
+    "vision.unverified_sigma_floor_m": (0, 100), "vision.unverified_below_sigma_m": (0, 100),
+    "vision.reset_after": (1, 100), "vision.reset_window_s": (1, 120), "vision.latency_ms.*": (0, 10000),
     "filter.accel_sigma_mps2": (0.01, 20), "filter.yaw_accel_sigma_radps2": (0.001, 10),
+    "filter.history_s": (0.0, 10.0), "filter.initial_sigma_m": (0.1, 1e5),
+    "filter.initial_heading_sigma_deg": (1, 360), "filter.gps_bias_sigma_m": (0.1, 100),
+    "filter.gps_bias_tau_s": (1, 3600), **{f"filter.gate_{s}": (0.5, 0.999999) for s in SENSORS},
+    "health.timeout_s": (0.5, 60), "health.min_satellites": (0, 99), "health.suspect_satellites": (0, 99),
+    "health.hdop_degraded": (0.5, 99.99), "health.hdop_suspect": (0.5, 99.99),
+    "health.sigma_degraded_m": (0.1, 1000), "health.sigma_suspect_m": (0.1, 1000),
+    "health.nis_probability": (0.9, 0.999999), "health.vision_disagree_sigma": (1, 100),
+    "health.recover_s": (0, 120), "health.reanchor_s": (1, 600),
+    "compass_health.field_tolerance": (0.01, 0.9), "compass_health.gate_window": (1, 100),
+    "compass_health.gate_fail_disturbed": (1, 100), "compass_health.recover_s": (0, 120),
+    "compass_health.reference_samples": (1, 10000), "compass_health.stale_s": (0.05, 60),
+    "compass_health.frozen_samples": (2, 100000),
+    "output.rate_hz": (1, 10), "output.vision_satellites": (0, 99), "output.max_sigma_m": (1, 1000),
 }
-_CHOICES = {
+CHOICES = {
     "vision.precision": ("int8", "fp32"), "compass.chip": ("hmc5883l", "qmc5883l"), "output.talker": ("GP", "GN"),
-    "output.vision_quality": (1, 6), "vision.latency": ("modelled", "measured"),
+    "output.vision_quality": (1, 6), "vision.latency": ("modelled", "measured"), "gps.baud": (0, *SERIAL_BAUDS),
 }
+CHIP_RATES_HZ = {"hmc5883l": HMC_RATES_HZ, "qmc5883l": QMC_RATES_HZ}
+CHIP_ADDRESSES = {"hmc5883l": HMC_ADDRESS, "qmc5883l": QMC_ADDRESS}
+FUSABLE = ("landmarks", "edge", "place", "geometric", "edge_cnn")   # methods that state their uncertainty
+
+
+def range_of(name: str) -> tuple[float, float] | None:
+    """The allowed (low, high) of a dotted key (``vision.latency_ms.detector`` too), or None."""
+    if name in RANGES:
+        return RANGES[name]
+    head, _, _ = name.rpartition(".")
+    return RANGES.get(f"{head}.*")
+
+
+def _show(value) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else f"{text[:20]}...({len(text)} characters)"
+
+
+def _in_range(name: str, value) -> None:
+    bounds = range_of(name)
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ConfigError(f"{name} = {value}: not a finite number")
+    if bounds is not None and not bounds[0] <= value <= bounds[1]:
+        raise ConfigError(f"{name} = {_show(value)} is outside {bounds[0]:g}..{bounds[1]:g}")
+
+
+def _text(name: str, value: str) -> str:
+    if any(c in value for c in "\0\n\r"):
+        raise ConfigError(f"{name}: {value!r} holds a control character (NUL or a line break)")
+    return value
+
+
+def _number(name: str, value, unit: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"{name}: expected a number (in {unit}), not {value!r}; units go in the key's name")
+    try:
+        return float(value)
+    except OverflowError:
+        raise ConfigError(f"{name} = {_show(value)}: not a finite number") from None
 
 
 def _check(section: str, key: str, value, default) -> object:
@@ -164,16 +237,15 @@ def _check(section: str, key: str, value, default) -> object:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{name}: expected a whole number, not {value!r}")
     elif isinstance(default, float):
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            unit = key.rsplit("_", 1)[-1]
-            raise ConfigError(f"{name}: expected a number (in {unit}), not {value!r}; units go in the key's name")
-        value = float(value)
+        value = _number(name, value, key.rsplit("_", 1)[-1])
     elif isinstance(default, str):
         if not isinstance(value, str):
             raise ConfigError(f"{name}: expected a string, not {value!r}")
+        _text(name, value)
     elif isinstance(default, list):
         if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
             raise ConfigError(f"{name}: expected a list of strings, not {value!r}")
+        value = [_text(name, v) for v in value]
     elif isinstance(default, dict):
         if not isinstance(value, dict):
             raise ConfigError(f"{name}: expected a table, not {value!r}")
@@ -181,20 +253,19 @@ def _check(section: str, key: str, value, default) -> object:
         if unknown:
             raise ConfigError(f"{name}: unknown entries {sorted(unknown)}; known: {', '.join(default)}")
         for k, v in value.items():
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0:
-                raise ConfigError(f"{name}.{k}: expected a number of at least 0, not {v!r}")
+            v = _number(f"{name}.{k}", v, key.rsplit("_", 1)[-1])
+            _in_range(f"{name}.{k}", v)
         value = {**default, **{k: float(v) for k, v in value.items()}}
-    if name in _RANGES and not isinstance(value, (list, str, dict)):
-        lo, hi = _RANGES[name]
-        if not lo <= value <= hi:
-            raise ConfigError(f"{name} = {value} is outside {lo}..{hi}")
-    if name in _CHOICES and value not in _CHOICES[name]:
-        raise ConfigError(f"{name} = {value!r}: choose one of {', '.join(map(str, _CHOICES[name]))}")
+    if not isinstance(value, (list, str, dict, bool)):
+        _in_range(name, value)
+    if name in CHOICES and value not in CHOICES[name]:
+        raise ConfigError(f"{name} = {value!r}: choose one of {', '.join(map(str, CHOICES[name]))}")
     return value
 
 
 def config_from_dict(raw: dict, where: str = "configuration") -> LoopConfig:
-    """A validated :class:`LoopConfig` from parsed TOML."""
+    """A validated :class:`LoopConfig` from parsed TOML: the checks that need no file or
+    device (those are :func:`check_devices`'s)."""
     cfg = LoopConfig()
     sections = {f.name: f for f in dataclasses.fields(LoopConfig)}
     for section, values in raw.items():
@@ -211,85 +282,141 @@ def config_from_dict(raw: dict, where: str = "configuration") -> LoopConfig:
                 near = difflib.get_close_matches(key, known, 1, 0.5)
                 hint = f" (did you mean {near[0]}?)" if near else ""
                 raise ConfigError(f"{where}: unknown key {section}.{key}{hint}")
-            setattr(target, key, _check(section, key, value, getattr(target, key)))
+            try:
+                setattr(target, key, _check(section, key, value, getattr(target, key)))
+            except ConfigError as exc:
+                raise ConfigError(f"{where}: {exc}") from None
     _cross_checks(cfg, where)
     return cfg
 
 
 def _cross_checks(cfg: LoopConfig, where: str) -> None:
+    """Settings that are each valid but not together; each message names its keys."""
     from ..localization.suite import ALL_METHODS
 
-    unknown = [m for m in cfg.vision.methods if m not in ALL_METHODS]
+    def refuse(message: str):
+        raise ConfigError(f"{where}: {message}")
+
+    v = cfg.vision
+    unknown = [m for m in v.methods if m not in ALL_METHODS]
     if unknown:
-        raise ConfigError(f"{where}: vision.methods: unknown {unknown}; known: {', '.join(ALL_METHODS)}")
-    for m in (cfg.vision.fuse, *cfg.vision.fuse_fallback):
-        if m and m not in cfg.vision.methods:
-            cfg.vision.methods.append(m)
-    unknown = [m for m in cfg.vision.fuse_fallback if m not in ("landmarks", "edge", "place", "geometric", "edge_cnn")]
-    if unknown or "edge_compass" in cfg.vision.fuse_fallback:
-        raise ConfigError(f"{where}: vision.fuse_fallback: {unknown or ['edge_compass']} cannot be fused (landmarks, "
-                          "edge, place, geometric, edge_cnn)")
-    if cfg.vision.fuse == "edge_compass":
-        raise ConfigError(f"{where}: vision.fuse = edge_compass would count the compass twice; fuse edge")
-    if cfg.vision.fuse not in ("landmarks", "edge", "place", "geometric", "edge_cnn"):
-        raise ConfigError(f"{where}: vision.fuse = {cfg.vision.fuse!r}: fuse an edge method that states its "
-                          "uncertainty (landmarks, edge, place, geometric, edge_cnn)")
+        refuse(f"vision.methods: unknown {unknown}; known: {', '.join(ALL_METHODS)}")
+    if v.fuse == "edge_compass":
+        refuse("vision.fuse = edge_compass would count the compass twice; fuse edge")
+    if v.fuse not in FUSABLE:
+        refuse(f"vision.fuse = {v.fuse!r}: fuse an edge method that states its uncertainty ({', '.join(FUSABLE)})")
+    unknown = [m for m in v.fuse_fallback if m not in FUSABLE]
+    if unknown:
+        refuse(f"vision.fuse_fallback: {unknown} cannot be fused ({', '.join(FUSABLE)})")
+    for m in (v.fuse, *v.fuse_fallback):
+        if m not in v.methods:
+            v.methods.append(m)
+    if not v.models.strip():
+        refuse("vision.models is empty: name the models folder")
+    if v.init_min_support < v.min_support:
+        refuse(f"vision.init_min_support = {v.init_min_support} is below vision.min_support = {v.min_support}: "
+               "placing a filter needs at least the support of a fused fix")
+    if v.min_sigma_m > v.max_sigma_m:
+        refuse(f"vision.min_sigma_m = {v.min_sigma_m} is above vision.max_sigma_m = {v.max_sigma_m}: every fix "
+               "would be refused")
     if cfg.filter.history_s < cfg.gps.latency_s + 1.0:
-        raise ConfigError(f"{where}: filter.history_s = {cfg.filter.history_s} would drop every GPS fix: an epoch "
-                          f"completes up to a second after its time, so it must be at least gps.latency_s + 1.0")
+        refuse(f"filter.history_s = {cfg.filter.history_s} would drop every GPS fix: an epoch completes up to a "
+               f"second after its time, so it must be at least gps.latency_s + 1.0")
     h = cfg.health
-    if h.hdop_suspect > h.hdop_degraded or h.suspect_satellites < h.min_satellites:
-        raise ConfigError(f"{where}: health: the suspect limits must lie before the degraded ones")
+    if h.hdop_suspect > h.hdop_degraded or h.suspect_satellites < h.min_satellites \
+            or h.sigma_suspect_m > h.sigma_degraded_m:
+        refuse("health: the suspect limits must lie before the degraded ones (hdop_suspect <= hdop_degraded, "
+               "suspect_satellites >= min_satellites, sigma_suspect_m <= sigma_degraded_m)")
+    ch = cfg.compass_health
+    if ch.gate_fail_disturbed > ch.gate_window:
+        refuse(f"compass_health.gate_fail_disturbed = {ch.gate_fail_disturbed} is more than "
+               f"compass_health.gate_window = {ch.gate_window}: the compass could never be disturbed")
+    _compass_checks(cfg.compass, refuse)
+    _output_checks(cfg, refuse)
+
+
+def _compass_checks(c: CompassConfig, refuse) -> None:
+    if c.bus != "emulated" and not (c.bus.isascii() and c.bus.isdigit() and len(c.bus) <= 4):
+        refuse(f"compass.bus = {c.bus!r}: an I2C bus number (/dev/i2c-N) or \"emulated\"")
+    rates = CHIP_RATES_HZ[c.chip]
+    if c.rate_hz not in rates:
+        refuse(f"compass.rate_hz = {c.rate_hz:g}: the {c.chip} runs at {', '.join(f'{r:g}' for r in rates)} Hz")
+    if c.address and not 0x03 <= c.address <= 0x77:
+        refuse(f"compass.address = {c.address:#x}: a 7-bit I2C address is 0x03..0x77 (0: the chip's own)")
+    own = CHIP_ADDRESSES[c.chip]
+    if c.bus == "emulated" and c.address not in (0, own):
+        refuse(f"compass.address = {c.address:#x}: the emulated {c.chip} answers at {own:#x} only")
+    if c.emulated_fault:
+        if c.bus != "emulated":
+            refuse(f"compass.emulated_fault = {c.emulated_fault!r}: only with compass.bus = \"emulated\"")
+        try:
+            parse_fault(c.emulated_fault)
+        except ValueError as exc:
+            refuse(f"compass.emulated_fault: {exc}")
+
+
+def _output_checks(cfg: LoopConfig, refuse) -> None:
+    o = cfg.output
+    try:
+        validate_sentence_set(o.sentences)
+    except ValueError as exc:
+        refuse(f"output.sentences: {exc}")
+    targets: dict[str, str] = {}
+    for spec in o.nmea:
+        try:
+            parsed = parse_sink_spec(spec)
+        except SinkSpecError as exc:
+            refuse(f"output.nmea {exc}")
+        key = f"tcp:{parsed.port}" if parsed.kind == "tcp" else str(Path(parsed.path))
+        if key in targets:
+            refuse(f"output.nmea: {spec!r} and {targets[key]!r} write to the same place")
+        targets[key] = spec
+        inputs = {str(Path(p)) for p in (cfg.gps.port, cfg.camera.source) if p}
+        if parsed.kind != "tcp" and key in inputs:
+            refuse(f"output.nmea {spec!r}: writes onto an input (gps.port or camera.source)")
+        if parsed.kind in ("pty", "file") and o.mcap and key == str(Path(o.mcap)):
+            refuse(f"output.nmea {spec!r}: the same file as output.mcap")
+    check_line_budget(cfg, refuse)
+
+
+def check_line_budget(cfg: LoopConfig, refuse) -> None:
+    """Each serial output's epoch (output.sentences at their widest) must fit its line at
+    output.rate_hz (:func:`firmware_bridge.nmea_out.budget.check_config`); ``refuse(message)`` raises."""
     for spec in cfg.output.nmea:
-        kind, _, rest = spec.partition(":")
-        if kind not in ("pty", "serial", "tcp", "file") or not rest:
-            raise ConfigError(f"{where}: output.nmea {spec!r}: expected pty:PATH, serial:DEVICE@BAUD, tcp:PORT "
-                              f"or file:PATH")
-        if kind == "tcp" and not rest.isdigit():
-            raise ConfigError(f"{where}: output.nmea {spec!r}: a TCP port is a number")
-        if kind == "serial" and "@" in rest and not rest.rsplit("@", 1)[1].isdigit():
-            raise ConfigError(f"{where}: output.nmea {spec!r}: the baud after @ is a number")
+        parsed = parse_sink_spec(spec)
+        if parsed.kind == "serial":
+            problem = check_config(tuple(cfg.output.sentences), parsed.baud, cfg.output.rate_hz)
+            if problem:
+                refuse(f"output.nmea {spec!r}: {problem}")
+
+
+def parse_config(text: str, where: str = "configuration") -> LoopConfig:
+    """The validated configuration of TOML ``text`` (``where`` names it in errors)."""
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{where}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ConfigError(f"{where}: not valid TOML: nested too deeply") from None
+    return config_from_dict(raw, where)
 
 
 def load_config(path: str | Path) -> LoopConfig:
+    """The validated configuration of a TOML file; :class:`ConfigError` says what is wrong."""
     path = Path(path)
     try:
-        raw = tomllib.loads(path.read_text())
+        text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise ConfigError(f"{path}: no such configuration file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
-    return config_from_dict(raw, str(path))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read the configuration: {exc}") from None
+    return parse_config(text, str(path))
 
 
 def check_devices(cfg: LoopConfig) -> list[str]:
-    """What the service needs and cannot find (for ``edge run``: missing devices are an error
-    at start, not a silent retry)."""
-    problems = []
-    src = cfg.camera.source
-    if not src:
-        problems.append("camera.source is not set")
-    elif not src.startswith("gst:") and not Path(src).exists():
-        problems.append(f"camera.source {src}: no such device or file")
-    if not cfg.gps.port:
-        problems.append("gps.port is not set")
-    elif not Path(cfg.gps.port).exists():
-        problems.append(f"gps.port {cfg.gps.port}: no such device")
-    if cfg.compass.bus != "emulated":
-        if not cfg.compass.bus.isdigit():
-            problems.append(f"compass.bus {cfg.compass.bus!r}: an I2C bus number or \"emulated\"")
-        elif not Path(f"/dev/i2c-{cfg.compass.bus}").exists():
-            problems.append(f"compass.bus {cfg.compass.bus}: no /dev/i2c-{cfg.compass.bus}")
-    if cfg.compass.calibration and not Path(cfg.compass.calibration).is_file():
-        problems.append(f"compass.calibration {cfg.compass.calibration}: no such file")
-    if not Path(cfg.vision.models).is_dir():
-        problems.append(f"vision.models {cfg.vision.models}: no such folder")
-    if cfg.vision.map:
-        from ..map.folder import MapError, MapFolder
-        try:
-            MapFolder.load(cfg.vision.map)
-        except MapError as exc:
-            problems.append(f"vision.map: {exc}")
-    if not cfg.output.nmea and not cfg.output.mcap:
-        problems.append("output: neither output.nmea nor output.mcap is set: the service would publish nothing")
-    return problems
+    """What start needs of this machine and cannot find or use (files, folders, devices, the
+    models and the map), one line each naming its key: ``edge run`` refuses to start on any
+    (see :mod:`.preflight`)."""
+    from .preflight import start_problems
+
+    return start_problems(cfg)

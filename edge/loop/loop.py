@@ -27,6 +27,18 @@ ask :meth:`Loop.vision_wanted`) and no vision fix is fused; a GPS fix off the ma
 filter only vision placed overrules that placement instead of being condemned by it. A vision
 fix needs this frame's place match (``vision.min_support`` inliers; ``init_min_support`` to
 place the filter): detections alone never confirm a fix. Every refusal is counted.
+
+Stale sources (times on the loop's clock, judged at each :meth:`Loop.state`, so within one
+output period of the stated time; each a health transition with its reason, counted in
+``counts``): GPS ``lost`` after ``health.timeout_s`` (2 s) without an epoch (``gps_silent``);
+compass ``stale`` after ``compass_health.stale_s`` (1 s, at least 3 output periods) without a
+reading, ``absent`` where none came at all since the loop's first event, ``frozen`` after
+``compass_health.frozen_samples`` identical readings (``compass_stale``, ``compass_absent``,
+``compass_frozen``): none of them is trusted, so the filter's heading runs on its own and its
+sigma grows; camera ``stale`` after ``camera.stale_s`` (2 s) without a frame, ``absent`` where a
+camera is configured and none came in ``FIRST_VISION_S`` (``camera_stale``, ``camera_absent``; see
+:class:`CameraWatch`). Each recovers when its data return (the compass after
+``compass_health.recover_s`` of fresh readings).
 """
 
 from __future__ import annotations
@@ -40,20 +52,22 @@ import numpy as np
 from ..adapters.compass import CompassAdapter
 from ..adapters.gps import GpsAdapter, GpsReading, fix_from_gga
 from ..adapters.vision import VisionAdapter
-from ..fusion.compass_health import CompassHealth
+from ..fusion.compass_health import DATA_FAULTS, CompassHealth
 from ..fusion.ekf import FusionFilter
-from ..fusion.gps_health import GpsHealth
+from ..fusion.gps_health import GpsHealth, Transition
 from ..fusion.measurements import Measurement
 from ..geodesy import Datum, Plane
 from ..localization.suite import Prior
 from .config import LoopConfig
-from .events import CompassEvent, GgaEvent, GpsEpochEvent, VisionEvent
+from .events import CompassEvent, FrameEvent, GgaEvent, GpsEpochEvent, VisionEvent
 
 CONTRIBUTION_WINDOW_S = 2.0   # a sensor counts as feeding the fix if it updated the filter this recently
 COMPASS_RECENT_S = 1.0        # a compass heading this recent may set the heading of a first fix
 PRIOR_MAX_SIGMA_M = 10.0      # the filter offers vision its position while at least this certain
 GPS_PLACES_S = 3.0            # a GPS fix this recent says where the robot is, for the map's footprint
 OFF_MAP_SIGMAS = 3.0          # off the map: farther than this many of the source's sigmas past its edge
+FIRST_VISION_S = 10.0         # a configured camera without a frame (or a vision result: the first may
+                              # take the models' warm-up) this long after the start: absent
 
 
 @dataclass(frozen=True)
@@ -71,6 +85,9 @@ class FusedState:
     compass_state: str
     mode: str                         # gps+vision, gps, vision, dead-reckoning, none
     initialised: bool
+    camera_state: str = "unwatched"   # ok, stale, absent; unwatched: no camera configured and none seen
+    resets: int = 0                   # times the filter was placed again after its first fix (the output
+                                      # track follows such a jump at once and flags it)
 
     @property
     def sigma_m(self) -> float:
@@ -150,6 +167,56 @@ class VisionResetPolicy:
         return fix
 
 
+class CameraWatch:
+    """The camera's frames: ``ok``, ``stale`` (no frame for ``stale_s``), ``absent`` (none in the
+    first ``FIRST_VISION_S``, where a camera is configured: a driver that reports no frames waits for
+    vision's first result, which may take the models' warm-up) or ``unwatched`` (none configured
+    and none seen yet; the first frame makes it ``ok`` in silence). Frames are known from those the
+    driver reports (:class:`~.events.FrameEvent`) and from vision's results (their frame's time).
+    Where the driver reports none, vision's results are the only sign, and they stop while vision
+    sleeps off the map: the watch then pauses (the silence is counted from waking)."""
+
+    def __init__(self, stale_s: float, expected: bool):
+        self.stale_s = stale_s
+        self.state = "ok" if expected else "unwatched"
+        self.transitions: list[Transition] = []
+        self.reported = False                 # the driver reports its frames
+        self._seen = False
+        self._since: float | None = None      # silence is counted from here
+
+    def start(self, t: float) -> None:
+        if self._since is None:
+            self._since = t
+
+    def frame(self, t: float, reported: bool) -> None:
+        self.reported |= reported
+        self._seen = True
+        self._since = t if self._since is None else max(self._since, t)
+        if self.state == "unwatched":
+            self.state = "ok"
+        elif self.state != "ok":
+            self.transitions.append(Transition(t, self.state, "ok", "frames again"))
+            self.state = "ok"
+
+    def tick(self, t: float, vision_awake) -> None:
+        """``vision_awake``: a callable, whether vision runs at ``t`` (asked only where needed)."""
+        if self.state == "unwatched" or self._since is None:
+            return
+        if not self.reported and not vision_awake():
+            self._since = max(self._since, t)
+            return
+        silent = t - self._since
+        if not self._seen:
+            if silent > max(self.stale_s, FIRST_VISION_S) and self.state != "absent":
+                self.transitions.append(Transition(t, self.state, "absent", f"no camera frame or vision result in "
+                                                   f"the {silent:.1f} s since the start"))
+                self.state = "absent"
+        elif silent > self.stale_s and self.state != "stale":
+            what = "camera frame" if self.reported else "vision result (the driver reports no frames)"
+            self.transitions.append(Transition(t, self.state, "stale", f"no {what} for {silent:.1f} s"))
+            self.state = "stale"
+
+
 class Loop:
     """The loop's state and policy. ``sinks``: objects with ``gps(reading)``,
     ``vision(result)`` and ``fused(state, health_events, status)`` (the publisher, a replay
@@ -168,24 +235,25 @@ class Loop:
         self.compass = CompassAdapter(config.compass)
         self.vision = VisionAdapter(config.vision)
         self.gps_health = GpsHealth(config.health)
-        self.compass_health = CompassHealth(config.compass_health)
+        self.compass_health = CompassHealth(config.compass_health, 1.0 / config.compass.rate_hz)
+        self.camera = CameraWatch(config.camera.stale_s, bool(config.camera.source))
         self.resets = VisionResetPolicy(config.vision.reset_after, config.vision.reset_window_s)
         self.sinks = list(sinks)
         self._dispatch = {GgaEvent: self._on_gga, GpsEpochEvent: self._on_gps, CompassEvent: self._on_compass,
-                          VisionEvent: self._on_vision}
+                          VisionEvent: self._on_vision, FrameEvent: self._on_frame}
         self.events: list[HealthEvent] = []
         self.counts: Counter = Counter()
         self.nis: dict[str, list[NisSample]] = defaultdict(list)
         self.last_update: dict[str, float] = {}
         self.heading_known = False
         self.last_compass_true: tuple[float, float] | None = None   # (t, deg) of a trusted reading
-        self.last_compass_magnetic: float | None = None              # the newest reading (deg), for vision
+        self._compass_magnetic: float | None = None                  # the newest reading (deg), for vision
         self._gga: tuple | None = None            # (time of day, accepted) of the GGA taken early
         self._compass_refused = 0
         self._vision_last: tuple[float, float, float, float] | None = None   # t, e, n, sigma (accepted)
         self._gps_last: tuple[float, float, float, float] | None = None      # t, e, n, sigma of the newest fix
         self._placed_by_vision = False           # the filter's position came from vision and no GPS since
-        self._seen = {"gps": 0, "compass": 0}
+        self._seen = {"gps": 0, "compass": 0, "camera": 0}
         self._published = 0
 
     # -- the one dispatch ----------------------------------------------------------------------
@@ -194,6 +262,8 @@ class Loop:
             handler = self._dispatch[type(event)]
         except KeyError:
             raise TypeError(f"the loop takes no {type(event).__name__}") from None
+        self.compass_health.start(event.t)
+        self.camera.start(event.t)
         handler(event)
 
     @property
@@ -204,10 +274,20 @@ class Loop:
     def datum(self) -> Datum:
         return self.plane.datum
 
+    @property
+    def last_compass_magnetic(self) -> float | None:
+        """The newest compass reading (magnetic deg) for vision; None while the compass is frozen,
+        stale or absent."""
+        return None if self.compass_health.state in DATA_FAULTS else self._compass_magnetic
+
     def _log_transitions(self) -> None:
-        for sensor, monitor in (("gps", self.gps_health), ("compass", self.compass_health)):
+        for sensor, monitor in (("gps", self.gps_health), ("compass", self.compass_health), ("camera", self.camera)):
             for tr in monitor.transitions[self._seen[sensor]:]:
                 self.events.append(HealthEvent(tr.t, sensor, tr.old, tr.new, tr.reason))
+                if tr.new in DATA_FAULTS:
+                    self.counts[f"{sensor}_{tr.new}"] += 1
+                elif sensor == "gps" and tr.new == "lost" and tr.reason.startswith("no GPS epoch"):
+                    self.counts["gps_silent"] += 1
             self._seen[sensor] = len(monitor.transitions)
 
     def _update(self, m: Measurement):
@@ -311,9 +391,14 @@ class Loop:
     def _on_compass(self, ev: CompassEvent) -> None:
         s = ev.sample
         c = self.config.compass
+        if not (math.isfinite(s.t) and math.isfinite(s.magnetic_deg)) or \
+                (s.field_ut is not None and not math.isfinite(s.field_ut)):
+            self.counts["compass_refused_not_finite"] += 1
+            return
+        self.compass_health.reading(s.t, s.magnetic_deg, s.field_ut)
         if s.field_ut is not None:
             self.compass_health.field(s.t, s.field_ut)
-        self.last_compass_magnetic = s.magnetic_deg
+        self._compass_magnetic = s.magnetic_deg
         if self.compass_health.trusted:
             self.last_compass_true = (s.t, self.compass.true_deg(s.magnetic_deg))
         m = self.compass.add(s)
@@ -347,9 +432,14 @@ class Loop:
             self.counts["heading_resets"] += 1
             self._compass_refused = 0
 
-    # -- vision -------------------------------------------------------------------------------
+    # -- camera and vision ----------------------------------------------------------------------
+    def _on_frame(self, ev: FrameEvent) -> None:
+        """A frame the driver took (the image is not looked at here): the camera is alive."""
+        self.camera.frame(ev.t, reported=True)
+
     def _on_vision(self, ev: VisionEvent) -> None:
         result = ev.result
+        self.camera.frame(result.t_frame, reported=False)
         for sink in self.sinks:
             sink.vision(result)
         v = self.config.vision
@@ -442,16 +532,19 @@ class Loop:
         """The fix at ``t``: the filter's prediction, the monitors' states, and which sensors fed
         it over the last ``CONTRIBUTION_WINDOW_S``."""
         self.gps_health.tick(t)
+        self.compass_health.tick(t)
+        self.camera.tick(t, lambda: self.vision_wanted(t))
         self._log_transitions()
         recent = {k for k, tu in self.last_update.items() if t - tu <= CONTRIBUTION_WINDOW_S}
         mode = mode_of(recent, self.initialised)
         if not self.initialised:
             nan = float("nan")
             return FusedState(t, nan, nan, nan, np.full((2, 2), nan), nan, nan, self.gps_health.state,
-                              self.compass_health.state, mode, False)
+                              self.compass_health.state, mode, False, self.camera.state)
         f = self.filter.state_at(t)
         return FusedState(t, f.east_m, f.north_m, f.heading_deg, f.position_cov, f.heading_sigma_deg,
-                          f.speed_mps, self.gps_health.state, self.compass_health.state, mode, True)
+                          f.speed_mps, self.gps_health.state, self.compass_health.state, mode, True,
+                          self.camera.state, max(self.filter.counts["position_resets"] - 1, 0))
 
     def publish(self, t: float, status: dict | None = None) -> FusedState:
         """One output epoch: the fix at ``t`` and the health events since the last, to every sink."""

@@ -29,7 +29,7 @@ from ..adapters.compass import CompassSample
 from ..compass.calibration import CompassCalibration
 from ..compass.replay import replay_recording
 from ..session import format as fmt
-from ..session.channels import compass_recording
+from ..session.channels import compass_recording, fields
 from ..session.reader import SessionReader
 from .events import CompassEvent, FrameEvent, GgaEvent, GpsEpochEvent
 
@@ -44,8 +44,11 @@ def session_start_ns(reader: SessionReader) -> int:
     return first.log_time_ns
 
 
-def gps_events(reader: SessionReader, t0_ns: int, baud: int | None = None) -> Iterator[GgaEvent | GpsEpochEvent]:
-    nmea = NmeaReader()
+def gps_events(reader: SessionReader, t0_ns: int, baud: int | None = None,
+               nmea: NmeaReader | None = None) -> Iterator[GgaEvent | GpsEpochEvent]:
+    """The recorded NMEA as the serial reader yields it; ``nmea``: the reader to use (its
+    ``stats`` then say what it refused, by reason)."""
+    nmea = nmea if nmea is not None else NmeaReader()
     baud = baud or int(reader.metadata.get("gps", {}).get("baud", 4800))
     idle = GpsSerialConfig("replay").idle_for(baud)
     for m in reader.messages([fmt.TOPIC_NMEA]):
@@ -55,9 +58,7 @@ def gps_events(reader: SessionReader, t0_ns: int, baud: int | None = None) -> It
             nmea.close_epoch()
             for fix in nmea.take_fixes():
                 yield GpsEpochEvent(since + idle, fix)
-        if m.data is None:
-            continue
-        for sentence in nmea.feed(m.data["bytes"], t):
+        for sentence in nmea.feed(fields(reader, m, ("bytes",), bytes)["bytes"], t):
             if isinstance(sentence, GGA):           # as the serial reader yields it: at once
                 yield GgaEvent(t, sentence)
         for fix in nmea.take_fixes():
@@ -87,13 +88,15 @@ def compass_events(reader: SessionReader, t0_ns: int) -> Iterator[CompassEvent]:
 
 def frame_events(reader: SessionReader, t0_ns: int) -> Iterator[FrameEvent]:
     for m in reader.messages([fmt.TOPIC_IMAGE]):
-        if m.data is not None:
-            yield FrameEvent((m.log_time_ns - t0_ns) / 1e9, m.data.data)
+        if m.data is None:               # every stored byte passed its CRC: the writer's error
+            raise ValueError(f"{reader.path}: {m.topic} message at {m.log_time_ns} ns: undecodable")
+        yield FrameEvent((m.log_time_ns - t0_ns) / 1e9, m.data.data)
 
 
-def merged(reader: SessionReader, t0_ns: int, camera: bool = True) -> Iterator:
-    """Every source's events in time order (a stable merge: same-time events keep source order)."""
-    streams = [gps_events(reader, t0_ns), compass_events(reader, t0_ns)]
+def merged(reader: SessionReader, t0_ns: int, camera: bool = True, nmea: NmeaReader | None = None) -> Iterator:
+    """Every source's events in time order (a stable merge: same-time events keep source order);
+    ``nmea``: the NMEA reader of the GPS stream (for its refusal counts)."""
+    streams = [gps_events(reader, t0_ns, nmea=nmea), compass_events(reader, t0_ns)]
     if camera:
         streams.append(frame_events(reader, t0_ns))
     return heapq.merge(*streams, key=lambda e: e.t)

@@ -19,6 +19,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from firmware_bridge.nmea.reader import NmeaReader
+
 from ..geodesy import Datum
 from ..session.reader import SessionReader
 from .config import LoopConfig
@@ -57,6 +59,7 @@ class Trace:
     frames_off_map: int = 0                                  # frames vision slept through (off the map)
     duration_s: float = 0.0
     wall_s: float = 0.0
+    nmea_in: object = None                                   # the GPS stream's NmeaReader (its stats)
 
     def gps_reading(self, r) -> None:
         if r.position is None:
@@ -185,6 +188,7 @@ class ReplayDriver:
         if isinstance(event, FrameEvent):
             self.trace.frames += 1
             self.latest = event              # a frame never taken is simply replaced (frames - frames_taken)
+            self.rt.loop.handle(FrameEvent(event.t, None))      # the camera is alive (the loop's watch)
         else:
             self.rt.loop.handle(event)
 
@@ -219,7 +223,8 @@ def replay_session(path: str | Path, cfg: LoopConfig | None = None, models_dir: 
     wall0 = time.perf_counter()
     next_progress = PROGRESS_EVERY_S
     try:
-        for ev in merged(reader, t0_ns):
+        trace.nmea_in = NmeaReader()
+        for ev in merged(reader, t0_ns, nmea=trace.nmea_in):
             if ev.t > duration + 1.0:
                 break
             driver.run_until(ev.t)

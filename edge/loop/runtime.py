@@ -7,6 +7,7 @@ import datetime as dt
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from firmware_bridge.nmea_out.clock import NmeaClock
 from firmware_bridge.nmea_out.emitter import NmeaEmitter
 
 from ..geodesy import Plane
@@ -24,31 +25,51 @@ class Runtime:
     loop: Loop
     emitter: NmeaEmitter
     publisher: Publisher
+    clock: NmeaClock
 
     def close(self) -> None:
         self.publisher.close()
 
 
+def nmea_utc_of(clock: NmeaClock, emitter: NmeaEmitter, wall_clock_utc: bool) -> Callable[[float], dt.datetime]:
+    """Loop time (s) to the UTC an output epoch carries: ``clock``'s (the receiver's, else the
+    host's), on the emitter's 0.01 s grid and strictly increasing where ``wall_clock_utc``; the
+    clock's report goes into the emitter's stats."""
+    base = [clock.generation]
+
+    def utc_of(t: float) -> dt.datetime:
+        unix_s = clock.unix_s(t)
+        emitter.stats.time = clock.report()
+        if clock.generation != base[0]:           # the receiver's time replaced the host's, or jumped
+            base[0] = clock.generation
+            emitter.reset_time()
+        if wall_clock_utc:
+            return emitter.next_utc(unix_s, resolution_s=0.01)
+        return dt.datetime.fromtimestamp(unix_s, dt.timezone.utc)
+
+    return utc_of
+
+
 def build_runtime(cfg: LoopConfig, *, ns_of: Callable[[float], int], nmea_sinks=(), mcap: str | None = None,
                   metadata: dict | None = None, vision: VisionStage | None = None, models_dir: str | None = None,
                   latency: str = "measured", wall_clock_utc: bool = False, sinks=()) -> Runtime:
-    """``ns_of``: loop time (s) to UNIX nanoseconds. ``wall_clock_utc``: NMEA times from the wall
-    clock on the emitter's grid (the robot), else exactly ``ns_of`` (replay). ``sinks``: more loop
-    sinks (a replay trace)."""
+    """``ns_of``: loop time (s) to UNIX nanoseconds (the host's clock live, the session's recorded
+    one in replay). NMEA times are the receiver's (:class:`NmeaClock`: loop time plus the offset its
+    epochs show), ``ns_of`` only until the receiver has given a time (warned once, counted, and
+    ``time_source`` "host" in the status). ``wall_clock_utc``: on the emitter's 0.01 s grid and
+    strictly increasing (the robot), else exact (replay). ``sinks``: more loop sinks (a replay
+    trace)."""
     vision = vision or VisionStage(cfg.vision, models_dir, latency)
     emitter = NmeaEmitter(list(nmea_sinks), sentences=tuple(cfg.output.sentences), talker=cfg.output.talker,
                           rate_hz=cfg.output.rate_hz)
 
-    def utc_of(t: float) -> dt.datetime:
-        if wall_clock_utc:
-            return emitter.next_utc(ns_of(t) / 1e9, resolution_s=0.01)
-        return dt.datetime.fromtimestamp(ns_of(t) / 1e9, dt.timezone.utc)
-
+    clock = NmeaClock(lambda t: ns_of(t) / 1e9)
+    utc_of = nmea_utc_of(clock, emitter, wall_clock_utc)
     plane = Plane(vision.datum, far_m=cfg.gps.plane_far_m)   # the map's, until a first fix far from it
     session = None
     if mcap:
         session = OutputSession(mcap, {**(metadata or {}), "config": cfg.to_json(),
                                        "datum": vision.datum.__dict__}, plane)
-    publisher = Publisher(cfg, plane, emitter, utc_of, ns_of, session, vision.suite.score_threshold)
+    publisher = Publisher(cfg, plane, emitter, utc_of, ns_of, session, vision.suite.score_threshold, clock)
     loop = Loop(plane, cfg, sinks=(publisher, *sinks), footprint=vision.footprint)
-    return Runtime(cfg, vision, loop, emitter, publisher)
+    return Runtime(cfg, vision, loop, emitter, publisher, clock)

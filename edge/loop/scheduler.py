@@ -30,12 +30,14 @@ class LatestFrame:
         self._lock = threading.Lock()
         self._item = None
         self.dropped = 0
+        self.last_t: float | None = None      # the newest frame's time (the camera is alive)
 
     def put(self, frame, t: float) -> None:
         with self._lock:
             if self._item is not None:
                 self.dropped += 1
             self._item = (frame, t)
+            self.last_t = t
 
     def take(self):
         with self._lock:

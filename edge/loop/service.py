@@ -20,8 +20,10 @@ import signal
 import threading
 import time
 
+from firmware_bridge.nmea_out.budget import ardupilot_warning
+
 from .config import LoopConfig, check_devices
-from .events import VisionEvent
+from .events import FrameEvent, VisionEvent
 from .outputs import make_sink
 from .runtime import build_runtime
 from .scheduler import LatestFrame
@@ -56,6 +58,11 @@ class Service:
                                 metadata={"generator": "edge run"}, latency="measured", wall_clock_utc=True)
         self.loop = self.rt.loop
         self.vision = self.rt.vision
+        for sink in self.rt.emitter.sinks:        # the line budget itself is a configuration check
+            baud = getattr(sink, "baud", None)
+            warning = baud and ardupilot_warning(cfg.output.sentences, baud)
+            if warning:
+                log.warning("%s: %s", sink.describe(), warning)
         self.compass = CompassSource(cfg.compass, self.queue)
         self.sources = [CameraSource(cfg.camera, self.slot), GpsSource(cfg.gps, self.queue), self.compass]
         self.prior = None
@@ -63,6 +70,7 @@ class Service:
         self.epochs = 0
         self.vision_frames = 0
         self.frames_off_map = 0
+        self._frame_reported: float | None = None
 
     # -- vision thread --------------------------------------------------------------------------
     def _vision_loop(self) -> None:
@@ -83,7 +91,7 @@ class Service:
                 self.frames_off_map += 1
                 continue
             try:
-                result = self.vision.process(frame, t_frame, prior=self.prior, compass_deg=self.compass.last_magnetic_deg)
+                result = self.vision.process(frame, t_frame, prior=self.prior, compass_deg=self.loop.last_compass_magnetic)
             except Exception as exc:          # a bad frame must not stop vision
                 log.error("vision failed on a frame: %s", exc)
                 continue
@@ -119,6 +127,10 @@ class Service:
                     self.loop.handle(event)
                 now = time.monotonic()
                 if now >= next_out:
+                    frame_t = self.slot.last_t           # the camera's newest frame: it is alive
+                    if frame_t is not None and frame_t != self._frame_reported:
+                        self._frame_reported = frame_t
+                        self.loop.handle(FrameEvent(frame_t, None))
                     self.loop.publish(now, {"vision_level": self.vision.scheduler.level})
                     self.prior = self.loop.prior(now)
                     self.vision_awake = self.loop.vision_wanted(now)
@@ -145,18 +157,25 @@ class Service:
     def status_line(self) -> str:
         s = self.rt.publisher.last
         where = "no fix yet" if s is None or not s.initialised else f"{s.mode}, sigma {s.sigma_m:.1f} m"
-        errors = [f"{x.name}: {x.error}" for x in self.sources if x.error]
-        return (f"GPS {self.loop.gps_health.state}, compass {self.loop.compass_health.state}, {where}; "
+        notes = [f"{x.name}: {x.error}" for x in self.sources if x.error]
+        if self.rt.clock.source == "host":
+            notes.append("NMEA time from the host clock (no receiver time yet)")
+        if self.rt.publisher.track.resets:
+            notes.append(f"{self.rt.publisher.track.resets} track resets")
+        return (f"GPS {self.loop.gps_health.state}, compass {self.loop.compass_health.state}, "
+                f"camera {self.loop.camera.state}, {where}; "
                 f"{self.vision_frames} frames localized" + (f", {self.frames_off_map} asleep off the map"
                                                       if self.frames_off_map else "")
-                + (f"; {'; '.join(errors)}" if errors else ""))
+                + (f"; {'; '.join(notes)}" if notes else ""))
 
     def summary(self, seconds: float) -> dict:
         return {"seconds": seconds, "epochs": self.epochs, "vision_frames": self.vision_frames,
                 "frames_dropped": self.slot.dropped, "frames_off_map": self.frames_off_map,
                 "refusals": {k: v for k, v in sorted(self.loop.counts.items()) if "refused" in k or "overruled" in k},
-                "sources": {s.name: {"count": s.count, "error": s.error}
-                                                                 for s in self.sources},
+                "sources": {s.name: {"count": s.count, "error": s.error,
+                                     **({"dropped": s.dropped} if hasattr(s, "dropped") else {})}
+                            for s in self.sources},
                 "gps": self.loop.gps_health.state, "compass": self.loop.compass_health.state,
+                "camera": self.loop.camera.state, "compass_chip": getattr(self.compass, "health", None),
                 "nmea": dict(self.rt.emitter.stats.__dict__), "scheduler": self.vision.scheduler.report(),
                 "health_events": [e.to_json() for e in self.loop.events]}

@@ -5,7 +5,8 @@
   (``gst:...``) or a video file (played at ``rate_hz``, optionally looped); every frame goes
   into a :class:`~edge.loop.scheduler.LatestFrame` slot (never a queue);
 - :class:`GpsSource`: the serial GPS reader of ``firmware_bridge`` (baud detection,
-  reconnects); each GGA as it arrives and each completed epoch go to the loop's queue;
+  reconnects, range-checked fields, stale data dropped: ``dropped`` counts what it refused);
+  each GGA as it arrives and each completed epoch go to the loop's queue;
 - :class:`CompassSource`: the HMC5883L/QMC5883L driver on an smbus2 bus (or on the
   register-level emulator, ``bus = "emulated"``), calibrated to magnetic headings (the loop's
   compass adapter adds the declination).
@@ -123,7 +124,17 @@ class GpsSource(_Thread):
     def __init__(self, cfg: GpsConfig, out: queue.Queue):
         super().__init__()
         self.cfg, self.out = cfg, out
-        self.reader = SerialGpsReader(GpsSerialConfig(cfg.port, baud=cfg.baud or None))
+        self.reader = SerialGpsReader(GpsSerialConfig(cfg.port, baud=cfg.baud or None,
+                                                      max_age_s=cfg.max_age_s or None))
+
+    @property
+    def dropped(self) -> dict:
+        """What the reader refused or dropped: sentences rejected by reason (malformed ones
+        named by field), and fixes and GGA sentences dropped as stale (older than
+        ``GpsSerialConfig.max_age_s`` when delivered)."""
+        nmea, serial_stats = self.reader.reader.stats, self.reader.stats
+        return {"rejected": dict(nmea.rejected), "malformed_by_reason": dict(nmea.malformed_by_reason),
+                "stale_epochs": serial_stats.stale_epochs, "stale_sentences": serial_stats.stale_sentences}
 
     def run(self, stop: threading.Event) -> None:
         for event in self.reader.events(stop):
@@ -139,8 +150,12 @@ def emulated_bus(cfg: CompassConfig, clock=time.monotonic):
     earth's field at a fixed magnetic heading (no I2C bus here: tests and bench runs)."""
     from firmware_bridge.compass.emulator import EMULATORS, EarthFieldModel, EmulatedBus
 
+    from firmware_bridge.compass.emulator.faults import parse_fault
+
     field = EarthFieldModel(lambda t: cfg.emulated_heading_deg, noise_ga=0.001, seed=1)
-    return EmulatedBus([EMULATORS[cfg.chip](field, clock())], clock)
+    now = clock()
+    faults = (parse_fault(cfg.emulated_fault, now),) if cfg.emulated_fault else ()
+    return EmulatedBus([EMULATORS[cfg.chip](field, now, faults=faults)], clock)
 
 
 class CompassSource(_Thread):

@@ -15,11 +15,10 @@ declination (degrees, east positive) turns the compass's magnetic headings to tr
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..detection.manifest import sha256_file
+from ..detection.manifest import ManifestError, check_file_entry, check_file_matches, sha256_file
 from ..geodesy import Datum
 from .footprint import Footprint
 
@@ -27,6 +26,9 @@ MAP_FORMAT = "edge-map/1"
 MANIFEST = "map.json"
 REQUIRED_FILES = ("place_db", "landmarks", "footprint")
 CAMERA_KEYS = ("fx", "fy", "cx", "cy", "width", "height")
+# each camera key's allowed values (pixels): focal lengths and sizes positive, the centre finite
+CAMERA_RANGES = (("fx", 1e-3, 1e6), ("fy", 1e-3, 1e6), ("cx", -1e6, 1e6), ("cy", -1e6, 1e6),
+                 ("width", 1, 100_000), ("height", 1, 100_000))
 
 
 class MapError(ValueError):
@@ -51,42 +53,71 @@ class MapFolder:
 
     @classmethod
     def load(cls, path) -> MapFolder:
+        """The map in folder ``path``, its manifest checked key by key and each file against its
+        SHA-256 (and size); :class:`MapError` names the file and the key of what is wrong."""
         root = Path(path)
         man_path = root / MANIFEST
         if not man_path.is_file():
             raise MapError(f"{root}: not a map (no {MANIFEST}; build one with `edge map build`)")
         try:
             man = json.loads(man_path.read_text())
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        except (OSError, UnicodeDecodeError, ValueError) as exc:
             raise MapError(f"{man_path}: not JSON ({exc})") from None
         if not isinstance(man, dict) or man.get("format") != MAP_FORMAT:
             raise MapError(f"{man_path}: format {man.get('format') if isinstance(man, dict) else None!r}, "
                            f"expected {MAP_FORMAT!r}")
-        files = man.get("files")
-        if not isinstance(files, dict) or any(k not in files for k in REQUIRED_FILES):
-            raise MapError(f"{man_path}: 'files' must name {', '.join(REQUIRED_FILES)}")
-        for key, entry in files.items():
-            f = root / str(entry.get("file", ""))
+        datum, decl, cam = _check_manifest(man, man_path)
+        for key, entry in man["files"].items():
+            f = root / entry["file"]
             if not f.is_file():
-                raise MapError(f"{root}: the map's {key} file {entry.get('file')!r} is missing")
-            digest = sha256_file(f)
-            if digest != entry.get("sha256"):
-                raise MapError(f"{f}: sha256 {digest[:12]}... is not the manifest's "
-                               f"{str(entry.get('sha256'))[:12]}... (changed after the map was built)")
+                raise MapError(f"{root}: the map's {key} file {entry['file']!r} is missing")
+            check_file_matches(f, entry, "the map's", MapError)
+        footprint_file = root / man["files"]["footprint"]["file"]
         try:
-            d = man["datum"]
-            datum = Datum(float(d["lat_deg"]), float(d["lon_deg"]), float(d.get("alt_m", 0.0)))
-            decl = float(man["declination_deg"])
-            cam = {k: float(man["camera"][k]) for k in CAMERA_KEYS}
-            footprint = Footprint.from_json(json.loads((root / files["footprint"]["file"]).read_text()))
-        except (KeyError, TypeError, ValueError, json.JSONDecodeError) as exc:
-            raise MapError(f"{man_path}: {exc.__class__.__name__}: {exc}") from None
-        if not math.isfinite(decl) or abs(decl) > 60:
-            raise MapError(f"{man_path}: declination {decl} deg is not plausible")
-        if cam["fx"] <= 0 or cam["fy"] <= 0 or cam["width"] <= 0 or cam["height"] <= 0:
-            raise MapError(f"{man_path}: camera {cam} is not a camera")
-        cam["width"], cam["height"] = int(cam["width"]), int(cam["height"])
+            footprint = Footprint.from_json(json.loads(footprint_file.read_text()))
+        except (OSError, UnicodeDecodeError, KeyError, TypeError, ValueError) as exc:
+            raise MapError(f"{footprint_file}: not a footprint ({exc.__class__.__name__}: {exc})") from None
         return cls(root, man, datum, decl, {**man["camera"], **cam}, footprint)
+
+
+def _number(value, where: str, lo: float, hi: float) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not lo <= value <= hi:
+        raise MapError(f"{where}: expected a number from {lo:g} to {hi:g}, not {value!r}")
+    return float(value)
+
+
+def _check_manifest(man: dict, man_path: Path) -> tuple[Datum, float, dict]:
+    """The datum, declination (deg) and camera of a map manifest, every key checked."""
+    files = man.get("files")
+    if not isinstance(files, dict) or any(k not in files for k in REQUIRED_FILES):
+        raise MapError(f"{man_path}: files: must be an object naming {', '.join(REQUIRED_FILES)}")
+    for key, entry in files.items():
+        try:
+            check_file_entry(entry, f"{man_path}: files.{key}")
+        except ManifestError as exc:
+            raise MapError(str(exc)) from None
+    for key in ("datum", "declination_deg", "camera"):
+        if key not in man:
+            raise MapError(f"{man_path}: {key}: missing")
+    for key, kind, required in (("datum", dict, True), ("camera", dict, True), ("stats", dict, False),
+                                ("built", dict, False), ("name", str, False)):
+        if (required or man.get(key) is not None) and key in man and not isinstance(man[key], kind):
+            raise MapError(f"{man_path}: {key}: expected {'an object' if kind is dict else 'a string'}, "
+                           f"not {type(man[key]).__name__}")
+    d = man["datum"]
+    datum = Datum(_number(d.get("lat_deg"), f"{man_path}: datum.lat_deg", -90, 90),
+                  _number(d.get("lon_deg"), f"{man_path}: datum.lon_deg", -180, 180),
+                  _number(d.get("alt_m", 0.0), f"{man_path}: datum.alt_m", -1000, 10000))
+    decl = _number(man["declination_deg"], f"{man_path}: declination_deg", -60, 60)
+    cam = {k: _number(man["camera"].get(k), f"{man_path}: camera.{k}", lo, hi) for k, lo, hi in CAMERA_RANGES}
+    for k in ("width", "height"):
+        if cam[k] != int(cam[k]):
+            raise MapError(f"{man_path}: camera.{k}: expected whole pixels, not {cam[k]}")
+        cam[k] = int(cam[k])
+    stats = man.get("stats") or {}
+    if "georegistration_sigma_m" in stats:
+        _number(stats["georegistration_sigma_m"], f"{man_path}: stats.georegistration_sigma_m", 0, 1000)
+    return datum, decl, cam
 
 
 def file_entry(path) -> dict:

@@ -1,4 +1,10 @@
-"""A session's channels as plain arrays: compass counts, NMEA bytes, truth, labels."""
+"""A session's channels as plain arrays: compass counts, NMEA bytes, truth, labels.
+
+Every message here passed its chunk's CRC, so one that does not hold what its channel's
+schema says (undecodable, a field missing or not a number) is its writer's error: it is
+refused with a ValueError naming the file, the topic and the time, never skipped in silence.
+A channel that is absent raises ``MissingChannel``.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +13,24 @@ import numpy as np
 from firmware_bridge.compass.recording import CountsRecording
 
 from . import format as fmt
-from .reader import SessionReader
+from .reader import SessionMessage, SessionReader
+
+
+class MissingChannel(ValueError):
+    """The session has no message on a channel the caller needs."""
+
+
+def fields(reader: SessionReader, m: SessionMessage, keys: tuple[str, ...] = (), kind=(int, float)) -> dict:
+    """``m``'s JSON object, each of ``keys`` present and of ``kind`` (numbers by default);
+    ValueError where its writer stored something else."""
+    where = f"{reader.path}: {m.topic} message at {m.log_time_ns} ns"
+    if not isinstance(m.data, dict):
+        raise ValueError(f"{where}: not a JSON object ({'undecodable' if m.data is None else type(m.data).__name__})")
+    for key in keys:
+        value = m.data.get(key)
+        if isinstance(value, bool) or not isinstance(value, kind):
+            raise ValueError(f"{where}: {key!r} is {value!r}")
+    return m.data
 
 
 def compass_recording(reader: SessionReader) -> tuple[CountsRecording, dict]:
@@ -19,12 +42,13 @@ def compass_recording(reader: SessionReader) -> tuple[CountsRecording, dict]:
     for m in reader.messages([fmt.TOPIC_COMPASS, fmt.TOPIC_COMPASS_CONFIG]):
         start = m.log_time_ns if start is None else start
         if m.topic == fmt.TOPIC_COMPASS_CONFIG:
-            config = m.data
+            config = fields(reader, m)
         else:
+            d = fields(reader, m, ("x", "y", "z"), int)
             t.append((m.log_time_ns - start) / 1e9)
-            counts.append((m.data["x"], m.data["y"], m.data["z"]))
+            counts.append((d["x"], d["y"], d["z"]))
     if not counts:
-        raise ValueError(f"{reader.path}: no compass channel")
+        raise MissingChannel(f"{reader.path}: no compass channel")
     return CountsRecording(np.array(t), np.array(counts, int), float(config.get("lsb_per_gauss", 1090.0))), config
 
 
@@ -33,20 +57,21 @@ def nmea_chunks(reader: SessionReader) -> list[tuple[float, bytes]]:
     out, start = [], None
     for m in reader.messages([fmt.TOPIC_NMEA]):
         start = m.log_time_ns if start is None else start
-        out.append(((m.log_time_ns - start) / 1e9, m.data["bytes"]))
+        out.append(((m.log_time_ns - start) / 1e9, fields(reader, m, ("bytes",), bytes)["bytes"]))
     return out
 
 
 def truth(reader: SessionReader) -> dict[str, np.ndarray]:
     """Arrays of the truth channel: t_ns and every field of /truth/state."""
-    rows = [(m.log_time_ns, m.data) for m in reader.messages([fmt.TOPIC_TRUTH_STATE])]
+    keys = ("east_m", "north_m", "heading_true_deg", "heading_mag_deg", "speed_mps", "yaw_rate_dps")
+    rows = [(m.log_time_ns, fields(reader, m, keys)) for m in reader.messages([fmt.TOPIC_TRUTH_STATE])]
     if not rows:
-        raise ValueError(f"{reader.path}: no truth channel")
+        raise MissingChannel(f"{reader.path}: no truth channel")
     out = {"t_ns": np.array([r[0] for r in rows], np.int64)}
-    for key in ("east_m", "north_m", "heading_true_deg", "heading_mag_deg", "speed_mps", "yaw_rate_dps"):
+    for key in keys:
         out[key] = np.array([r[1][key] for r in rows], float)
     return out
 
 
 def labels(reader: SessionReader) -> list[dict]:
-    return [m.data for m in reader.messages([fmt.TOPIC_LABELS])]
+    return [fields(reader, m, ("start_s", "end_s")) for m in reader.messages([fmt.TOPIC_LABELS])]

@@ -1,23 +1,35 @@
-"""Read a session: every channel's messages in log-time order, decoded.
+"""Read a session: every channel's messages in log-time order, decoded, and nothing damaged.
 
-A complete file is read through its index. A file cut short (a recording killed
-mid-write) has no summary: it is then read record by record up to the last complete
-chunk, and ``recovered`` says so.
+Opening a session verifies it whole (``scan``: every chunk against its CRC, the data section
+and the summary against theirs) and says what it found in ``integrity`` (``integrity.py``):
+``intact``, ``truncated`` (a recording killed mid-write: all but the chunk being written are
+read) or ``damaged`` (chunks that fail their CRC or do not decompress are skipped, every intact
+one is read, and what was lost is counted per topic). A message returned always comes from a
+chunk that passed its CRC. What is no MCAP file at all (an empty file, random bytes, an ONNX
+model, NMEA text) raises ``SessionError``, a ``ValueError`` naming the file and why.
 """
 
 from __future__ import annotations
 
 import base64
+import heapq
 import json
+import logging
+import mmap
 import os
 from collections.abc import Iterator
 from dataclasses import dataclass
 
-from mcap.exceptions import McapError
-from mcap.reader import SeekingReader
-from mcap.stream_reader import StreamReader
-
 from . import format as fmt
+from .integrity import SessionIntegrity, assess
+from .scan import OP_MESSAGE, ChunkRecord, Damage, NotMcap, iter_records, scan, verified_records
+
+log = logging.getLogger(__name__)
+_reported: set[tuple] = set()      # files whose damage this process has already warned about
+
+
+class SessionError(ValueError):
+    """The file is no session, or changed while being read: the message names it and why."""
 
 
 @dataclass(frozen=True)
@@ -33,10 +45,11 @@ class SessionMessage:
 
 
 def _decode(topic: str, schema_name: str | None, encoding: str, raw: bytes):
-    """The message decoded; None if its bytes are damaged (the raw bytes stay)."""
+    """The message decoded; None if its bytes do not decode (the raw bytes stay): a message
+    its writer got wrong, as every stored byte passed its chunk's CRC."""
     try:
         return _decode_or_raise(topic, schema_name, encoding, raw)
-    except Exception:  # a flipped bit inside an otherwise readable chunk
+    except Exception:  # bad JSON, bad base64, bad protobuf: the writer's, not the disk's
         return None
 
 
@@ -52,85 +65,91 @@ def _decode_or_raise(topic: str, schema_name: str | None, encoding: str, raw: by
 
 
 class SessionReader:
-    def __init__(self, path: str | os.PathLike):
+    """A session, verified on opening. ``quiet``: the caller reports the damage itself (else
+    a damaged or truncated file is logged once per process, as a warning)."""
+
+    def __init__(self, path: str | os.PathLike, quiet: bool = False):
         self.path = os.fspath(path)
-        self.recovered = False
+        with open(self.path, "rb") as handle:
+            st = os.fstat(handle.fileno())
+            if st.st_size == 0:
+                raise SessionError(f"{self.path}: not a session: the file is empty")
+            with mmap.mmap(handle.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+                try:
+                    self._layout = scan(mm)
+                except NotMcap as exc:
+                    raise SessionError(f"{self.path}: not a session (MCAP): {exc}") from None
+        self.integrity: SessionIntegrity = assess(self._layout)
+        self.recovered = not self.integrity.intact      # read in part: truncated or damaged
         self.metadata: dict = {}
-        self._records: list[SessionMessage] | None = None
-        with open(self.path, "rb") as handle:
-            try:
-                reader = SeekingReader(handle)
-                summary = reader.get_summary()
-                if summary is None:
-                    raise McapError("no summary")
-                for meta in reader.iter_metadata():
-                    if meta.name == "session":
-                        self.metadata = _parse_metadata(meta.metadata)
-            except Exception:  # a file cut short: no footer, no summary
-                self.recovered = True
-                self._records = self._read_truncated()
-
-    def _read_truncated(self) -> list[SessionMessage]:
-        schemas, channels, out = {}, {}, []
-        with open(self.path, "rb") as handle:
-            try:
-                for record in StreamReader(handle).records:
-                    kind = type(record).__name__
-                    if kind == "Schema":
-                        schemas[record.id] = record
-                    elif kind == "Channel":
-                        channels[record.id] = record
-                    elif kind == "Metadata" and record.name == "session":
-                        self.metadata = _parse_metadata(record.metadata)
-                    elif kind == "Message":
-                        out.append(self._message(schemas, channels, record))
-            except Exception:  # the torn last chunk
-                pass
-        out.sort(key=lambda m: m.log_time_ns)
-        return out
-
-    @staticmethod
-    def _message(schemas, channels, record) -> SessionMessage:
-        channel = channels[record.channel_id]
-        schema = schemas.get(channel.schema_id)
-        return SessionMessage(channel.topic, record.log_time,
-                              _decode(channel.topic, schema.name if schema else None, channel.message_encoding,
-                                      record.data), record.data)
+        for name, meta in self._layout.metadata:
+            if name == "session":
+                self.metadata = _parse_metadata(meta)
+        key = (os.path.realpath(self.path), st.st_size, st.st_mtime_ns)
+        if not self.integrity.intact and key not in _reported:
+            _reported.add(key)
+            if not quiet:
+                log.warning("%s: %s", self.path, self.integrity.summary())
 
     def messages(self, topics: list[str] | None = None) -> Iterator[SessionMessage]:
-        """Every message (of ``topics``, if given) in log-time order."""
-        wanted = set(topics) if topics else None
-        if self._records is not None:
-            for m in self._records:
-                if wanted is None or m.topic in wanted:
-                    yield m
-            return
+        """Every message (of ``topics``, if given) of the verified chunks, in log-time order
+        (messages of the same time in file order)."""
+        lay = self._layout
+        wanted = {cid for cid, c in lay.channels.items() if topics is None or c.topic in topics}
+        chunks = sorted((ch.first_ns, ch.offset, ch) for ch in lay.good if wanted & ch.channels.keys())
+        heap: list = []
+        order = 0
         with open(self.path, "rb") as handle:
-            reader = SeekingReader(handle)
-            for schema, channel, message in reader.iter_messages(topics=list(wanted) if wanted else None,
-                                                                 log_time_order=True):
-                yield SessionMessage(channel.topic, message.log_time,
-                                     _decode(channel.topic, schema.name if schema else None,
-                                             channel.message_encoding, message.data), message.data)
+            for first_ns, _, ch in chunks:
+                while heap and heap[0][0] < first_ns:
+                    yield heapq.heappop(heap)[2]
+                for m in self._chunk_messages(handle, ch, wanted):
+                    heapq.heappush(heap, (m.log_time_ns, order, m))
+                    order += 1
+            while heap:
+                yield heapq.heappop(heap)[2]
+
+    def _chunk_messages(self, handle, ch: ChunkRecord, wanted: set[int]) -> list[SessionMessage]:
+        handle.seek(ch.data_start)
+        try:
+            buf = verified_records(handle.read(ch.data_len), ch)
+        except Damage as exc:
+            raise SessionError(f"{self.path}: changed while being read (chunk at byte {ch.offset}: {exc})") from None
+        out = []
+        for op, start, end in iter_records(buf):
+            if op != OP_MESSAGE:
+                continue
+            cid = int.from_bytes(buf[start:start + 2], "little")
+            if cid not in wanted:
+                continue
+            t = int.from_bytes(buf[start + 6:start + 14], "little")
+            raw = buf[start + 22:end]
+            channel = self._layout.channels[cid]
+            schema = self._layout.schemas.get(channel.schema_id)
+            out.append(SessionMessage(channel.topic, t, _decode(channel.topic, schema.name if schema else None,
+                                                                channel.message_encoding, raw), raw))
+        return out
 
     def info(self) -> dict:
-        """Channels with message counts and rates, duration, metadata."""
-        per: dict[str, dict] = {}
-        first = last = None
-        for m in self.messages():
-            entry = per.setdefault(m.topic, {"messages": 0, "first_ns": m.log_time_ns, "last_ns": m.log_time_ns})
-            entry["messages"] += 1
-            entry["last_ns"] = m.log_time_ns
-            first = m.log_time_ns if first is None else min(first, m.log_time_ns)
-            last = m.log_time_ns if last is None else max(last, m.log_time_ns)
+        """Channels with message counts and rates, duration, metadata, and the integrity report."""
+        lay = self._layout
+        per: dict[str, list[int]] = {}
+        for ch in lay.good:
+            for cid, (n, t0, t1) in ch.channels.items():
+                if cid not in lay.channels:
+                    continue
+                e = per.setdefault(lay.channels[cid].topic, [0, t0, t1])
+                e[0], e[1], e[2] = e[0] + n, min(e[1], t0), max(e[2], t1)
+        first = min((e[1] for e in per.values()), default=None)
+        last = max((e[2] for e in per.values()), default=None)
         duration = (last - first) / 1e9 if first is not None else 0.0
         channels = {}
-        for topic, e in sorted(per.items()):
-            span = (e["last_ns"] - e["first_ns"]) / 1e9
-            channels[topic] = {"messages": e["messages"],
-                               "rate_hz": round((e["messages"] - 1) / span, 3) if span > 0 else None}
+        for topic, (n, t0, t1) in sorted(per.items()):
+            span = (t1 - t0) / 1e9
+            channels[topic] = {"messages": n, "rate_hz": round((n - 1) / span, 3) if span > 0 else None}
         return {"file": self.path, "duration_s": round(duration, 3), "recovered": self.recovered,
-                "start_ns": first, "channels": channels, "metadata": self.metadata}
+                "start_ns": first, "channels": channels, "metadata": self.metadata,
+                "integrity": self.integrity.to_json()}
 
 
 def _parse_metadata(raw: dict) -> dict:

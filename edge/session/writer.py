@@ -50,7 +50,10 @@ class SessionWriter:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = _WriteThrough(self.path)
-        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        # CRCs: of each chunk and of the summary (the library's default), and of the whole data
+        # section (metadata, chunk headers and indexes included), which SessionReader checks
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD,
+                              enable_data_crcs=True)
         self._writer.start(profile="", library="edge")
         self._writer.add_metadata("session", {k: v if isinstance(v, str) else json.dumps(v)
                                               for k, v in metadata.items()})

@@ -6,6 +6,15 @@ recovery after bus errors, and pacing reads to the chip's output rate.
 re-identifies and re-configures the chip before reading again (a brown-out resets
 its registers), backing off between attempts up to ``max_backoff_s``.
 
+Every sample is judged before it is handed out: counts the chip cannot give (saturation,
+overflow codes, values outside its ADC range) make the reading refused (returned with
+``overflow`` True and ``problem`` saying why, health ``invalid``, counted in
+``health.refused_samples``); ``frozen_after`` identical raw triples in a row mean the
+output registers stopped updating (health ``frozen``, counted in ``health.frozen_samples``;
+the readings are returned as read, so that whoever consumes them can see it too). A real
+HMC5883L's longest run of identical triples is 3 (26 recordings, 139,406 samples, 3 % of
+consecutive pairs equal), so 20 never flags a live chip.
+
 Time comes from ``clock`` and waiting from ``sleep`` (seconds): the host's
 ``time.monotonic`` and ``time.sleep`` on the robot, a shared virtual clock in replay.
 """
@@ -14,14 +23,18 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from dataclasses import replace
 
 from .bus import SMBusLike
-from .health import ABSENT, DEGRADED, FAILED, OFFLINE, OK, BusError, Health
+from .health import ABSENT, DEGRADED, FAILED, FROZEN, INVALID, OFFLINE, OK, BusError, Health
 from .reading import MagReading
 
 
 class DataTimeout(BusError):
     """The chip answered, but no new sample became ready in time."""
+
+
+FROZEN_AFTER = 20   # identical raw samples in a row that mean frozen registers (a real chip: at most 3)
 
 
 class CompassDriver:
@@ -37,6 +50,7 @@ class CompassDriver:
         retry_delay_s: float = 0.002,
         offline_after: int = 5,
         max_backoff_s: float = 1.0,
+        frozen_after: int = FROZEN_AFTER,
         clock: Callable[[], float] = time.monotonic,
         sleep: Callable[[float], None] = time.sleep,
     ):
@@ -46,6 +60,7 @@ class CompassDriver:
         self.retry_delay_s = retry_delay_s
         self.offline_after = offline_after
         self.max_backoff_s = max_backoff_s
+        self.frozen_after = frozen_after
         self.clock = clock
         self.sleep = sleep
         self.health = Health()
@@ -54,6 +69,8 @@ class CompassDriver:
         self._next_due: float | None = None
         self._recover_at = 0.0
         self._backoff = 0.05
+        self._last_counts: tuple | None = None
+        self._identical = 0
 
     # -- to be provided by each chip -------------------------------------------------
 
@@ -72,6 +89,10 @@ class CompassDriver:
         raise NotImplementedError
 
     def _read_sample(self, t: float) -> MagReading:
+        raise NotImplementedError
+
+    def impossible(self, reading: MagReading) -> str | None:
+        """Why this sample's counts cannot come from a working chip, or None."""
         raise NotImplementedError
 
     # -- bus transactions with retries -----------------------------------------------
@@ -145,12 +166,29 @@ class CompassDriver:
         except BusError as exc:
             self._failed(str(exc))
             return None
-        was_unhealthy = self.health.state in (FAILED, OFFLINE)
-        self.health.set(DEGRADED if self.health.total_retries > retries_before else OK, reading.t)
-        if was_unhealthy:
+        if self.health.state in (FAILED, OFFLINE):
             self.health.recoveries += 1
         self.health.consecutive_failures = 0
         self.samples_read += 1
+        return self._judge(reading, self.health.total_retries > retries_before)
+
+    def _judge(self, reading: MagReading, retried: bool) -> MagReading:
+        """Refuse impossible counts, notice frozen registers, set health (see the module)."""
+        h = self.health
+        self._identical = self._identical + 1 if reading.counts == self._last_counts else 1
+        self._last_counts = reading.counts
+        problem = self.impossible(reading)
+        if problem is not None:
+            h.refused_samples += 1
+            h.last_error = f"sample refused: {problem}"
+            h.set(INVALID, reading.t)
+            return replace(reading, overflow=True, problem=problem)
+        if self._identical >= self.frozen_after:
+            h.frozen_samples += 1
+            h.last_error = f"{self._identical} identical samples in a row: output registers frozen"
+            h.set(FROZEN, reading.t)
+            return reading
+        h.set(DEGRADED if retried else OK, reading.t)
         return reading
 
     def _failed(self, message: str) -> None:

@@ -7,6 +7,11 @@ States:
   ``offline``   ``offline_after`` reads in a row have failed; each later read first
                 re-identifies and re-configures the chip
   ``absent``    the chip never answered its identification
+  ``invalid``   the last sample was refused: counts the chip cannot give (HMC5883L overflow
+                code -4096 or outside -2048..2047, QMC5883L OVL flag or saturated at the
+                int16 limits); counted in ``refused_samples``
+  ``frozen``    the last ``frozen_after`` samples were identical raw triples: the output
+                registers stopped updating; counted in ``frozen_samples``
 """
 
 from __future__ import annotations
@@ -18,6 +23,8 @@ DEGRADED = "degraded"
 FAILED = "failed"
 OFFLINE = "offline"
 ABSENT = "absent"
+INVALID = "invalid"
+FROZEN = "frozen"
 
 
 class BusError(Exception):
@@ -31,6 +38,8 @@ class Health:
     total_retries: int = 0
     total_failures: int = 0
     recoveries: int = 0
+    refused_samples: int = 0          # samples with impossible counts (returned marked ``overflow``)
+    frozen_samples: int = 0           # samples read while the registers were frozen
     last_error: str | None = None
     since_t: float | None = None  # driver clock when the state last changed
 

@@ -100,3 +100,12 @@ class Hmc5883l(CompassDriver):
             chip=self.chip,
             lsb_per_gauss=lsb,
         )
+
+    def impossible(self, reading: MagReading) -> str | None:
+        lo, hi = COUNT_RANGE
+        for axis, value in zip("xyz", reading.counts):
+            if value == OVERFLOW:
+                return f"{axis} overflow (-4096)"
+            if not lo <= value <= hi:
+                return f"{axis} = {value}, outside the HMC5883L's {lo}..{hi}"
+        return None

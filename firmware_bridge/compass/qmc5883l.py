@@ -97,6 +97,14 @@ class Qmc5883l(CompassDriver):
             lsb_per_gauss=lsb,
         )
 
+    def impossible(self, reading: MagReading) -> str | None:
+        if reading.overflow:
+            return "overflow flag (OVL) set"
+        for axis, value in zip("xyz", reading.counts):
+            if value in (-32768, 32767):
+                return f"{axis} = {value}: saturated at the int16 limit"
+        return None
+
     def read_temperature_counts(self) -> int:
         """Raw temperature (about 100 LSB per degree C, offset uncalibrated)."""
         raw = self.read_block(REG_TEMP, 2)

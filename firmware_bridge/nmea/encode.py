@@ -7,6 +7,14 @@ checksum. Latitude and longitude are written with seven decimals of minutes
 Sentences are always sent in ``SENTENCE_ORDER``: GGA, RMC and VTG first and back to
 back, because ArduPilot publishes a fix only when its RMC, GGA and VTG arrive within
 150 ms of each other.
+
+No fix looks like no fix, as a receiver sends it: an epoch of quality 0 (or, without a GGA,
+RMC status V) has empty position, altitude, speed and course fields, 00 satellites, RMC
+status V, GSA fix type 1 and no GST; gpsd and ROS read a GGA that keeps a position as a fix.
+HDT (a heading, not a position) is still sent.
+
+``DEFAULT_SENTENCES`` (what ``edge run`` and ``edge nmea serve`` send unless told otherwise)
+leaves out GST: with HDT, gpsd 3.22 writes invalid JSON in every ATT report (docs/autopilot.md).
 """
 
 from __future__ import annotations
@@ -19,7 +27,9 @@ from .fix import GpsFix
 from .sentences import KMH_MPS, KNOT_MPS
 
 SENTENCE_ORDER = ("GGA", "RMC", "VTG", "GSA", "GST", "HDT")
-DEFAULT_SENTENCES = SENTENCE_ORDER
+DEFAULT_SENTENCES = ("GGA", "RMC", "VTG", "GSA", "HDT")
+"""The output default: everything ArduPilot decodes (GGA, RMC, VTG, HDT) plus GSA for gpsd's DOPs;
+not GST, which with HDT breaks gpsd 3.22's ATT reports."""
 TALKERS = ("GP", "GN")
 
 MODE_FOR_QUALITY = {0: "N", 1: "A", 2: "D", 3: "P", 4: "R", 5: "F", 6: "E", 7: "M", 8: "S"}
@@ -94,10 +104,20 @@ def _require_time(fix: GpsFix) -> dt.datetime:
     return fix.utc
 
 
+def _position(fix: GpsFix, decimals: int) -> tuple[str, str, str, str]:
+    """Latitude, N/S, longitude, E/W; all empty for an epoch without a fix."""
+    if _quality(fix) == 0:
+        return "", "", "", ""
+    return (*_coordinate(fix.lat_deg, 2, decimals, "NS"), *_coordinate(fix.lon_deg, 3, decimals, "EW"))
+
+
 def _gga(fix: GpsFix, talker: str, decimals: int) -> str:
-    lat, ns = _coordinate(fix.lat_deg, 2, decimals, "NS")
-    lon, ew = _coordinate(fix.lon_deg, 3, decimals, "EW")
-    sats = "" if fix.satellites is None else f"{min(max(fix.satellites, 0), 99):02d}"
+    lat, ns, lon, ew = _position(fix, decimals)
+    fixed = _quality(fix) > 0
+    if not fixed:
+        sats = "00"
+    else:
+        sats = "" if fix.satellites is None else f"{min(max(fix.satellites, 0), 99):02d}"
     return ",".join(
         [
             f"{talker}GGA",
@@ -109,9 +129,9 @@ def _gga(fix: GpsFix, talker: str, decimals: int) -> str:
             str(_quality(fix)),
             sats,
             _num(fix.hdop, 2),
-            _num(fix.alt_msl_m, 2),
+            _num(fix.alt_msl_m if fixed else None, 2),
             "M",
-            _num(fix.geoid_sep_m, 1),
+            _num(fix.geoid_sep_m if fixed else None, 1),
             "M",
             "",
             "",
@@ -120,12 +140,12 @@ def _gga(fix: GpsFix, talker: str, decimals: int) -> str:
 
 
 def _rmc(fix: GpsFix, talker: str, decimals: int) -> str:
-    lat, ns = _coordinate(fix.lat_deg, 2, decimals, "NS")
-    lon, ew = _coordinate(fix.lon_deg, 3, decimals, "EW")
+    lat, ns, lon, ew = _position(fix, decimals)
     quality = _quality(fix)
     utc = _require_time(fix)
-    knots = None if fix.speed_mps is None else fix.speed_mps / KNOT_MPS
-    var = fix.mag_var_deg
+    fixed = quality > 0
+    knots = None if fix.speed_mps is None or not fixed else fix.speed_mps / KNOT_MPS
+    var = fix.mag_var_deg if fixed else None
     return ",".join(
         [
             f"{talker}RMC",
@@ -136,7 +156,7 @@ def _rmc(fix: GpsFix, talker: str, decimals: int) -> str:
             lon,
             ew,
             _num(knots, 3),
-            _bearing(fix.course_deg, 2),
+            _bearing(fix.course_deg if fixed else None, 2),
             _ddmmyy(utc),
             _num(None if var is None else abs(var), 1),
             "" if var is None else ("E" if var >= 0 else "W"),
@@ -146,11 +166,12 @@ def _rmc(fix: GpsFix, talker: str, decimals: int) -> str:
 
 
 def _vtg(fix: GpsFix, talker: str, decimals: int) -> str:
-    course = fix.course_deg
+    fixed = _quality(fix) > 0
+    course = fix.course_deg if fixed else None
     course_mag = None
     if course is not None and fix.mag_var_deg is not None:
         course_mag = course - fix.mag_var_deg
-    speed = fix.speed_mps
+    speed = fix.speed_mps if fixed else None
     return ",".join(
         [
             f"{talker}VTG",
@@ -183,7 +204,7 @@ def _gsa(fix: GpsFix, talker: str, decimals: int) -> str:
 
 def _gst(fix: GpsFix, talker: str, decimals: int) -> str | None:
     slat, slon = fix.sigma_lat_m, fix.sigma_lon_m
-    if slat is None and slon is None and fix.rms_m is None:
+    if (slat is None and slon is None and fix.rms_m is None) or _quality(fix) == 0:
         return None
     major, minor, orient = fix.semi_major_m, fix.semi_minor_m, fix.orientation_deg
     if major is None and slat is not None and slon is not None:
@@ -228,7 +249,7 @@ def validate_sentence_set(sentences) -> tuple[str, ...]:
 
 def encode_sentence(kind: str, fix: GpsFix, talker: str = "GN") -> bytes | None:
     """One sentence of type ``kind`` for ``fix``; None when the fix lacks its data
-    (GST without sigmas, HDT without heading)."""
+    (GST without sigmas or without a fix, HDT without heading)."""
     if talker not in TALKERS:
         raise ValueError(f"talker must be one of {TALKERS}")
     encoder = _ENCODERS[kind]
@@ -242,8 +263,8 @@ def encode_sentence(kind: str, fix: GpsFix, talker: str = "GN") -> bytes | None:
     raise EncodeError(f"{kind} does not fit in {MAX_SENTENCE_LEN} characters: {sentence!r}")
 
 
-def encode_epoch(fix: GpsFix, sentences=DEFAULT_SENTENCES, talker: str = "GN") -> list[bytes]:
-    """All configured sentences for one epoch, in ``SENTENCE_ORDER``."""
+def encode_epoch(fix: GpsFix, sentences=SENTENCE_ORDER, talker: str = "GN") -> list[bytes]:
+    """The sentences of ``sentences`` (default: every type) for one epoch, in ``SENTENCE_ORDER``."""
     out = []
     for kind in validate_sentence_set(sentences):
         sentence = encode_sentence(kind, fix, talker)

@@ -177,6 +177,7 @@ class EpochAssembler:
             talker=(gga or rmc or sentences[0]).talker,
             sentence_types=kinds,
             t_mono=sentences[0].t_mono,
+            t_mono_last=sentences[-1].t_mono,
         )
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import datetime as dt
+import math
 from dataclasses import dataclass
 
 
@@ -14,7 +15,8 @@ class GpsFix:
     altitude above mean sea level and geoid separation in metres; speed over ground in
     m/s; course over ground and ``heading_deg`` in degrees clockwise from true north;
     ``mag_var_deg`` magnetic variation, east positive; GST sigmas in metres (one sigma);
-    ``t_mono`` the host's monotonic clock when the epoch's first sentence arrived.
+    ``t_mono`` the host's monotonic clock when the epoch's first sentence arrived,
+    ``t_mono_last`` when its last one did (seconds).
 
     ``quality`` is the GGA fix quality (0 invalid, 1 GPS, 2 DGPS, 4 RTK fixed,
     5 RTK float, 6 dead reckoning, ...), None when the epoch had no GGA.
@@ -49,14 +51,22 @@ class GpsFix:
     talker: str | None = None
     sentence_types: tuple[str, ...] = ()
     t_mono: float | None = None
+    t_mono_last: float | None = None
+
+    @property
+    def has_position(self) -> bool:
+        """Both coordinates present, finite and on the globe (never half a position)."""
+        lat, lon = self.lat_deg, self.lon_deg
+        return (lat is not None and lon is not None and math.isfinite(lat) and math.isfinite(lon)
+                and abs(lat) <= 90.0 and abs(lon) <= 180.0)
 
     @property
     def has_fix(self) -> bool:
-        """True when the receiver claims a position: GGA quality above 0, or, without
-        a GGA, RMC status 'A'."""
+        """True when the receiver claims a position and there is one (``has_position``):
+        GGA quality above 0, or, without a GGA, RMC status 'A'."""
         if self.quality is not None:
-            return self.quality > 0 and self.lat_deg is not None
-        return self.rmc_status == "A" and self.lat_deg is not None
+            return self.quality > 0 and self.has_position
+        return self.rmc_status == "A" and self.has_position
 
     def to_json(self) -> dict:
         """A JSON-ready dict; times in ISO 8601, None for absent fields."""

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from .epochs import EpochAssembler
 from .fix import GpsFix
 from .framing import DEFAULT_MAX_LENGTH, FramerStats, NmeaFramer
-from .sentences import GGA, Sentence, parse_frame
+from .sentences import GGA, MalformedSentence, Sentence, parse_frame
 
 MALFORMED = "malformed"
 
@@ -22,13 +22,18 @@ class ReaderStats:
     passed checksum, header and field checks; ``rejected`` the rest by reason;
     ``fixes`` valid GGA with quality above 0; ``epochs`` completed epochs.
     ``malformed_by_type`` counts, by type, sentences whose checksum was right but
-    whose fields could not be read (a time of '|19322|', a date of '2208-1').
+    whose fields could not be read (a time of '|19322|', a date of '2208-1') or lie
+    outside their plausible range (quality 99, a speed of 400 digits; the rules are in
+    ``firmware_bridge.nmea.sentences``); ``malformed_by_reason`` names each refusal as
+    ``TYPE.field:reason`` (``GGA.quality:out_of_range``, ``GGA.position:half_position``,
+    ``RMC.date:syntax``). All of them are ``rejected['malformed']``.
     """
 
     framer: FramerStats = field(default_factory=FramerStats)
     valid: int = 0
     by_type: Counter = field(default_factory=Counter)
     malformed_by_type: Counter = field(default_factory=Counter)
+    malformed_by_reason: Counter = field(default_factory=Counter)
     fixes: int = 0
     epochs: int = 0
     recent_errors: deque = field(default_factory=lambda: deque(maxlen=10))
@@ -56,8 +61,10 @@ class ReaderStats:
             "epochs": self.epochs,
             "rejected": dict(sorted(rejected.items())),
             "malformed_by_type": dict(sorted(self.malformed_by_type.items())),
+            "malformed_by_reason": dict(sorted(self.malformed_by_reason.items())),
             "noise_bytes": self.framer.noise_bytes,
             "binary_frames": dict(sorted(self.framer.binary_frames.items())),
+            "binary_abandoned": dict(sorted(self.framer.binary_abandoned.items())),
         }
 
 
@@ -115,7 +122,12 @@ class NmeaReader:
             try:
                 sentence = parse_frame(frame)
             except Exception as exc:  # a reader must never die on its input
+                if isinstance(exc, MalformedSentence):
+                    reason = f"{frame.kind}.{exc.field or 'sentence'}:{exc.reason}"
+                else:  # a parser bug, not the input's fault: still counted, never fatal
+                    reason = f"{frame.kind}.sentence:{type(exc).__name__}"
                 self.stats.malformed_by_type[frame.kind] += 1
+                self.stats.malformed_by_reason[reason] += 1
                 self.stats.recent_errors.append(f"{frame.raw[:40]!r}: {exc}")
                 continue
             self.stats.valid += 1

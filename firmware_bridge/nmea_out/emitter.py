@@ -4,7 +4,8 @@ Each epoch is encoded once and handed to every sink in a single write, so the
 sentences of one epoch leave back to back. On a real serial line the bytes still take
 time: at 8N1 each byte is 10 bits, so an epoch of 300 bytes needs 625 ms at 4800 baud.
 ``line_budget`` checks before the first epoch that an epoch fits in the period and that
-GGA, RMC and VTG complete within ArduPilot's 150 ms window.
+GGA, RMC and VTG complete within ArduPilot's 150 ms window (:mod:`.budget`, which holds the
+line arithmetic; its names are re-exported here).
 """
 
 from __future__ import annotations
@@ -19,66 +20,34 @@ from dataclasses import dataclass, field, replace
 
 from ..nmea.encode import DEFAULT_SENTENCES, encode_epoch, validate_sentence_set
 from ..nmea.fix import GpsFix
+from .budget import ARDUPILOT_WINDOW_S, BITS_PER_BYTE, LineBudget, fix_window_s, line_budget, wire_time_s
 from .sinks import Sink
+
+__all__ = ["ARDUPILOT_WINDOW_S", "BITS_PER_BYTE", "EmitterStats", "LineBudget", "NmeaEmitter", "fix_window_s",
+           "line_budget", "replay_fixes", "wire_time_s"]
 
 log = logging.getLogger(__name__)
 
-ARDUPILOT_WINDOW_S = 0.150
 _UNIX_EPOCH = dt.datetime(1970, 1, 1, tzinfo=dt.timezone.utc)
 RATE_RANGE_HZ = (1.0, 10.0)
-BITS_PER_BYTE = 10  # 8N1: start bit, 8 data bits, stop bit
-
-
-def wire_time_s(nbytes: int, baud: int) -> float:
-    """Seconds that ``nbytes`` take on an 8N1 serial line at ``baud``."""
-    return nbytes * BITS_PER_BYTE / baud
-
-
-def fix_window_s(epoch: Sequence[bytes], baud: int) -> float:
-    """On a serial line at ``baud``, seconds from the end of the first to the end of the
-    last of the epoch's GGA, RMC and VTG: what ArduPilot requires within 150 ms."""
-    ends, elapsed = [], 0
-    for sentence in epoch:
-        elapsed += len(sentence)
-        if sentence[3:6] in (b"GGA", b"RMC", b"VTG"):
-            ends.append(elapsed)
-    if len(ends) < 2:
-        return 0.0
-    return wire_time_s(ends[-1] - ends[0], baud)
-
-
-@dataclass(frozen=True)
-class LineBudget:
-    """How an epoch fits on a serial line."""
-
-    baud: int
-    epoch_bytes: int
-    epoch_s: float
-    period_s: float
-    fix_window_s: float
-
-    @property
-    def fits(self) -> bool:
-        return self.epoch_s < self.period_s
-
-    @property
-    def ardupilot_ok(self) -> bool:
-        return self.fix_window_s <= ARDUPILOT_WINDOW_S
-
-
-def line_budget(epoch: Sequence[bytes], baud: int, rate_hz: float) -> LineBudget:
-    nbytes = sum(len(s) for s in epoch)
-    return LineBudget(baud, nbytes, wire_time_s(nbytes, baud), 1.0 / rate_hz, fix_window_s(epoch, baud))
 
 
 @dataclass
 class EmitterStats:
+    """Epochs sent, and every loss by where and why: ``sink_failures`` (writes a sink refused, by
+    sink), ``sink_drops`` (each sink's lost epochs by reason), ``late_epochs`` (skipped, never
+    burst), ``encode_errors``; ``time``: where the epochs' UTC came from (the owner's clock report);
+    ``publisher``: the counters of what drives the emitter (the loop's track resets, altitude)."""
+
     epochs: int = 0
     bytes: int = 0
     late_epochs: int = 0
     encode_errors: int = 0
     last_error: str | None = None
     sink_failures: dict = field(default_factory=dict)
+    sink_drops: dict = field(default_factory=dict)
+    time: dict = field(default_factory=dict)
+    publisher: dict = field(default_factory=dict)
 
 
 class NmeaEmitter:
@@ -123,6 +92,8 @@ class NmeaEmitter:
             if not sink.write(epoch):
                 key = sink.describe()
                 self.stats.sink_failures[key] = self.stats.sink_failures.get(key, 0) + 1
+            if sink.drops:
+                self.stats.sink_drops[sink.describe()] = dict(sink.drops)
         self.stats.epochs += 1
         self.stats.bytes += len(epoch)
         return epoch
@@ -138,6 +109,11 @@ class NmeaEmitter:
             utc = self._last_utc + dt.timedelta(seconds=0.01)
         self._last_utc = utc
         return utc
+
+    def reset_time(self) -> None:
+        """Forget the last UTC sent: the time base changed (the receiver's time replaced the
+        host's), so the next epoch may lie before it."""
+        self._last_utc = None
 
     def run(
         self,

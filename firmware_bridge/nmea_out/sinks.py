@@ -2,7 +2,8 @@
 
 Every sink takes one whole epoch per ``write`` and never blocks the caller: a consumer
 that does not keep up loses old data, never the newest epoch, and every loss is counted
-in ``dropped``. A GPS consumer is better served by a fresh fix than by a backlog.
+in ``dropped`` and, by its reason, in ``drops``. A GPS consumer is better served by a fresh
+fix than by a backlog.
 """
 
 from __future__ import annotations
@@ -13,11 +14,14 @@ import logging
 import os
 import socket
 import termios
+import threading
 import time
 import tty
 from pathlib import Path
 
 import serial
+
+from .budget import wire_time_s
 
 log = logging.getLogger(__name__)
 
@@ -30,6 +34,12 @@ class Sink:
     def __init__(self) -> None:
         self.epochs = 0
         self.dropped = 0
+        self.drops: dict[str, int] = {}
+
+    def _drop(self, reason: str) -> None:
+        """Count one lost epoch (or, for TCP, one disconnected client) under ``reason``."""
+        self.dropped += 1
+        self.drops[reason] = self.drops.get(reason, 0) + 1
 
     def write(self, data: bytes) -> bool:
         raise NotImplementedError
@@ -86,11 +96,11 @@ class PtySink(Sink):
 
     def write(self, data: bytes) -> bool:
         if self._closed:
-            self.dropped += 1
+            self._drop("closed")
             return False
         if self.backlog() > self.max_backlog_bytes:
             termios.tcflush(self._slave, termios.TCIFLUSH)
-            self.dropped += 1
+            self._drop("unread")
         try:
             n = os.write(self._master, data)
         except BlockingIOError:
@@ -98,13 +108,14 @@ class PtySink(Sink):
         if n < len(data):
             # Part of the epoch may sit in the queue: discard everything, send it whole.
             termios.tcflush(self._slave, termios.TCIFLUSH)
-            self.dropped += 1
+            self._drop("unread")
             try:
                 n = os.write(self._master, data)
             except BlockingIOError:
-                return False
-            if n < len(data):
+                n = 0
+            if n < len(data):               # not even an empty queue takes it whole
                 termios.tcflush(self._slave, termios.TCIFLUSH)
+                self._drop("no_room")
                 return False
         self.epochs += 1
         return True
@@ -135,12 +146,19 @@ class PtySink(Sink):
 
 
 class SerialSink(Sink):
-    """A real serial port (a UART wired to an autopilot's GPS input). A port that
-    vanishes (USB unplug) is reopened with backoff; epochs meanwhile are dropped."""
+    """A real serial port (a UART wired to an autopilot's GPS input), written by its own thread
+    so that ``write`` never blocks and the line carries neither half epochs nor a backlog.
+
+    ``write`` puts the epoch in a one-epoch slot. The thread writes the slot's epoch whole, then
+    waits while it is on the wire (its bytes at ``baud / 10`` B/s, and until the kernel's output
+    queue is empty) before it takes the next. An epoch still in the slot when a newer one comes is
+    the oldest: it is dropped (``superseded``), never the newest. A port that vanishes (USB
+    unplug) is reopened with backoff; epochs meanwhile are dropped (``port_down``).
+    """
 
     name = "serial"
 
-    def __init__(self, port: str, baud: int, write_timeout_s: float = 0.05, max_backoff_s: float = 2.0):
+    def __init__(self, port: str, baud: int, write_timeout_s: float = 1.0, max_backoff_s: float = 2.0):
         super().__init__()
         self.port, self.baud = port, baud
         self.write_timeout_s = write_timeout_s
@@ -151,6 +169,11 @@ class SerialSink(Sink):
         self._open()
         if self._serial is None:
             raise serial.SerialException(f"cannot open {port}")
+        self._cond = threading.Condition()
+        self._slot: bytes | None = None
+        self._closing = False
+        self._thread = threading.Thread(target=self._run, name=f"nmea-out {port}", daemon=True)
+        self._thread.start()
 
     def _open(self) -> None:
         try:
@@ -163,29 +186,74 @@ class SerialSink(Sink):
             log.warning("serial output %s unavailable: %s", self.port, exc)
 
     def write(self, data: bytes) -> bool:
-        if self._serial is None:
-            if time.monotonic() >= self._retry_at:
-                self._open()
-            if self._serial is None:
-                self.dropped += 1
+        with self._cond:
+            if self._closing:
+                self._drop("closed")
                 return False
+            if self._slot is not None:
+                self._drop("superseded")
+            self._slot = data
+            self._cond.notify()
+            return self._serial is not None or time.monotonic() >= self._retry_at
+
+    def _run(self) -> None:
+        while True:
+            with self._cond:
+                while self._slot is None and not self._closing:
+                    self._cond.wait()
+                if self._slot is None:
+                    return
+                data, self._slot = self._slot, None
+            self._send(data)
+
+    def _lost(self, reason: str) -> None:
+        with self._cond:                      # write() counts from the caller's thread
+            self._drop(reason)
+
+    def _send(self, data: bytes) -> None:
+        if self._serial is None and time.monotonic() >= self._retry_at:
+            self._open()
+        if self._serial is None:
+            self._lost("port_down")
+            return
+        start = time.monotonic()
         try:
             self._serial.write(data)
-        except serial.SerialTimeoutException:
-            self.dropped += 1
-            return False
+        except serial.SerialTimeoutException:     # the line is stalled (flow control): start clean
+            self._serial.reset_output_buffer()
+            self._lost("write_timeout")
+            return
         except (serial.SerialException, OSError) as exc:
             log.warning("serial output %s lost: %s", self.port, exc)
             self._serial.close()
             self._serial = None
             self._retry_at = time.monotonic() + self._backoff
-            self.dropped += 1
-            return False
+            self._lost("port_down")
+            return
         self.epochs += 1
-        return True
+        on_wire = start + wire_time_s(len(data), self.baud)
+        deadline = on_wire + self.write_timeout_s
+        while True:
+            now = time.monotonic()
+            try:
+                queued = self._serial.out_waiting
+            except (serial.SerialException, OSError):
+                queued = 0
+            if (now >= on_wire and queued == 0) or now >= deadline:
+                return
+            time.sleep(min(max(on_wire - now, 0.0), 0.05) or 0.005)
 
-    def close(self) -> None:
-        if self._serial is not None:
+    def close(self, drain_s: float = 0.5) -> None:
+        """Stop after the epoch in the slot is on the wire (at most ``drain_s``), then close."""
+        with self._cond:
+            self._closing = True
+            self._cond.notify_all()
+        self._thread.join(drain_s)
+        with self._cond:
+            if self._slot is not None:
+                self._slot = None
+                self._drop("closed")
+        if self._serial is not None and not self._thread.is_alive():
             self._serial.close()
 
     def describe(self) -> str:
@@ -223,7 +291,7 @@ class TcpSink(Sink):
 
     def write(self, data: bytes) -> bool:
         if self._closed:
-            self.dropped += 1
+            self._drop("closed")
             return False
         self._accept()
         kept = []
@@ -237,7 +305,7 @@ class TcpSink(Sink):
             if sent == len(data):
                 kept.append(client)
             else:
-                self.dropped += 1
+                self._drop("slow_client")
                 client.close()
         self._clients = kept
         self.epochs += 1

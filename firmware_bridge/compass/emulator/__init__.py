@@ -2,6 +2,7 @@
 
 from .bus import EmulatedBus, EmulatedDevice, fail_between, fail_transactions
 from .clock import VirtualClock
+from .faults import RegisterFault, force_counts, freeze, nack, parse_fault, stop
 from .field import EarthFieldModel, RecordedField
 from .hmc5883l import Hmc5883lEmulator
 from .qmc5883l import Qmc5883lEmulator
@@ -16,7 +17,13 @@ __all__ = [
     "Hmc5883lEmulator",
     "Qmc5883lEmulator",
     "RecordedField",
+    "RegisterFault",
     "VirtualClock",
     "fail_between",
     "fail_transactions",
+    "force_counts",
+    "freeze",
+    "nack",
+    "parse_fault",
+    "stop",
 ]

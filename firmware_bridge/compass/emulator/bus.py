@@ -11,6 +11,8 @@ from __future__ import annotations
 import errno
 from collections.abc import Callable, Iterable
 
+from .faults import NACK, STOP
+
 
 class EmulatedDevice:
     """A chip's register file. Subclasses implement ``read_next`` and ``write``."""
@@ -19,6 +21,10 @@ class EmulatedDevice:
 
     def set_pointer(self, register: int, now: float) -> None:
         self.pointer = register
+
+    def fault_at(self, t: float):
+        """A chip fault active at ``t`` (see :class:`MeasuringDevice`), or None."""
+        return None
 
     def read_next(self, now: float) -> int:
         raise NotImplementedError
@@ -34,11 +40,18 @@ class MeasuringDevice(EmulatedDevice):
     ``_measure(t)`` and ``_after_measurement(t)``, which returns the time of the next
     measurement or None. ``advance(now)`` runs every measurement due by ``now``; the bus
     calls it, through ``set_pointer``/``read_next``/``write``, at each transaction.
+    ``faults``: :class:`~.faults.RegisterFault` s (freeze, stop, forced counts) that the
+    subclass's ``_measure`` honours through ``fault_at(t)``; a ``stop`` skips measurements.
     """
 
     source = None
     _next_measurement: float | None = None
     exhausted = False
+    faults: tuple = ()
+
+    def fault_at(self, t: float):
+        """The first of ``faults`` active at ``t``, or None."""
+        return next((f for f in self.faults if f.active(t)), None)
 
     def advance(self, now: float) -> None:
         while self._next_measurement is not None and self._next_measurement <= now:
@@ -47,7 +60,9 @@ class MeasuringDevice(EmulatedDevice):
                 self.exhausted = True
                 self._next_measurement = None
                 return
-            self._measure(t)
+            fault = self.fault_at(t)
+            if fault is None or fault.kind != STOP:
+                self._measure(t)
             self._next_measurement = self._after_measurement(t)
 
     def set_pointer(self, register: int, now: float) -> None:
@@ -100,6 +115,10 @@ class EmulatedBus:
         device = self.devices.get(address)
         if device is None:
             raise OSError(errno.EREMOTEIO, f"Remote I/O error: no device at 0x{address:02X}")
+        fault = device.fault_at(now)
+        if fault is not None and fault.kind == NACK:
+            self.faults_injected += 1
+            raise OSError(errno.EREMOTEIO, f"Remote I/O error: the chip at 0x{address:02X} does not answer (injected)")
         return device
 
     # -- the smbus2.SMBus methods the drivers use -----------------------------------

@@ -12,6 +12,7 @@
 * RDY is set when new data are placed, reads clear for 250 us around each update, stays
   set in continuous mode and is cleared by reading the data in single mode.
 * The register pointer increments after each byte read and wraps from 12 to 0.
+* ``faults`` (:mod:`.faults`): frozen output registers, a stopped chip, forced counts.
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ from ..hmc5883l import (
     STATUS_RDY,
 )
 from .bus import MeasuringDevice
+from .faults import COUNTS, FREEZE
 
 SINGLE_MEASUREMENT_S = 0.006
 RDY_LOW_S = 250e-6
@@ -46,8 +48,9 @@ RDY_LOW_S = 250e-6
 class Hmc5883lEmulator(MeasuringDevice):
     address = ADDRESS
 
-    def __init__(self, source, now: float):
+    def __init__(self, source, now: float, faults=()):
         self.source = source
+        self.faults = tuple(faults)
         self.regs = bytearray(13)
         self.regs[REG_CRA] = 0x10  # 1 sample, 15 Hz, normal measurement
         self.regs[REG_CRB] = 0x20  # gain 1 (1090 LSB/gauss)
@@ -96,11 +99,15 @@ class Hmc5883lEmulator(MeasuringDevice):
         counts = np.rint(np.asarray(self.source.field_at(t)) * lsb).astype(int)
         lo, hi = COUNT_RANGE
         counts = [int(c) if lo <= c <= hi else OVERFLOW for c in counts]
-        x, y, z = counts
-        for i, value in enumerate((x, z, y)):  # register order X, Z, Y
-            raw = value & 0xFFFF
-            self.regs[REG_DATA + 2 * i] = raw >> 8
-            self.regs[REG_DATA + 2 * i + 1] = raw & 0xFF
+        fault = self.fault_at(t)
+        if fault is not None and fault.kind == COUNTS:
+            counts = fault.apply(counts)
+        if fault is None or fault.kind != FREEZE:
+            x, y, z = counts
+            for i, value in enumerate((x, z, y)):  # register order X, Z, Y
+                raw = value & 0xFFFF
+                self.regs[REG_DATA + 2 * i] = raw >> 8
+                self.regs[REG_DATA + 2 * i + 1] = raw & 0xFF
         self.rdy = True
         self._rdy_low_until = t + RDY_LOW_S
         self._read_mask = 0

@@ -9,6 +9,7 @@
   the output has begun, new data are held back until register 0x05 has been read.
 * The pointer increments after each byte; with roll-over enabled (control 2 bit 6) it
   wraps from 0x06 back to 0x00.
+* ``faults`` (:mod:`.faults`): frozen output registers, a stopped chip, forced counts.
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ from ..qmc5883l import (
     STATUS_OVL,
 )
 from .bus import MeasuringDevice
+from .faults import COUNTS, FREEZE
 
 REG_LAST = 0x0D
 
@@ -42,8 +44,9 @@ REG_LAST = 0x0D
 class Qmc5883lEmulator(MeasuringDevice):
     address = ADDRESS
 
-    def __init__(self, source, now: float, temperature_counts: int = 2500):
+    def __init__(self, source, now: float, temperature_counts: int = 2500, faults=()):
         self.source = source
+        self.faults = tuple(faults)
         self.temperature_counts = temperature_counts
         self.measurements = 0
         self.held_back = 0
@@ -81,10 +84,14 @@ class Qmc5883lEmulator(MeasuringDevice):
         counts = np.rint(np.asarray(self.source.field_at(t)) * self.lsb_per_gauss).astype(int)
         overflow = bool(np.any(counts > 32767) or np.any(counts < -32768))
         counts = np.clip(counts, -32768, 32767)
-        for i, value in enumerate(counts):
-            raw = int(value) & 0xFFFF
-            self.regs[REG_DATA + 2 * i] = raw & 0xFF
-            self.regs[REG_DATA + 2 * i + 1] = raw >> 8
+        fault = self.fault_at(t)
+        if fault is not None and fault.kind == COUNTS:
+            counts = fault.apply(counts)
+        if fault is None or fault.kind != FREEZE:
+            for i, value in enumerate(counts):
+                raw = int(value) & 0xFFFF
+                self.regs[REG_DATA + 2 * i] = raw & 0xFF
+                self.regs[REG_DATA + 2 * i + 1] = raw >> 8
         status = self.regs[REG_STATUS]
         dor = STATUS_DOR if status & STATUS_DRDY else 0
         self.regs[REG_STATUS] = STATUS_DRDY | dor | (STATUS_OVL if overflow else 0)
