@@ -180,6 +180,8 @@ class SerialGpsReader:
                     self.stats.last_data_mono = now
                     yield from self._fresh(self.reader.feed(data, now))
                 else:
+                    # a quiet line: a binary header waiting for its frame is judged by the clock too
+                    yield from self._fresh(self.reader.feed(b"", now))
                     since = self.reader.epoch_open_since()
                     if since is not None and now - since > self._idle_s:
                         self.reader.close_epoch()

@@ -182,7 +182,34 @@ def loop_page(before: dict | None, after: dict, runtime: dict | None) -> str:
     return "\n".join(lines) + "\n"
 
 
-def headline(after: dict | None, runtime: dict | None) -> str:
+def fault_rows(faults: dict | None) -> list[str]:
+    """Issue 14's fault suite (docs/results/faults.json) as headline rows."""
+    if not faults:
+        return []
+    cmd, rows = f"`{faults['command']}`", []
+    fuzz = faults.get("fuzz") or []
+    if fuzz:
+        bad = {k: sum(f[k] for f in fuzz) for k in ("crashes", "hangs", "wrong_accepts")}
+        rows.append(f"| fuzzed inputs to the NMEA, compass CSV, session and config readers | 0 crashes, hangs, wrong accepts | "
+                    f"{sum(f['inputs'] for f in fuzz)} inputs: {bad['crashes']} / {bad['hangs']} / {bad['wrong_accepts']} | "
+                    f"{cmd} |")
+    inject = faults.get("inject") or []
+    if inject:
+        lost = sum(r["epochs_lost"] for r in inject)
+        expected = sum(r["epochs_expected"] for r in inject)
+        rows.append(f"| faults injected into `edge run` ({', '.join(r['scenario'] for r in inject)}) | all survived, "
+                    f"reported, no lie | {sum(r['passed'] for r in inject)} of {len(inject)} passed; {lost} of {expected} "
+                    f"NMEA epochs lost | {cmd} |")
+    soak = faults.get("soak")
+    if soak:
+        rows.append(f"| `edge run` soak, {soak['seconds'] / 60:.0f} min | no leak, no epoch lost | RSS "
+                    f"{soak['rss_mib_first']} to {soak['rss_mib_last']} MiB ({soak['rss_mib_per_hour_second_half']} MiB/h "
+                    f"over the second half), fds {soak['fds'][0]}-{soak['fds'][-1]}, {soak['epochs_lost']} of "
+                    f"{soak['epochs_expected']} epochs lost | {cmd} |")
+    return rows
+
+
+def headline(after: dict | None, runtime: dict | None, faults: dict | None = None) -> str:
     rows = ["| what | target | measured | command |", "| --- | --- | --- | --- |"]
     cmd = "`python scripts/eval_loop.py --set issue12`"
     if after:
@@ -219,8 +246,10 @@ def headline(after: dict | None, runtime: dict | None) -> str:
         v = runtime["tests"]["value"]
         rows.append(f"| `pytest -m \"not slow\"` | under a minute | {v['not_slow']['wall_s']:.0f} s | "
                     f"`python scripts/measure_runtime.py tests` |")
+    rows += fault_rows(faults)
     rows.append("")
-    rows.append("Details, before/after and provenance: [docs/results/loop.md](docs/results/loop.md).")
+    rows.append("Details, before/after and provenance: [docs/results/loop.md](docs/results/loop.md)"
+                + ("; the fault suite: [docs/results/faults.md](docs/results/faults.md)." if faults else "."))
     return "\n".join(rows)
 
 
@@ -232,7 +261,7 @@ def render() -> dict[Path, str]:
     readme = ROOT / "README.md"
     text = readme.read_text()
     a, b = text.index(BEGIN) + len(BEGIN), text.index(END)
-    out[readme] = text[:a] + "\n" + headline(after, runtime) + "\n" + text[b:]
+    out[readme] = text[:a] + "\n" + headline(after, runtime, load("faults.json")) + "\n" + text[b:]
     return out
 
 

@@ -158,6 +158,22 @@ def test_nmea_time_is_the_receivers_on_a_robot_whose_clock_says_1970(tmp_path, c
     assert status[0]["time_source"] == "host" and status[-1]["time_source"] == "receiver"
 
 
+def test_a_cold_receivers_default_date_without_a_fix_never_sets_the_clock(tmp_path):
+    """Status V epochs of a receiver before its first fix carry its firmware's date (1980-01-06)."""
+    drive = Drive(tmp_path)
+    cold = dt.datetime(1980, 1, 6, tzinfo=dt.timezone.utc)
+
+    def gps(k, elapsed):
+        if k < 4:                                    # no fix yet: the firmware's default time
+            return GpsFix(utc=cold + dt.timedelta(seconds=k), quality=0, satellites=0, rmc_status="V")
+        return drive.fix(k, elapsed)
+
+    drive.run(12.0, gps)
+    sent = drive.sent()
+    assert sent and not [f for f in sent if f.utc.year == 1980]
+    assert sent[-1].utc.year == 2026 and drive.emitter.stats.time["source"] == "receiver"
+
+
 def test_the_clock_is_smoothed_and_survives_an_outlier_but_follows_a_jump():
     clock = NmeaClock(lambda t: 0.0, smoothing=0.1, jump_s=1.0, confirm=3)
     assert clock.source == "host" and clock.utc(5.0).year == 1970 and clock.host_epochs == 1

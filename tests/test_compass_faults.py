@@ -204,6 +204,7 @@ def test_overflow_rows_in_a_csv_are_replayed_refused_and_said(tmp_path):
     assert "samples refused by the driver: x overflow (-4096)" in r.stderr
 
 
+@pytest.mark.slow              # ten seconds of fuzzing: the whole suite's, not the quick pass's
 def test_the_compass_csv_fuzzer_finds_nothing_in_10_s():
     report = fuzz(seed=14, budget_s=10.0)
     assert report.clean, report.examples

@@ -321,6 +321,10 @@ def bad_configurations(rig: Rig) -> list[tuple[str, dict | str, str]]:
         ("init-support-below-support", with_(rig, vision={"init_min_support": 2}), "vision.init_min_support"),
         ("min-sigma-above-max", with_(rig, vision={"min_sigma_m": 10.0}), "vision.min_sigma_m"),
         ("history-too-short", with_(rig, filter={"history_s": 1.0}), "filter.history_s"),
+        ("max-age-under-the-quiet-line", with_(rig, gps={"max_age_s": 0.2}), "gps.max_age_s"),
+        # a character device that is no serial port: start would fail configuring it
+        ("gps-port-dev-null", with_(rig, gps={"port": "/dev/null"}), "gps.port"),
+        ("serial-out-dev-null", with_(rig, output={"nmea": ["serial:/dev/null@9600"]}), "output.nmea"),
         # files, folders and devices
         ("models-missing", with_(rig, vision={"models": str(t / "no-models")}), "vision.models"),
         ("models-no-suite", with_(rig, vision={"models": str(t / "empty-models")}), "vision.models"),
@@ -452,6 +456,7 @@ def test_every_numeric_key_has_a_range():
     assert not missing
 
 
+@pytest.mark.slow              # ten seconds of fuzzing: the whole suite's, not the quick pass's
 def test_the_config_fuzzer_finds_no_crash_hang_or_wrong_accept():
     report = fuzz(seed=14, budget_s=10.0)
     assert report.clean, report.examples

@@ -8,6 +8,7 @@ import datetime as dt
 import math
 
 import numpy as np
+import pytest
 
 from edge.adapters.gps import GpsAdapter
 from edge.geodesy import Datum, local_to_geodetic
@@ -25,6 +26,7 @@ ISSUE_14_GGA = b"$GPGGA,123510,4807.038,N,,,1,08,0.9,545.4,M,46.9,M,,*27\r\n"
 SPEED_400_DIGITS = frame_sentence("GPRMC,010010.00,A,3542.6000,N,13931.3800,E," + "9" * 400 + ",60.0,131226,,,A")
 
 
+@pytest.mark.slow              # ten seconds of fuzzing: the whole suite's, not the quick pass's
 def test_the_nmea_fuzzer_finds_no_crash_hang_or_wrong_accept():
     report = fuzz(seed=14, budget_s=10.0)
     assert report.clean, report.examples

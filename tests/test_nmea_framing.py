@@ -211,9 +211,9 @@ def test_a_sentence_keeps_the_arrival_time_of_the_chunk_that_held_its_last_byte(
     framer = NmeaFramer()
     header = b"\xd3\x00\xff"  # an RTCM 3 header: what follows waits for its 261 bytes, then its CRC
     assert framer.feed(header + GGA, t_mono=1.0) == []
-    assert framer.feed(bytes(30) + RMC, t_mono=2.0) == []
-    frames = framer.feed(bytes(200), t_mono=3.0)
-    assert [(f.kind, f.t_mono) for f in frames] == [("GGA", 1.0), ("RMC", 2.0)]
+    assert framer.feed(bytes(30) + RMC, t_mono=1.1) == []
+    frames = framer.feed(bytes(200), t_mono=1.2)
+    assert [(f.kind, f.t_mono) for f in frames] == [("GGA", 1.0), ("RMC", 1.1)]
 
 
 def test_binary_frames_of_every_length_back_to_back_are_recognised():
@@ -228,12 +228,14 @@ def test_binary_frames_of_every_length_back_to_back_are_recognised():
     assert [f.kind for f in frames] == ["GGA"] and stats.binary_frames == expected
 
 
-def test_a_false_binary_header_holds_a_live_line_only_as_long_as_its_frame_could_take():
+def test_a_false_binary_header_holds_a_live_line_at_most_half_a_second():
     claims_8_kb = b"\xb5\x62\x01\x07\x00\x20"  # six bytes claiming an 8192-byte payload: 17 s at 4800 baud
     framer = NmeaFramer()
     assert framer.feed(claims_8_kb + GGA, t_mono=0.0) == []
-    assert framer.feed(RMC, t_mono=2.0) == []  # an 8 KB frame may take 2.1 s at 38400 baud
-    assert [f.kind for f in framer.feed(GGA, t_mono=2.5)] == ["GGA", "RMC", "GGA"]
+    assert framer.feed(RMC, t_mono=0.4) == []
+    # a quiet read (no bytes) past the limit releases what the header held back
+    assert [f.kind for f in framer.feed(b"", t_mono=0.55)] == ["GGA", "RMC"]
+    assert [f.kind for f in framer.feed(GGA, t_mono=0.6)] == ["GGA"]
     assert framer.stats.binary_abandoned == {"UBX": 1} and framer.stats.noise_bytes == len(claims_8_kb)
     frames, stats = frame_all(claims_8_kb + GGA + RMC)  # a file (no arrival times) waits for its end
     assert [f.kind for f in frames] == ["GGA", "RMC"] and not stats.binary_abandoned

@@ -68,6 +68,32 @@ def test_compass_data_stopping_after_20_s_is_stale_within_1_s_and_the_heading_si
     assert by_t[59.0].compass_state == "ok" and by_t[59.0].heading_sigma_deg < 5.0
 
 
+def test_a_stale_compass_stops_the_hdt_sent_and_it_returns_with_the_compass():
+    """The NMEA an autopilot takes its yaw from: no HDT once the heading is no longer known."""
+    import datetime as dt
+
+    from edge.loop.outputs import HDT_MAX_SIGMA_DEG, nmea_fix
+    from firmware_bridge.nmea.encode import encode_epoch
+
+    rng = np.random.default_rng(1)
+    cfg = LoopConfig()
+    loop = Loop(DATUM, cfg)
+    states = run(loop, 60, rng, compass_on=lambda t: t <= 20.0 or t > 45.0)
+    utc = dt.datetime(2026, 12, 15, tzinfo=dt.timezone.utc)
+
+    def sends_hdt(s):
+        epoch = encode_epoch(nmea_fix(s, DATUM, utc, cfg.output, cfg.gps.uere_m, None), cfg.output.sentences)
+        return any(b"HDT," in sentence for sentence in epoch)
+
+    assert "HDT" in cfg.output.sentences
+    assert all(sends_hdt(s) for s in states if 7.0 <= s.t <= 20.0)     # placed at about 6 s
+    silent = [s.t for s in states if 20.0 < s.t <= 47.0 and not sends_hdt(s)]
+    assert silent and all(s.heading_sigma_deg > HDT_MAX_SIGMA_DEG for s in states if silent[0] <= s.t <= 45.0)
+    assert silent[0] < 20.0 + 15.0                     # the heading's sigma passes 10 deg within seconds
+    assert all(not sends_hdt(s) for s in states if silent[0] <= s.t <= 45.0)
+    assert all(sends_hdt(s) for s in states if 50.0 <= s.t <= 60.0)
+
+
 def test_a_compass_that_never_gave_a_reading_is_absent_never_ok():
     rng = np.random.default_rng(2)
     clock = VirtualClock()

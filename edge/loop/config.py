@@ -331,6 +331,9 @@ def _cross_checks(cfg: LoopConfig, where: str) -> None:
     if ch.gate_fail_disturbed > ch.gate_window:
         refuse(f"compass_health.gate_fail_disturbed = {ch.gate_fail_disturbed} is more than "
                f"compass_health.gate_window = {ch.gate_window}: the compass could never be disturbed")
+    if 0.0 < cfg.gps.max_age_s < 0.5:
+        refuse(f"gps.max_age_s = {cfg.gps.max_age_s:g}: an epoch closed by the quiet line is already 0.2-0.35 s "
+               "old; under 0.5 s every fix would be dropped as stale (0 turns the rule off)")
     _compass_checks(cfg.compass, refuse)
     _output_checks(cfg, refuse)
 

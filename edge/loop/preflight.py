@@ -20,6 +20,21 @@ from .config import LoopConfig
 from .sinkspec import parse_sink_spec
 
 
+def _serial_problem(path: str) -> str | None:
+    """Why ``path`` cannot serve as a serial port (None where it can): opened read-write without
+    becoming the controlling terminal, and a terminal (``/dev/null`` is a character device too)."""
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+    except PermissionError:
+        return f"{path}: permission denied (is the service's user in the dialout group?)"
+    except OSError as exc:
+        return f"{path}: cannot be opened ({exc.strerror})"
+    try:
+        return None if os.isatty(fd) else f"{path} is not a serial port (not a terminal)"
+    finally:
+        os.close(fd)
+
+
 def _char_device(path: str) -> bool:
     try:
         return stat.S_ISCHR(os.stat(path).st_mode)
@@ -63,7 +78,10 @@ def _gps(cfg: LoopConfig) -> list[str]:
         return ["gps.port is not set"]
     if not Path(port).exists():
         return [f"gps.port {port}: no such device"]
-    return [] if _char_device(port) else [f"gps.port {port}: not a serial device (a character device)"]
+    if not _char_device(port):
+        return [f"gps.port {port}: not a serial device (a character device)"]
+    problem = _serial_problem(port)
+    return [f"gps.port {problem}"] if problem else []
 
 
 def _compass(cfg: LoopConfig) -> list[str]:
@@ -124,6 +142,8 @@ def _outputs(cfg: LoopConfig) -> list[str]:
                 problems.append(f"{key} no such serial device")
             elif not _char_device(s.path):
                 problems.append(f"{key} {s.path} is not a serial device (a character device)")
+            elif problem := _serial_problem(s.path):
+                problems.append(f"{key} {problem}")
         elif s.kind in ("pty", "file"):
             problem = _writable_target("output.nmea", s.path, s.kind)
             if problem:

@@ -47,7 +47,9 @@ class Publisher:
 
     def gps(self, reading) -> None:
         fix = reading.fix
-        if self.clock is not None:
+        if self.clock is not None and fix.has_fix:
+            # only an epoch with a fix: a receiver's cold start sends its firmware's default date
+            # (1980-01-06, 2006) beside status V, and that time must not set the clock
             self.clock.observe(fix.utc, reading.t_valid)
         if fix.has_fix:
             self.last_gps = fix

@@ -38,6 +38,20 @@ class MissingDevices(OSError):
     pass
 
 
+def _build_sinks(specs: list[str]) -> list:
+    """Every configured NMEA sink; where one cannot be built, those already built are closed
+    (a pty link, a TCP socket, a serial thread left behind would outlive the failed start)."""
+    sinks = []
+    try:
+        for spec in specs:
+            sinks.append(make_sink(spec))
+    except BaseException:
+        for sink in sinks:
+            sink.close()
+        raise
+    return sinks
+
+
 class Service:
     """The live driver: source threads and the vision thread put typed events on one queue;
     the fusion thread (the caller's) hands them to ``Loop.handle`` and publishes every
@@ -54,7 +68,7 @@ class Service:
         self.slot = LatestFrame()
         mono0, wall_ns0 = time.monotonic(), time.time_ns()
         self.rt = build_runtime(cfg, ns_of=lambda t: wall_ns0 + int((t - mono0) * 1e9),
-                                nmea_sinks=[make_sink(s) for s in cfg.output.nmea], mcap=cfg.output.mcap or None,
+                                nmea_sinks=_build_sinks(cfg.output.nmea), mcap=cfg.output.mcap or None,
                                 metadata={"generator": "edge run"}, latency="measured", wall_clock_utc=True)
         self.loop = self.rt.loop
         self.vision = self.rt.vision
@@ -175,6 +189,7 @@ class Service:
                 "sources": {s.name: {"count": s.count, "error": s.error,
                                      **({"dropped": s.dropped} if hasattr(s, "dropped") else {})}
                             for s in self.sources},
+                "gps_fixes_refused": dict(sorted(self.loop.gps.refused.items())),   # claimed, but unusable
                 "gps": self.loop.gps_health.state, "compass": self.loop.compass_health.state,
                 "camera": self.loop.camera.state, "compass_chip": getattr(self.compass, "health", None),
                 "nmea": dict(self.rt.emitter.stats.__dict__), "scheduler": self.vision.scheduler.report(),

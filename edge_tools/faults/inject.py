@@ -46,6 +46,10 @@ def poison_sentences() -> list[tuple[str, bytes]]:
     ]
 
 
+# the poison that must be refused and counted (the 999.9 variation is a receiver's placeholder: absent)
+REFUSED_POISON = {name for name, _ in poison_sentences() if name != "rmc-variation-999.9"}
+
+
 def poison_schedule(seconds: float, seed: int = 14, start_s: float = 8.0, every_s: float = 2.5) -> list[Poison]:
     """The poison sentences and byte bursts, one every ``every_s`` from ``start_s``, in turn."""
     rng = random.Random(seed)
@@ -100,9 +104,16 @@ def judge(scenario: Scenario, result: RigResult, pose: dict, far_m: float = 50.0
         "traceback": result.traceback, "poison_sent": len(result.poison_sent),
         "health": sorted(f"{s}:{n}" for s, n in states), "expected_health": scenario.expect_health,
     }
+    # what edge sent that a reader refuses (quality 99, a half position...) is a lie passed on
+    out["output_sentences_refused"] = sum(result.output_rejected.values())
+    # every poison sentence the line carried must be refused by name (a placeholder is absent instead)
+    gps = ((result.summary.get("sources") or {}).get("gps") or {}).get("dropped") or {}
+    refused = sum((gps.get("malformed_by_reason") or {}).values())
+    due = sum(1 for name in result.poison_sent if name in REFUSED_POISON)
+    out["poison_refused"], out["poison_due"] = refused, due
     out["crashes"] = int(not result.alive_until_stop or result.traceback or result.exit_code not in (0,))
     out["hangs"] = int(result.stop_s > 10.0 or (gaps and max(gaps) > 2.0))
-    out["wrong_accepts"] = len(far) + int(not health_ok)
+    out["wrong_accepts"] = len(far) + int(not health_ok) + out["output_sentences_refused"] + max(due - refused, 0)
     out["passed"] = out["crashes"] == 0 and out["hangs"] == 0 and out["wrong_accepts"] == 0
     return out
 

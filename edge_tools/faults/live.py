@@ -13,6 +13,7 @@ Used by the fault-injection replay (:mod:`.inject`) and the soak (:mod:`.soak`).
 from __future__ import annotations
 
 import datetime as dt
+import json
 import math
 import os
 import signal
@@ -26,7 +27,6 @@ from pathlib import Path
 from firmware_bridge.nmea.fix import GpsFix
 from firmware_bridge.nmea.reader import NmeaReader
 from firmware_bridge.nmea_out.emitter import NmeaEmitter
-from firmware_bridge.nmea_out.sinks import PtySink
 
 from ..bench_service import _wait_for
 
@@ -68,13 +68,48 @@ def proc_sample(pid: int, t_s: float) -> Sample | None:
     return Sample(t_s, values.get("VmRSS", 0), fds, values.get("Threads", 0))
 
 
+class RawPty:
+    """A pseudo-terminal linked at ``link`` whose every byte is delivered, as a receiver's UART
+    delivers it (no dropping of what the reader has not taken yet, unlike the NMEA sinks):
+    ``write`` waits while the line's buffer is full, up to ``timeout_s``."""
+
+    def __init__(self, link: Path):
+        import tty
+
+        self.link = Path(link)
+        self.master, self.slave = os.openpty()
+        tty.setraw(self.slave)
+        os.set_blocking(self.master, False)
+        os.symlink(os.ttyname(self.slave), self.link)
+        self.short_writes = 0
+
+    def write(self, data: bytes, timeout_s: float = 5.0) -> bool:
+        view, deadline = memoryview(data), time.monotonic() + timeout_s
+        while view:
+            try:
+                view = view[os.write(self.master, view):]
+            except BlockingIOError:
+                if time.monotonic() > deadline:
+                    self.short_writes += 1
+                    return False
+                time.sleep(0.005)
+        return True
+
+    def close(self) -> None:
+        if self.link.is_symlink():
+            self.link.unlink()
+        for fd in (self.master, self.slave):
+            os.close(fd)
+
+
 class GpsFeed:
     """A receiver on a pseudo-terminal: one epoch a second at a fixed position (the robot
-    stands; the camera clip plays), and the poison schedule between epochs."""
+    stands; the camera clip plays), and the poison schedule between epochs, every byte of it
+    delivered (``sent_poison`` names only what reached the line whole)."""
 
     def __init__(self, link: Path, lat: float, lon: float, poison: list[Poison] = (), alt_m: float = 60.0,
                  stop_after_s: float | None = None):
-        self.sink = PtySink(link, max_backlog_bytes=4000)
+        self.sink = RawPty(link)
         self.emitter = NmeaEmitter([], GPS_SENTENCES, "GP", 1.0)
         self.base = GpsFix(lat_deg=lat, lon_deg=lon, alt_msl_m=alt_m, geoid_sep_m=39.4, quality=1, satellites=10,
                            hdop=0.9, speed_mps=0.0, sigma_lat_m=3.0, sigma_lon_m=3.0, sigma_alt_m=4.5)
@@ -96,8 +131,8 @@ class GpsFeed:
             now = time.monotonic() - t0
             while pending and pending[0].at_s <= now:
                 p = pending.pop(0)
-                self.sink.write(p.data)
-                self.sent_poison.append(p.name)
+                if self.sink.write(p.data):
+                    self.sent_poison.append(p.name)
             if k <= now and (self.stop_after_s is None or now < self.stop_after_s):
                 utc = dt.datetime.now(dt.timezone.utc).replace(microsecond=0)
                 fix = GpsFix(**{**self.base.__dict__, "utc": utc})
@@ -110,8 +145,8 @@ class GpsFeed:
 
     def close(self) -> None:
         self._stop.set()
-        self._thread.join(2.0)
-        self.sink.close(drain_s=0.0)
+        self._thread.join(6.0)
+        self.sink.close()
 
 
 class OutputTap:
@@ -172,6 +207,8 @@ class RigResult:
     health: list[dict] = field(default_factory=list)
     poison_sent: list[str] = field(default_factory=list)
     t_start: float = 0.0
+    summary: dict = field(default_factory=dict)          # ``edge run --json``'s summary at its exit
+    output_rejected: dict = field(default_factory=dict)  # what the tap's reader refused of edge's NMEA
 
     @property
     def traceback(self) -> bool:
@@ -245,8 +282,10 @@ def run_rig(work: Path, seconds: float, *, video: Path, pose: dict, models: str 
     samples: list[Sample] = []
     tap = None
     with open(log_path, "w") as log:
+        summary_path = work / "summary.json"
+        out = open(summary_path, "w")  # noqa: SIM115 - the child writes it; closed below
         run = subprocess.Popen([sys.executable, "-X", "faulthandler", "-m", "edge_cli.main", "run", "--config",
-                                str(cfg)], stderr=log, stdout=subprocess.DEVNULL, text=True,
+                                str(cfg), "--json"], stderr=log, stdout=out, text=True,
                                env={**os.environ, "PYTHONUNBUFFERED": "1"})
         try:
             _wait_for(out_pty, run, 90, "edge run")
@@ -287,10 +326,16 @@ def run_rig(work: Path, seconds: float, *, video: Path, pose: dict, models: str 
             if tap is not None:
                 tap.close()
             feed.close()
+            out.close()
+    try:
+        summary = json.loads(summary_path.read_text() or "{}")
+    except ValueError:
+        summary = {}
     return RigResult(seconds=elapsed, output_rate_hz=output_rate_hz, fixes=list(tap.fixes) if tap else [],
                      samples=samples, exit_code=rc, alive_until_stop=alive, stop_s=stop_s,
                      stderr=log_path.read_text(), health=read_health(mcap), poison_sent=feed.sent_poison,
-                     t_start=t0)
+                     t_start=t0, summary=summary,
+                     output_rejected=dict(tap.reader.stats.rejected) if tap else {})
 
 
 def offset_m(fix: GpsFix, pose: dict) -> float:

@@ -47,6 +47,12 @@ _UBX_MAX_PAYLOAD = 8192
 _BINARY_BAUD = 38400
 """The slowest line a long binary frame is expected on (u-blox F9 default): a frame may take
 its length at this rate to arrive, and at least ``NmeaFramer.binary_wait_s``."""
+BINARY_MAX_WAIT_S = 0.5
+"""The longest any binary header may hold back the bytes behind it (s): well under the 1 s after
+which the serial reader drops an epoch as stale, so that a false header (three bytes, ``D3 03
+FF``) cannot make the epochs behind it stale. A genuine frame longer than this at its line's
+rate is read as noise (edge uses no binary message; it only keeps their payload from being read
+as NMEA)."""
 
 
 @dataclass(frozen=True)
@@ -226,12 +232,13 @@ class NmeaFramer:
         A UBX or RTCM 3 header holds back the bytes behind it until its frame is complete;
         with arrival times (live streams), it is given up on (one byte of noise, counted in
         ``binary_abandoned``) once it has waited this long, or its length's time at 38400
-        baud if longer, so that six crafted bytes claiming an 8 KB frame cannot blank the
-        GPS for 17 s at 4800 baud.
+        baud if longer, and never longer than ``BINARY_MAX_WAIT_S`` (0.5 s), so that six
+        crafted bytes claiming an 8 KB frame cannot blank the GPS. The wait is checked on
+        every feed, an empty one (a quiet line) included.
     """
 
     def __init__(self, max_length: int = DEFAULT_MAX_LENGTH, require_checksum: bool = True,
-                 binary_wait_s: float = 1.0):
+                 binary_wait_s: float = 0.25):
         if max_length < 10:
             raise ValueError("max_length must be at least 10 bytes")
         self.max_length = max_length
@@ -384,7 +391,8 @@ class NmeaFramer:
             return None
         at = self._base + pos
         since = next((t for end, t in self._stamps if end > at), None)  # its first byte's arrival
-        if since is None or self._now - since <= max(self.binary_wait_s, total * 10 / _BINARY_BAUD):
+        wait = min(max(self.binary_wait_s, total * 10 / _BINARY_BAUD), BINARY_MAX_WAIT_S)
+        if since is None or self._now - since <= wait:
             return None
         self.stats.binary_abandoned[protocol] += 1
         return 1

@@ -154,6 +154,8 @@ class NmeaEmitter:
     def close(self) -> None:
         for sink in self.sinks:
             sink.close()
+            if sink.drops:                        # what a sink's own thread lost after the last epoch
+                self.stats.sink_drops[sink.describe()] = dict(sink.drops)
 
 
 def replay_fixes(

@@ -204,11 +204,26 @@ class SerialSink(Sink):
                 if self._slot is None:
                     return
                 data, self._slot = self._slot, None
-            self._send(data)
+            try:
+                self._send(data)
+            except Exception as exc:              # noqa: BLE001 - the thread must outlive any port error
+                log.warning("serial output %s failed: %s", self.port, exc)
+                self._down()
+                self._lost("port_down")
 
     def _lost(self, reason: str) -> None:
         with self._cond:                      # write() counts from the caller's thread
             self._drop(reason)
+
+    def _down(self) -> None:
+        """Close the port after an error; it is opened again after the backoff."""
+        if self._serial is not None:
+            try:
+                self._serial.close()
+            except Exception:                     # noqa: BLE001 - a vanished adapter may fail to close
+                pass
+        self._serial = None
+        self._retry_at = time.monotonic() + self._backoff
 
     def _send(self, data: bytes) -> None:
         if self._serial is None and time.monotonic() >= self._retry_at:
@@ -225,9 +240,7 @@ class SerialSink(Sink):
             return
         except (serial.SerialException, OSError) as exc:
             log.warning("serial output %s lost: %s", self.port, exc)
-            self._serial.close()
-            self._serial = None
-            self._retry_at = time.monotonic() + self._backoff
+            self._down()
             self._lost("port_down")
             return
         self.epochs += 1
