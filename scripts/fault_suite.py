@@ -44,6 +44,14 @@ def run_fuzzers(seed: int, budget_s: float, progress=print) -> list[dict]:
     return out
 
 
+def _measured_at(record: dict, key: str) -> list[str]:
+    """A line naming the commit that measured this part, where it is not the record's own."""
+    commit = (record.get("measured_at") or {}).get(key)
+    if not commit or commit == record["provenance"]["commit"]:
+        return []
+    return [f"Measured at commit `{commit[:10]}` (kept with `--keep`: this part's code is unchanged since).", ""]
+
+
 def page(record: dict) -> str:
     prov = record["provenance"]
     lines = [
@@ -58,6 +66,7 @@ def page(record: dict) -> str:
         "",
         "## Fuzzers",
         "",
+        *_measured_at(record, "fuzz"),
         "| reader | seed | inputs | seconds | crashes | hangs | wrong accepts |",
         "| --- | --- | ---: | ---: | ---: | ---: | ---: |",
     ]
@@ -68,7 +77,7 @@ def page(record: dict) -> str:
         total = sum(f["inputs"] for f in record["fuzz"])
         lines += ["", f"{total} inputs in all."]
     if record.get("inject"):
-        lines += ["", "## Fault injection through `edge run`", "",
+        lines += ["", "## Fault injection through `edge run`", "", *_measured_at(record, "inject"),
                   "A crash is the service dying, a traceback or a non-zero exit on SIGTERM; a hang is an output gap "
                   "over 2 s or a stop over 10 s; a wrong accept is an output fix over 50 m from the truth or a fault "
                   "that never shows as a health state.", "",
@@ -81,7 +90,7 @@ def page(record: dict) -> str:
                          f"{', '.join(r['health'])} | {r['crashes']} | {r['hangs']} | {r['wrong_accepts']} |")
     soak = record.get("soak")
     if soak:
-        lines += ["", "## Soak", "",
+        lines += ["", "## Soak", "", *_measured_at(record, "soak"),
                   f"`edge run` for {soak['seconds']:.0f} s: {soak['epochs_read']} NMEA epochs read of "
                   f"{soak['epochs_expected']} expected ({soak['epochs_lost']} lost, largest gap {soak['max_gap_s']} s); "
                   f"resident memory {soak['rss_mib_first']} MiB first, {soak['rss_mib_last']} MiB last "
@@ -123,6 +132,8 @@ def main(argv=None) -> int:
     ap.add_argument("--record", default=str(ROOT / "docs/results/faults.json"))
     ap.add_argument("--page", default=str(ROOT / "docs/results/faults.md"))
     ap.add_argument("--page-only", action="store_true")
+    ap.add_argument("--keep", action="store_true",
+                    help="keep the record's parts this run does not measure (each keeps the commit that measured it)")
     args = ap.parse_args(argv)
     record_path = Path(args.record)
     if args.page_only:
@@ -143,11 +154,16 @@ def main(argv=None) -> int:
             record["inject"] = run_scenarios(names, models=str(ROOT / "models"))
         if args.soak_s > 0:
             record["soak"] = soak(args.soak_s, models=str(ROOT / "models"))
-        if record_path.exists():          # keep what this run did not measure, if from the same commit
+        for key in ("fuzz", "inject", "soak"):      # each part names the commit that measured it
+            if key in record:
+                record.setdefault("measured_at", {})[key] = record["provenance"]["commit"]
+        if record_path.exists() and args.keep:      # parts this run did not measure, with their own commit
             old = json.loads(record_path.read_text())
-            if old.get("provenance", {}).get("commit") == record["provenance"]["commit"]:
-                for key in ("fuzz", "inject", "soak"):
-                    record.setdefault(key, old.get(key))
+            for key in ("fuzz", "inject", "soak"):
+                if key not in record and old.get(key):
+                    record[key] = old[key]
+                    record.setdefault("measured_at", {})[key] = (old.get("measured_at") or {}).get(
+                        key, old["provenance"]["commit"])
         record_path.parent.mkdir(parents=True, exist_ok=True)
         record_path.write_text(json.dumps(record, indent=1) + "\n")
     if record.get("soak"):

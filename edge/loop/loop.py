@@ -222,11 +222,13 @@ class Loop:
     ``vision(result)`` and ``fused(state, health_events, status)`` (the publisher, a replay
     trace); each is told what the loop saw and did."""
 
-    def __init__(self, plane: Plane | Datum, config: LoopConfig | None = None, sinks: tuple = (), footprint=None):
+    def __init__(self, plane: Plane | Datum, config: LoopConfig | None = None, sinks: tuple = (), footprint=None,
+                 nis_history: int | None = None):
         """``plane``: the loop's :class:`~edge.geodesy.Plane` (the map's datum, moved to the first
         fix where that lies far from it), or a fixed datum; ``footprint``: the map's
         (:class:`~edge.map.footprint.Footprint`, in the map's plane); None: vision is trusted
-        everywhere (tests of the filter alone)."""
+        everywhere (tests of the filter alone). ``nis_history``: the NIS samples kept per sensor
+        (the newest; None: all, for a replay's report; a service that runs for days keeps a bound)."""
         self.plane = Plane.of(plane)
         self.footprint = footprint
         self.config = config = config or LoopConfig()
@@ -243,7 +245,8 @@ class Loop:
                           VisionEvent: self._on_vision, FrameEvent: self._on_frame}
         self.events: list[HealthEvent] = []
         self.counts: Counter = Counter()
-        self.nis: dict[str, list[NisSample]] = defaultdict(list)
+        self.nis: dict[str, list[NisSample]] = defaultdict(list if nis_history is None
+                                                           else (lambda: deque(maxlen=nis_history)))
         self.last_update: dict[str, float] = {}
         self.heading_known = False
         self.last_compass_true: tuple[float, float] | None = None   # (t, deg) of a trusted reading

@@ -52,13 +52,14 @@ def nmea_utc_of(clock: NmeaClock, emitter: NmeaEmitter, wall_clock_utc: bool) ->
 
 def build_runtime(cfg: LoopConfig, *, ns_of: Callable[[float], int], nmea_sinks=(), mcap: str | None = None,
                   metadata: dict | None = None, vision: VisionStage | None = None, models_dir: str | None = None,
-                  latency: str = "measured", wall_clock_utc: bool = False, sinks=()) -> Runtime:
+                  latency: str = "measured", wall_clock_utc: bool = False, sinks=(),
+                  nis_history: int | None = None) -> Runtime:
     """``ns_of``: loop time (s) to UNIX nanoseconds (the host's clock live, the session's recorded
     one in replay). NMEA times are the receiver's (:class:`NmeaClock`: loop time plus the offset its
     epochs show), ``ns_of`` only until the receiver has given a time (warned once, counted, and
     ``time_source`` "host" in the status). ``wall_clock_utc``: on the emitter's 0.01 s grid and
     strictly increasing (the robot), else exact (replay). ``sinks``: more loop sinks (a replay
-    trace)."""
+    trace); ``nis_history``: :class:`~.loop.Loop`'s bound on its NIS samples (None: all)."""
     vision = vision or VisionStage(cfg.vision, models_dir, latency)
     emitter = NmeaEmitter(list(nmea_sinks), sentences=tuple(cfg.output.sentences), talker=cfg.output.talker,
                           rate_hz=cfg.output.rate_hz)
@@ -71,5 +72,5 @@ def build_runtime(cfg: LoopConfig, *, ns_of: Callable[[float], int], nmea_sinks=
         session = OutputSession(mcap, {**(metadata or {}), "config": cfg.to_json(),
                                        "datum": vision.datum.__dict__}, plane)
     publisher = Publisher(cfg, plane, emitter, utc_of, ns_of, session, vision.suite.score_threshold, clock)
-    loop = Loop(plane, cfg, sinks=(publisher, *sinks), footprint=vision.footprint)
+    loop = Loop(plane, cfg, sinks=(publisher, *sinks), footprint=vision.footprint, nis_history=nis_history)
     return Runtime(cfg, vision, loop, emitter, publisher, clock)

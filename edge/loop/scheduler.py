@@ -16,10 +16,12 @@ are kept for the report.
 from __future__ import annotations
 
 import threading
-from collections import Counter, defaultdict
+from collections import Counter, defaultdict, deque
 from dataclasses import dataclass, field
 
 import numpy as np
+
+LATENCY_HISTORY = 20000    # latencies kept per stage (the newest; hours of frames at 2 Hz)
 
 
 class LatestFrame:
@@ -64,7 +66,7 @@ class VisionScheduler:
         self.frames = 0
         self.skipped = 0
         self._good = 0
-        self.latencies: dict[str, list[float]] = defaultdict(list)
+        self.latencies: dict[str, deque] = defaultdict(lambda: deque(maxlen=LATENCY_HISTORY))   # s, the newest
         self.level_frames: Counter = Counter()
 
     def plan(self, frame_index: int) -> tuple[str, ...] | None:

@@ -32,6 +32,8 @@ from .sources import CameraSource, CompassSource, GpsSource
 
 log = logging.getLogger(__name__)
 STATUS_EVERY_S = 5.0
+NIS_HISTORY = 1000        # NIS samples kept per sensor (the newest; the service reports none of them): a
+                          # service that runs for days must not keep every one (the replay report does)
 
 
 class MissingDevices(OSError):
@@ -69,7 +71,8 @@ class Service:
         mono0, wall_ns0 = time.monotonic(), time.time_ns()
         self.rt = build_runtime(cfg, ns_of=lambda t: wall_ns0 + int((t - mono0) * 1e9),
                                 nmea_sinks=_build_sinks(cfg.output.nmea), mcap=cfg.output.mcap or None,
-                                metadata={"generator": "edge run"}, latency="measured", wall_clock_utc=True)
+                                metadata={"generator": "edge run"}, latency="measured", wall_clock_utc=True,
+                                nis_history=NIS_HISTORY)
         self.loop = self.rt.loop
         self.vision = self.rt.vision
         for sink in self.rt.emitter.sinks:        # the line budget itself is a configuration check

@@ -15,7 +15,7 @@ frames, on any machine. The measured times are kept for the report either way.
 from __future__ import annotations
 
 import time
-from collections import defaultdict
+from collections import defaultdict, deque
 from dataclasses import dataclass, field
 
 import cv2
@@ -23,7 +23,7 @@ import numpy as np
 
 from ..localization.suite import LocalizationSuite, Prior, find_suite
 from .config import VisionConfig
-from .scheduler import SchedulerConfig, VisionScheduler
+from .scheduler import LATENCY_HISTORY, SchedulerConfig, VisionScheduler
 
 
 @dataclass
@@ -54,7 +54,8 @@ class VisionStage:
             stages.append("paper")
         self.scheduler = VisionScheduler(SchedulerConfig(budget_s=cfg.budget_ms / 1000.0, stages=tuple(stages),
                                                          optional=("edge_cnn", "paper")))
-        self.measured: dict[str, list[float]] = defaultdict(list)
+        # each stage's measured latencies (s), the newest LATENCY_HISTORY: a bound for a service that runs for days
+        self.measured: dict[str, deque] = defaultdict(lambda: deque(maxlen=LATENCY_HISTORY))
         self.frames_seen = 0
 
     @property
