@@ -87,6 +87,21 @@ def _wait_for(path: Path, proc: subprocess.Popen, timeout: float, what: str) -> 
         time.sleep(0.05)
 
 
+def terminate_timed(proc: subprocess.Popen, timeout_s: float) -> tuple[int | None, float]:
+    """SIGTERM ``proc`` and wait up to ``timeout_s``; past that, SIGABRT (faulthandler says where it
+    hangs), then kill. Returns (exit code, None if it had to be killed; seconds it took)."""
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGTERM)
+    try:
+        rc = proc.wait(timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGABRT)
+        time.sleep(1.0)
+        proc.kill()
+        rc = None
+    return rc, time.monotonic() - t0
+
+
 def run_check(seconds: float = 60.0, models: str = "models", workdir: str | None = None, progress=print,
               notify_socket: str | None = None, watchdog_s: float = 4.0) -> dict:
     """The check; ``notify_socket``: run the service as systemd would, with $NOTIFY_SOCKET and a
@@ -134,16 +149,7 @@ def run_check(seconds: float = 60.0, models: str = "models", workdir: str | None
                               capture_output=True, text=True)
         collected = time.monotonic() - started
         alive = run.poll() is None
-        t_term = time.monotonic()
-        run.send_signal(signal.SIGTERM)
-        try:
-            rc = run.wait(10)
-        except subprocess.TimeoutExpired:          # say where it hangs (faulthandler), then kill
-            run.send_signal(signal.SIGABRT)
-            time.sleep(1.0)
-            run.kill()
-            rc = None
-        stop_s = time.monotonic() - t_term
+        rc, stop_s = terminate_timed(run, 10.0)
         stderr = run_log.read_text()
     finally:
         for p in procs:

@@ -194,6 +194,6 @@ class Service:
                             for s in self.sources},
                 "gps_fixes_refused": dict(sorted(self.loop.gps.refused.items())),   # claimed, but unusable
                 "gps": self.loop.gps_health.state, "compass": self.loop.compass_health.state,
-                "camera": self.loop.camera.state, "compass_chip": getattr(self.compass, "health", None),
+                "camera": self.loop.camera.state, "compass_chip": self.compass.health,
                 "nmea": dict(self.rt.emitter.stats.__dict__), "scheduler": self.vision.scheduler.report(),
                 "health_events": [e.to_json() for e in self.loop.events]}

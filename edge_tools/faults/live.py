@@ -16,7 +16,6 @@ import datetime as dt
 import json
 import math
 import os
-import signal
 import subprocess
 import sys
 import threading
@@ -28,7 +27,7 @@ from firmware_bridge.nmea.fix import GpsFix
 from firmware_bridge.nmea.reader import NmeaReader
 from firmware_bridge.nmea_out.emitter import NmeaEmitter
 
-from ..bench_service import _wait_for
+from ..bench_service import _wait_for, terminate_timed
 
 GPS_SENTENCES = ("GGA", "RMC", "GSA", "GST")
 
@@ -310,16 +309,7 @@ def run_rig(work: Path, seconds: float, *, video: Path, pose: dict, models: str 
                 time.sleep(0.1)
             elapsed = time.monotonic() - t0
             alive = run.poll() is None
-            t_term = time.monotonic()
-            run.send_signal(signal.SIGTERM)
-            try:
-                rc = run.wait(15)
-            except subprocess.TimeoutExpired:
-                run.send_signal(signal.SIGABRT)
-                time.sleep(1.0)
-                run.kill()
-                rc = None
-            stop_s = time.monotonic() - t_term
+            rc, stop_s = terminate_timed(run, 15.0)
         finally:
             if run.poll() is None:
                 run.kill()
