@@ -33,6 +33,9 @@ def register(train_sub, eval_sub, bench_sub) -> None:
     p.add_argument("--flip", action="store_true", help="augment with left-right mirrors (real photos)")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--checkpoint-every", type=int, default=50, metavar="BATCHES",
+                   help="also checkpoint every BATCHES batches within an epoch, so a killed run loses at most "
+                        "that much (default 50; 0: at the end of each epoch only)")
     p.add_argument("--stop-after", type=int, default=0, metavar="EPOCHS",
                    help="end this run after EPOCHS epochs (the same command resumes)")
     p.set_defaults(func=cmd_train)
@@ -73,6 +76,7 @@ def cmd_train(args) -> int:
                       schedule=args.schedule or "", epochs=args.epochs, lr=args.lr, batch_size=args.batch_size,
                       seed=args.seed, threads=args.threads, limit=args.limit, split_file=args.split_file,
                       width=args.width, height=args.height, step_epochs=steps, stop_after=args.stop_after,
+                      checkpoint_every=args.checkpoint_every,
                       flip=args.flip)
     entries = run(cfg, args.models, args.name, progress=eprint)
     for e in entries:
@@ -127,15 +131,23 @@ def cmd_eval(args) -> int:
         from edge_tools.detection.datasets import load_detection_set
         from edge_tools.detection.evaluation import PAPER_TABLE1, evaluate_detector, format_table1
         from edge_tools.detection.report import draw_examples, plot_pr_curves
+        from edge_tools.leakage import refuse_training_images
 
     detector = Detector(args.model, threads=args.threads)
     split, split_file, note = _resolve_split(args, detector)
     dataset = load_detection_set(args.data, split, classes=detector.classes, split_file=split_file)
+    # no leaking evaluation: whatever the split says, an image the model was trained on is not scored
+    # (--split train is the training fit, asked for by name: nothing refused there)
+    refused = None
+    if split != "train":
+        dataset.samples, refused, message = refuse_training_images(dataset.samples, args.model, detector.entry)
+        eprint(message)
     eprint(f"evaluating {args.model} on {len(dataset)} {split} images of {args.data}"
            + (f" (split {split_file})" if split_file else "") + note)
     res = evaluate_detector(detector, dataset, method=args.method, progress=eprint, keep=True)
     gts, dets = res.pop("_gts"), res.pop("_dets")
     res["split_file"] = split_file
+    res["refused_training_images"] = refused
     plots = Path(args.plots or f"out/eval/{Path(args.model).stem}")
     plots.mkdir(parents=True, exist_ok=True)
     res["plots"] = [str(plot_pr_curves(gts, dets, detector.classes, plots / "pr-curves.png",
@@ -146,7 +158,8 @@ def cmd_eval(args) -> int:
         print_json(res)
     else:
         print(format_table1(res, PAPER_TABLE1))
-        print(f"{res['images']} images, AP {args.method}, {res['ms_per_image']:.1f} ms per image; plots in {plots}")
+        print(f"{res['images']} images" + (f" ({refused} refused: in the training split)" if refused else "")
+              + f", AP {args.method}, {res['ms_per_image']:.1f} ms per image; plots in {plots}")
     return 0
 
 

@@ -31,6 +31,13 @@ def register(train_sub, eval_sub, bench_sub) -> None:
     p.add_argument("--stop-after", type=int, default=0, metavar="EPOCHS",
                    help="cnn, alexnet, edge-cnn: end this run after EPOCHS epochs (the same command resumes); "
                         "ffnn: a finished run with the same settings is exported again, not retrained")
+    p.add_argument("--responses", choices=("raw", "normalised"), default="raw",
+                   help="cnn, alexnet: regress the raw degrees (default, the paper as written) or responses "
+                        "standardised by their training mean and deviation (MATLAB's advice; folded back at export)")
+    p.add_argument("--solver", choices=("sgdm", "adam"), default="sgdm",
+                   help="cnn, alexnet: the optimiser (default sgdm, the paper's; adam: MATLAB's adam defaults)")
+    p.add_argument("--lr", type=float, default=0.0,
+                   help="cnn, alexnet: initial learning rate (default 1e-6, the paper's); divided by 10 every 20 epochs")
     p.add_argument("--labels", choices=("truth", "geotag"), default="truth",
                    help="edge-cnn: train on the surveyed poses (default) or on the recorded geotags")
     p.set_defaults(func=cmd_train)
@@ -56,6 +63,9 @@ def register(train_sub, eval_sub, bench_sub) -> None:
     p.add_argument("--reference", choices=("truth", "geotag"), default="truth",
                    help="score against the simulator's truth (default) or the recorded geotags (the paper's)")
     p.add_argument("--limit", type=int, default=0, help="the first N images only")
+    p.add_argument("--member", action="append", default=[], metavar="KEY=FILE",
+                   help="use FILE (in --models, {precision} allowed) for the suite's member KEY, e.g. "
+                        "cnn=cnn-as-written-sim.{precision}.onnx for an ablation row; repeatable")
     p.add_argument("--plots", help="folder for cdf.png and error-map.png (default out/eval/localization-<split>)")
     p.add_argument("--threads", type=int, default=2, help="onnxruntime threads (default 2)")
     p.add_argument("--record", action="store_true", help="write each method's Table 2 figures into the manifest")
@@ -98,7 +108,8 @@ def cmd_train(args) -> int:
     elif method in ("cnn", "alexnet"):
         from edge_train.localization.cnn import CNNTrainConfig, CNNTrainer
         cfg = CNNTrainConfig(data=args.data, arch=method, work=str(work), epochs=args.epochs or 48,
-                             seed=args.seed, threads=args.threads, stop_after=args.stop_after)
+                             seed=args.seed, threads=args.threads, stop_after=args.stop_after,
+                             responses=args.responses, lr=args.lr or 1e-6, solver=args.solver)
         if _trained(CNNTrainer(cfg), work):
             pipeline.ship_paper_cnn(work, args.data, models, args.name, command, progress=eprint)
     elif method == "edge-cnn":
@@ -127,10 +138,25 @@ def cmd_suite(args) -> int:
     return 0
 
 
+def _members(pairs) -> dict[str, str]:
+    out = {}
+    for pair in pairs or ():
+        key, sep, value = pair.partition("=")
+        if not sep or not key or not value or "/" in value:
+            raise ValueError(f"--member {pair!r}: expected KEY=FILE, a file name in --models")
+        try:
+            value.format(precision="int8")
+        except (KeyError, IndexError, ValueError):
+            raise ValueError(f"--member {pair!r}: the only placeholder a file name may hold is {{precision}}") from None
+        out[key] = value
+    return out
+
+
 def _suite(args, methods=None, precision="int8"):
     from edge.localization.suite import LocalizationSuite, find_suite
     path = Path(args.suite) if args.suite else find_suite(args.models)
-    return LocalizationSuite(path, precision=precision, threads=args.threads, methods=methods)
+    return LocalizationSuite(path, precision=precision, threads=args.threads, methods=methods,
+                             members=_members(getattr(args, "member", None)))
 
 
 def cmd_eval(args) -> int:
@@ -145,11 +171,20 @@ def cmd_eval(args) -> int:
             public,
         )
 
+    if args.record and args.member:
+        raise ValueError("--record with --member: the figures would be written to the suite's own entries")
     methods = tuple(m.strip() for m in args.methods.split(",")) if args.methods else None
     suite = _suite(args, methods, args.precision)
     gs = load_geo_set(args.data, args.split)
     if args.limit:
         gs.samples = gs.samples[: args.limit]
+    refused = None
+    if args.split != "train":
+        from edge_tools.leakage import refuse_suite_training_images
+        members = sorted({f.format(precision=args.precision) for f in suite.config["models"].values()
+                          if (suite.file.parent / f.format(precision=args.precision)).is_file()})
+        gs.samples, refused, msg = refuse_suite_training_images(gs.samples, suite.file.parent, members)
+        eprint(msg)
     eprint(f"localizing {len(gs)} {args.split} images of {args.data} with {', '.join(suite.methods)} "
            f"({args.precision})")
     res = evaluate_localization(suite, gs, args.reference, progress=eprint)
@@ -157,6 +192,8 @@ def cmd_eval(args) -> int:
     res["plots"] = plot_localization(res, plots, f"{len(gs)} {args.split} images of {Path(args.data).name}, "
                                                  f"{args.precision}")
     out = public(res)
+    out["refused_training_images"] = refused
+    out["members"] = dict(suite.config["models"])
     if args.record:
         _record(suite, out)
     if args.json:

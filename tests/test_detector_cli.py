@@ -152,16 +152,22 @@ def test_a_voc_copy_scores_as_the_original_and_is_evaluated_whole(tiny_sim_datas
 @needs_road_model
 def test_new_road_sign_photos_are_evaluated_whole(road_signs, tmp_path):
     """Photos from elsewhere (here: a handful copied to a new folder of the same name) are all
-    new to the model: no split applies."""
+    new to the model: no split applies; those that are the model's own training photos are
+    still refused by content."""
     import shutil
     new = tmp_path / "road-signs"
     (new / "annotations").mkdir(parents=True)
     (new / "images").mkdir()
-    for xml in sorted((road_signs / "annotations").glob("*.xml"))[:5]:
-        shutil.copy(road_signs / "images" / f"{xml.stem}.jpg", new / "images")
-        shutil.copy(xml, new / "annotations")
+    split = json.loads((MODELS / "road-signs-split.json").read_text())
+    test_names, train_names = sorted(split["test"])[:5], sorted(split["train"])[:2]
+    for name in test_names + train_names:
+        stem = Path(name).stem
+        shutil.copy(road_signs / "images" / f"{stem}.jpg", new / "images")
+        shutil.copy(road_signs / "annotations" / f"{stem}.xml", new / "annotations")
     r = edge_cli("eval", "detector", "--data", str(new), "--model", str(ROAD_INT8), "--json",
                  "--plots", str(tmp_path / "plots"))
     assert r.returncode == 0, r.stderr
     res = json.loads(r.stdout)
     assert res["images"] == 5 and res["split"] == "all" and res["split_file"] is None
+    assert res["refused_training_images"] == 2
+    assert "refused 2 of 7 images" in r.stderr

@@ -129,3 +129,40 @@ def test_shipped_fp32_detections_equal_torch(onnx_path, tiny_sim_dataset, road_s
     assert report["max_box_px"] <= 1e-3 and report["max_score"] <= 1e-4, report
     if report["detections"] == 0:   # a model that detects nothing here (the shortened paper run): the raw graph, then
         graph_outputs_agree(model, onnx_path, [cv2.imread(str(p)) for p in paths], det.width, det.height)
+
+
+class _Killed(Exception):
+    pass
+
+
+@pytest.mark.timeout(600)
+def test_a_run_killed_mid_epoch_resumes_at_its_last_batch_checkpoint(tiny_sim_dataset, tmp_path):
+    """A long epoch (the paper preset's take 30 minutes here) is not lost to a kill: the trainer
+    checkpoints every ``checkpoint_every`` batches, and a resumed run replays the epoch's data
+    order and ends with the same weights as a run never stopped."""
+    from edge_train.detection.train import Trainer, TrainConfig
+
+    def config(out):
+        return TrainConfig(preset="edge", data=str(tiny_sim_dataset), out=str(out), epochs=1, batch_size=2,
+                           threads=1, width=96, height=72, eval_images=0, checkpoint_every=2)
+
+    whole = Trainer(config(tmp_path / "whole")).run()
+    saves = []
+
+    class KilledAfterFirstBatchCheckpoint(Trainer):
+        def save(self):
+            super().save()
+            saves.append(self.iteration)
+            if self.iteration == 2:
+                raise _Killed
+
+    with pytest.raises(_Killed):
+        KilledAfterFirstBatchCheckpoint(config(tmp_path / "split")).run()
+    state = torch.load(tmp_path / "split" / "checkpoint.pt", weights_only=False)
+    assert (state["stage"], state["epoch"], state["iteration"]) == (0, 0, 2)
+    resumed = Trainer(config(tmp_path / "split"))
+    assert resumed.iteration == 2
+    split = resumed.run()
+    assert len(resumed.history) == len(Trainer(config(tmp_path / "whole")).history)
+    for (k, a), (_, b) in zip(whole.state_dict().items(), split.state_dict().items()):
+        torch.testing.assert_close(a, b, msg=f"{k} differs after the resume")

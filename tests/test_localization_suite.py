@@ -86,9 +86,15 @@ def test_eval_localization_prints_table2_and_writes_plots(street, tmp_path, caps
     rc = main(["eval", "localization", "--data", str(street), "--models", str(MODELS), "--split", "all",
                "--methods", "frcnn_ffnn,cnn,edge_cnn,place,edge", "--plots", str(plots), "--json"])
     assert rc == 0
-    res = json.loads(capsys.readouterr().out)
-    assert res["images"] == 16 and res["reference"] == "truth"
+    out = capsys.readouterr()
+    res = json.loads(out.out)
+    # 12 of the 16 views are training images of the shipped models (byte for byte): refused
+    assert res["refused_training_images"] == 12 and "refused 12 of 16 images" in out.err
+    assert res["images"] == 4 and res["reference"] == "truth"
     assert set(res["methods"]) == {"frcnn_ffnn", "cnn", "edge_cnn", "place", "edge"}
+    for m, areas in res["by_area"]["methods"].items():
+        assert sum(a["images"] for a in areas.values()) == res["methods"][m]["images"]
+        assert all(0 <= a["nearer_another_area"] <= 1 for a in areas.values())
     for m in res["methods"].values():
         if not m["images"]:
             continue
@@ -100,6 +106,20 @@ def test_eval_localization_prints_table2_and_writes_plots(street, tmp_path, caps
     assert res["paper"]["cnn"]["distance_m"]["mean"] == pytest.approx(70.5796)
     for png in ("cdf.png", "error-map.png"):
         assert (plots / png).stat().st_size > 10_000
+
+
+def test_a_member_can_be_replaced_for_an_ablation_row(street, tmp_path, capsys):
+    """``--member cnn=FILE`` scores another model in the CNN's place (the paper's procedure as
+    written beside the documented deviation); a member the suite does not have is refused."""
+    rc = main(["eval", "localization", "--data", str(street), "--models", str(MODELS), "--methods", "cnn",
+               "--member", "cnn=cnn-as-written-sim.{precision}.onnx", "--plots", str(tmp_path), "--json"])
+    assert rc == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["members"]["cnn"] == "cnn-as-written-sim.{precision}.onnx"
+    assert res["methods"]["cnn"]["distance_m"]["mean"] > 10_000       # the as-written CNN: hundreds of km off
+    assert main(["eval", "localization", "--data", str(street), "--models", str(MODELS),
+                 "--member", "posenet=x.onnx", "--plots", str(tmp_path)]) == 2
+    assert "no member posenet" in capsys.readouterr().err
 
 
 def test_a_model_not_in_the_folder_is_left_out_by_default_and_refused_by_name(tmp_path):

@@ -75,6 +75,62 @@ def test_cnn_trains_resumes_refuses_changed_settings_and_ships(tiny_sim_dataset,
     assert abs(int8[0] - fp32[0]) < 0.05 * max(abs(fp32[0]), 1.0)
 
 
+def test_normalised_responses_give_degrees_again_in_float64():
+    """The standardisation undone after the last layer: the output is the trained network's
+    normalised output times the deviation plus the mean, to float64 round-off (a longitude of
+    139.5 deg folded into a float32 bias would be off by metres)."""
+    from edge_train.localization.cnn import WithResponseMean
+    torch.manual_seed(0)
+    m = PaperCNN().eval()
+    x = torch.rand(2, 3, 240, 320) * 255
+    mean, std = [35.7105, 139.5241, 181.0], [0.00101, 0.00127, 101.3]
+    with torch.no_grad():
+        want = m(x).double() * torch.tensor(std, dtype=torch.float64) + torch.tensor(mean, dtype=torch.float64)
+        got = WithResponseMean(m, mean, std)(x)
+    assert got.dtype == torch.float64
+    assert torch.allclose(got[:, :2], want[:, :2], atol=1e-7, rtol=0)   # 1 cm
+    assert torch.allclose(got[:, 2], want[:, 2], atol=1e-3, rtol=0)     # float32 weights x 101 deg
+
+
+def test_cnn_with_normalised_responses_and_adam_ships_degrees_and_its_training_hashes(tiny_sim_dataset, tmp_path):
+    """The documented deviation of issue 15: responses standardised by their training mean and
+    deviation (and Adam), folded back at export, so the shipped graph writes degrees like the
+    paper's; the manifest names the procedure and the training images' content hashes."""
+    from edge_tools.leakage import FIELD, load_training_hashes
+    from edge_train.localization.pipeline import ship_paper_cnn
+    work = tmp_path / "work"
+    cfg = CNNTrainConfig(data=str(tiny_sim_dataset), work=str(work), epochs=2, batch=4, lr=1e-3,
+                         responses="normalised", solver="adam")
+    t = CNNTrainer(cfg)
+    t.run()
+    assert abs(t.targets.mean(axis=0)).max() < 1e-4 and np.allclose(t.targets.std(axis=0), 1, atol=1e-3)
+    with pytest.raises(ValueError, match="other settings"):                # the solver is part of the run
+        CNNTrainer(CNNTrainConfig(data=str(tiny_sim_dataset), work=str(work), epochs=2, batch=4, lr=1e-3,
+                                  responses="normalised"))
+    models = tmp_path / "models"
+    models.mkdir()
+    entries = ship_paper_cnn(work, tiny_sim_dataset, models, "tiny", "edge train localizer ...", progress=lambda m: None)
+    training = entries[0]["training"]
+    assert training["solver"] == "adam" and training["procedure"].startswith("documented deviation")
+    assert "responses normalised" in training["procedure"]
+    gs = load_geo_set(tiny_sim_dataset, "train")
+    hashes = load_training_hashes(models / training[FIELD])
+    assert len(hashes) == len(gs)
+    import cv2
+    for precision in ("fp32", "int8"):
+        est = WholeImageRegressor(models / f"cnn-tiny.{precision}.onnx").estimate(cv2.imread(str(gs.samples[0].image)))
+        # degrees on the tiny set's street (latitude 35.71, longitude 139.52), within a few
+        # training deviations: the standardisation is undone inside the graph
+        assert abs(est[0] - 35.71) < 0.05 and abs(est[1] - 139.523) < 0.05
+    assert entries[0]["parity"]["fp32_vs_torch_max_abs"] < 1e-3          # degrees (the compass's at most)
+
+
+def test_a_diverging_cnn_run_is_a_one_line_error(tiny_sim_dataset, tmp_path):
+    cfg = CNNTrainConfig(data=str(tiny_sim_dataset), work=str(tmp_path), epochs=1, batch=4, lr=1e6)
+    with pytest.raises(ValueError, match="diverged"):
+        CNNTrainer(cfg).run()
+
+
 @pytest.mark.parametrize("dx", [-12.0, 0.0, 9.0])
 def test_yaw_shift_keeps_world_bearings(dx):
     """A vertical stripe keeps its world bearing after the shift: its bearing in the image plus

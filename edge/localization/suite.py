@@ -112,16 +112,32 @@ class LocalizationSuite:
     order. The fusion policy (how the fixes and the landmarks combine) is :mod:`.combine`'s."""
 
     def __init__(self, suite_file, *, precision: str = "int8", threads: int | None = None,
-                 methods: tuple[str, ...] | None = None, map_dir=None):
+                 methods: tuple[str, ...] | None = None, map_dir=None, members: dict[str, str] | None = None):
+        """``members``: model files that stand in for the suite's own (key as in the suite's
+        ``models``, a file name in the suite's folder, ``{precision}`` allowed), e.g. an
+        ablation's CNN."""
         try:
-            self._load(suite_file, precision, threads, methods, map_dir)
+            self._load(suite_file, precision, threads, methods, map_dir, members or {})
         except (KeyError, TypeError, AttributeError, IndexError) as exc:   # JSON of the wrong shape
             raise ValueError(f"{suite_file}: a malformed suite file ({type(exc).__name__}: {exc})") from None
 
-    def _load(self, suite_file, precision, threads, methods, map_dir) -> None:
+    def _load(self, suite_file, precision, threads, methods, map_dir, members) -> None:
         self.file = Path(suite_file)
         self.entry = entry_for(self.file)
         cfg = json.loads(self.file.read_text())
+        unknown = sorted(set(members) - set(cfg["models"]))
+        if unknown:
+            raise ValueError(f"{self.file}: no member {', '.join(unknown)} to replace "
+                             f"(members: {', '.join(cfg['models'])})")
+        cfg["models"] = {**cfg["models"], **members}
+        for key, name in cfg["models"].items():
+            if not isinstance(name, str) or not name:
+                raise ValueError(f"{self.file}: member {key!r} is not a file name")
+            try:
+                name.format(precision=precision)
+            except (KeyError, IndexError, ValueError):
+                raise ValueError(f"{self.file}: member {key!r} ({name!r}) may hold no placeholder but "
+                                 "{precision}") from None
         self.config = cfg
         root = self.file.parent
         self.map = MapFolder.load(map_dir) if map_dir else None

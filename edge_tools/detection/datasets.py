@@ -57,15 +57,16 @@ def _xyxy(box_xywh) -> list[float]:
 def load_detection_set(root, split: str = "test", classes: list[str] | None = None,
                        split_file=None) -> DetectionSet:
     """Reads a data set folder. ``classes`` fixes the label order (a model's); by default the
-    simulator's order, or for VOC the classes by decreasing count. A VOC split comes from
-    ``split_file`` (JSON ``{"train": [names], "test": [names]}``), else ``splits/<split>.txt``
-    in the folder, else :func:`hash_split` (a fifth for test)."""
+    simulator's order, or for VOC the classes by decreasing count. The split comes from
+    ``split_file`` (JSON ``{"train": [names], "test": [names]}``) whenever one is given, for
+    either layout; else from ``splits/<split>.txt`` in the folder, else :func:`hash_split` (a
+    fifth for test)."""
     root = Path(root)
     if split not in SPLITS:
         raise ValueError(f"split must be one of {SPLITS}, not {split!r}")
     if (root / "annotations.json").is_file():
         kind, boxes = "sim", read_coco(root / "annotations.json")
-        names = _split_names(root, split, None, list(boxes)) if split != "all" else sorted(boxes)
+        names = _split_names(root, split, split_file, list(boxes)) if split != "all" else sorted(boxes)
         default_classes = [c["name"] for c in json.loads((root / "annotations.json").read_text())["categories"]]
         image_dir = root / "images"
     elif (root / "annotations").is_dir():
@@ -99,9 +100,15 @@ def has_own_splits(root) -> bool:
 
 
 def _split_names(root: Path, split: str, split_file, names: list[str]) -> list[str]:
+    """The image names of ``split``: an explicit ``split_file`` always wins over the folder's own
+    ``splits/*.txt`` (an imported copy has a random one of its own)."""
     if split_file is not None:
-        listed = json.loads(Path(split_file).read_text())[split]
-        return [Path(n).name for n in listed]
+        listed = json.loads(Path(split_file).read_text())
+        if not isinstance(listed, dict) or not isinstance(listed.get(split), list) or \
+                not all(isinstance(n, str) and n for n in listed[split]):
+            raise ValueError(f"{split_file}: not a split file (expected JSON with a list {split!r} of image "
+                             "names, each a non-empty string)")
+        return [Path(n).name for n in listed[split]]
     txt = root / "splits" / f"{split}.txt"
     if txt.is_file():
         return [Path(line.strip()).name for line in txt.read_text().splitlines() if line.strip()]

@@ -82,10 +82,57 @@ def score(per: dict[str, list], ref: dict[str, np.ndarray]) -> tuple[dict, dict]
     return methods, errors
 
 
+def area_breakdown(errors: dict, ref: dict[str, np.ndarray], areas: list[str]) -> dict:
+    """Per method and area (the data set's ``area`` column): images, mean distance (m), mean
+    compass error (deg), and the share of estimates nearer another area's centre (the centroid
+    of the reference positions of its images) than their own: a wrong place, not an imprecise
+    one. Empty where the set names fewer than two areas."""
+    names = sorted(set(areas) - {""})
+    if len(names) < 2:
+        return {}
+    areas_a = np.asarray(areas)
+    centres = {a: np.array([ref["east"][areas_a == a].mean(), ref["north"][areas_a == a].mean()]) for a in names}
+    out = {}
+    for m, err in errors.items():
+        idx = err["index"]
+        est = np.c_[err["east"], err["north"]]
+        own = areas_a[idx]
+        dist_to = {a: np.hypot(*(est - c).T) for a, c in centres.items()}
+        nearest = np.array(names)[np.argmin(np.c_[tuple(dist_to[a] for a in names)], axis=1)]
+        rows = {}
+        for a in names:
+            sel = own == a
+            if not sel.any():
+                continue
+            rows[a] = {"images": int(sel.sum()), "distance_mean_m": float(err["distance_m"][sel].mean()),
+                       "compass_mean_deg": float(err["compass_deg"][sel].mean()),
+                       "nearer_another_area": float(np.mean(nearest[sel] != a))}
+        out[m] = rows
+    spread = float(np.hypot(*(centres[names[0]] - centres[names[1]]))) if len(names) == 2 else None
+    return {"areas": {a: {"east_m": float(c[0]), "north_m": float(c[1])} for a, c in centres.items()},
+            "centre_separation_m": spread, "methods": out}
+
+
+def landmark_breakdown(errors: dict, counts: list[int]) -> dict:
+    """Per method, by the number of labelled landmarks in view (0, 1, 2 or more): images and
+    mean distance (m) and compass error (deg). What a landmark method can know depends on it."""
+    groups = {"0": lambda c: c == 0, "1": lambda c: c == 1, "2+": lambda c: c >= 2}
+    counts_a = np.asarray(counts)
+    out = {}
+    for m, err in errors.items():
+        c = counts_a[err["index"]]
+        out[m] = {g: {"images": int(sel.sum()), "distance_mean_m": float(err["distance_m"][sel].mean()),
+                      "compass_mean_deg": float(err["compass_deg"][sel].mean())}
+                  for g, f in groups.items() if (sel := f(c)).any()}
+    return out
+
+
 def evaluate_localization(suite: LocalizationSuite, gs: GeoSet, reference_kind: str = "truth", progress=None) -> dict:
     ref = reference(gs, suite.datum, reference_kind)
     per, seconds = run_suite(suite, gs, progress)
     methods, errors = score(per, ref)
+    by_area = area_breakdown(errors, ref, [s.area for s in gs.samples])
+    by_landmarks = landmark_breakdown(errors, [len(s.labels) for s in gs.samples])
     used = "truth" if reference_kind == "truth" and gs.has_truth else "geotag"
     notes = [f"{m}: not evaluated, {path.name} is not in {path.parent} (edge train localizer --method "
              f"{'ffnn' if m == 'frcnn_ffnn' else m} --data ... makes it)" for m, path in suite.missing.items()]
@@ -94,7 +141,7 @@ def evaluate_localization(suite: LocalizationSuite, gs: GeoSet, reference_kind: 
                      "compass error against that reference is not independent")
     return {"data": str(gs.root), "split": gs.split, "images": len(gs), "reference": used, "notes": notes,
             "precision": suite.precision, "ms_per_image_all_methods": float(1e3 * np.mean(seconds)),
-            "methods": methods, "paper": PAPER_TABLE2, "_errors": errors, "_ref": ref}
+            "methods": methods, "by_area": by_area, "by_landmarks_in_view": by_landmarks, "paper": PAPER_TABLE2, "_errors": errors, "_ref": ref}
 
 
 def _fmt(v: float, key: str) -> str:

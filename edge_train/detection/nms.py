@@ -13,17 +13,24 @@ from .box_ops import box_iou
 
 
 def _nms_eager(boxes: torch.Tensor, scores: torch.Tensor, iou_threshold: float, max_keep: int) -> torch.Tensor:
+    """Each kept box is compared with the boxes after it only (not the whole N x N matrix), so
+    keeping K of N costs about K x N IoUs: 10 times less for the RPN's 3000 -> 300."""
     order = torch.argsort(scores, descending=True, stable=True)
-    iou = box_iou(boxes[order], boxes[order])
-    alive = torch.ones(order.numel(), dtype=torch.bool)
+    ordered = boxes[order]
+    n = order.numel()
+    alive = torch.ones(n, dtype=torch.bool)
     keep = []
-    for i in range(order.numel()):
-        if not alive[i]:
-            continue
+    i = 0
+    while i < n and len(keep) < max_keep:
         keep.append(i)
-        if len(keep) >= max_keep:
+        if len(keep) >= max_keep or i + 1 >= n:
             break
-        alive &= ~(iou[i] > iou_threshold)
+        rest = alive[i + 1:]
+        rest &= ~(box_iou(ordered[i:i + 1], ordered[i + 1:])[0] > iou_threshold)
+        left = torch.nonzero(rest)
+        if left.numel() == 0:
+            break
+        i = i + 1 + int(left[0])
     return order[torch.tensor(keep, dtype=torch.int64)]
 
 

@@ -13,6 +13,7 @@ import torch
 
 from edge_tools.detection.datasets import load_detection_set
 from edge_tools.detection.evaluation import evaluate_detector
+from edge_tools.leakage import FIELD, drop_leaked, load_training_hashes, record_training_images
 from edge.detection.manifest import MANIFEST, sha256_file, upsert_entry
 from edge.detection.runtime import Detector
 
@@ -30,7 +31,7 @@ def save_small_checkpoint(model, path: Path) -> None:
 
 
 def entry(name: str, file: Path, model, precision: str, train_cfg: TrainConfig, command: str, duration_s: float,
-          macs: dict, n_train: int) -> dict:
+          macs: dict, n_train: int, train_hashes: str | None = None) -> dict:
     c = model.config
     return {
         "name": f"{name}-{precision}", "file": file.name, "sha256": sha256_file(file), "task": "landmark-detector",
@@ -51,7 +52,7 @@ def entry(name: str, file: Path, model, precision: str, train_cfg: TrainConfig, 
                      "step_epochs": train_cfg.step_epochs, "lr": train_cfg.lr, "batch_size": train_cfg.batch_size,
                      "zoom": train_cfg.zoom, "flip": train_cfg.flip,
                      "seed": train_cfg.seed, "threads": train_cfg.threads, "duration_s": round(duration_s),
-                     "checkpoint": f"checkpoints/{name}.pt"},
+                     "checkpoint": f"checkpoints/{name}.pt", FIELD: train_hashes},
         "metrics": {},
     }
 
@@ -74,6 +75,12 @@ def run(cfg: TrainConfig, models_dir, name: str, calibration_images: int = 100, 
     fp32 = export_onnx(model, models_dir / f"detector-{name}.fp32.onnx")
     progress(f"exported {fp32}")
     train_set = load_detection_set(cfg.data, "train", split_file=cfg.split_file)
+    trained_on = train_set.samples[: cfg.limit] if cfg.limit else train_set.samples   # as the Trainer
+    if len(trained_on) != len(trainer.cache):
+        raise ValueError(f"{cfg.data}: its training split now holds {len(trained_on)} images, the model was "
+                         f"trained on {len(trainer.cache)}; not recording their hashes")
+    hashes = record_training_images(models_dir, f"detector-{name}", trained_on, cfg.data)
+    progress(f"wrote {models_dir / hashes} (content hashes of the {len(trained_on)} training images)")
     rng = np.random.default_rng(0)
     calib = [train_set.samples[i].image for i in
              sorted(rng.choice(len(train_set), min(calibration_images, len(train_set)), replace=False))]
@@ -82,10 +89,17 @@ def run(cfg: TrainConfig, models_dir, name: str, calibration_images: int = 100, 
     macs = count_macs(model)
     entries = []
     for precision, path in (("fp32", fp32), ("int8", int8)):
-        e = entry(name, path, model, precision, cfg, command, duration, macs, len(trainer.cache))
+        e = entry(name, path, model, precision, cfg, command, duration, macs, len(trainer.cache), hashes)
         upsert_entry(models_dir / MANIFEST, e)
         entries.append(e)
     test = load_detection_set(cfg.data, "test", classes=model.config.classes, split_file=cfg.split_file)
+    test.samples, refused = drop_leaked(test.samples, load_training_hashes(models_dir / hashes))
+    if not test.samples:
+        raise ValueError(f"{cfg.data}: every test image is in the training split (by content hash); "
+                         "nothing left to evaluate")
+    if refused:
+        progress(f"refused {len(refused)} of {len(test) + len(refused)} test images found in the training split "
+                 "(by content hash)")
     report = parity_report(model, Detector(fp32), [s.image for s in test.samples[:8]])
     progress(f"parity torch vs onnxruntime fp32 on {report['images']} test images: {report['detections']} detections, "
              f"max box {report['max_box_px']:.2e} px, max score {report['max_score']:.2e}, "
@@ -95,7 +109,8 @@ def run(cfg: TrainConfig, models_dir, name: str, calibration_images: int = 100, 
                  "see metrics.parity_vs_torch in the manifest")
     for e, path in zip(entries, (fp32, int8)):
         res = evaluate_detector(Detector(path), test, progress=progress)
-        e["metrics"] = {"test": {k: res[k] for k in ("images", "map50", "map70", "ap50", "ap70", "method")},
+        e["metrics"] = {"test": {**{k: res[k] for k in ("images", "map50", "map70", "ap50", "ap70", "method")},
+                                 "refused_training_images": len(refused)},
                         "parity_vs_torch": report if e["precision"] == "fp32" else None}
         e["sha256"] = sha256_file(path)
         upsert_entry(models_dir / MANIFEST, e)

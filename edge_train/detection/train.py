@@ -59,6 +59,7 @@ class TrainConfig:
     eval_images: int = 100             # held-out images scored after each epoch (monitoring only)
     step_epochs: list[int] = field(default_factory=list)
     stop_after: int = 0                # end this run after N epochs (0: train to the end); rerun resumes
+    checkpoint_every: int = 50         # also checkpoint every N iterations within an epoch (0: at its end only)
 
     def resolved(self) -> "TrainConfig":
         c = copy.deepcopy(self)
@@ -101,6 +102,8 @@ class Trainer:
         self.cache = CachedImages(train, self.cfg.width, self.cfg.height, progress=lambda m: _log(self.out, m))
         self.models = {"A": FasterRCNN(self.det_cfg), "B": FasterRCNN(self.det_cfg)}
         self.stage, self.epoch, self.history, self.evals = 0, 0, [], []
+        self.iteration = 0                 # batches of the current epoch already trained (mid-epoch resume)
+        self.epoch_rng = None              # the data order's generator state when the epoch began
         self.elapsed_s = 0.0               # training time over all sessions (s), without evaluation
         self.optimizer = None
         self.rng = np.random.default_rng(self.cfg.seed)
@@ -128,7 +131,7 @@ class Trainer:
     def _begin_stage(self, index: int):
         name, which, what, epochs = self.stages()[index]
         model = self.models[which]
-        if name == "3-rpn-shared" and self.epoch == 0:   # the RPN's own layers continue from step 1
+        if name == "3-rpn-shared" and self.epoch == 0 and self.iteration == 0:   # the RPN's own layers continue from step 1
             model.rpn.load_state_dict(self.models["A"].rpn.state_dict())
         for p in model.parameters():
             p.requires_grad_(False)
@@ -186,9 +189,22 @@ class Trainer:
                     model.backbone.eval()              # batch-norm statistics stay as they are
                 t0 = time.time()
                 sums: dict[str, float] = {}
+                skip = self.iteration                  # resumed within this epoch: its first batches are done
+                if skip:
+                    self.rng.bit_generator.state = self.epoch_rng
+                    torch_state = torch.get_rng_state()
+                else:
+                    self.epoch_rng = copy.deepcopy(self.rng.bit_generator.state)
+                done_here = 0
+                t_rate = time.time()                   # the rate's clock (t0 restarts at each checkpoint)
                 for i, (images, targets) in enumerate(batches(self.cache, self.cfg.batch_size, self.det_cfg.mean,
                                                               self.det_cfg.std, self.rng, zoom=self.cfg.zoom,
                                                               flip=self.cfg.flip)):
+                    if i < skip:                       # the same draws as before, so the same order
+                        if i + 1 == skip:
+                            torch.set_rng_state(torch_state)
+                            _log(self.out, f"[{name} epoch {self.epoch + 1}/{epochs}] resuming at batch {skip + 1}")
+                        continue
                     lr = self._lr(epochs, self.epoch * per_epoch + i, per_epoch)
                     for g in self.optimizer.param_groups:
                         g["lr"] = lr
@@ -203,13 +219,20 @@ class Trainer:
                     self.history.append(row)
                     for k, v in losses.items():
                         sums[k] = sums.get(k, 0.0) + float(v.detach())
+                    done_here += 1
                     if (i + 1) % 25 == 0 or i + 1 == per_epoch:
-                        rate = (i + 1) / (time.time() - t0)
+                        rate = done_here / max(time.time() - t_rate, 1e-9)
                         eta = (per_epoch - i - 1) / rate
-                        parts = " ".join(f"{k} {sums[k] / (i + 1):.4f}" for k in sums)
+                        parts = " ".join(f"{k} {sums[k] / done_here:.4f}" for k in sums)
                         _log(self.out, f"[{name} epoch {self.epoch + 1}/{epochs}] {i + 1}/{per_epoch} "
                                        f"{rate * self.cfg.batch_size:.1f} img/s, {eta:.0f} s left; {parts}")
+                    if self.cfg.checkpoint_every and (i + 1) % self.cfg.checkpoint_every == 0 and i + 1 < per_epoch:
+                        self.iteration = i + 1
+                        self.elapsed_s += time.time() - t0
+                        t0 = time.time()
+                        self.save()
                 self.elapsed_s += time.time() - t0
+                self.iteration = 0
                 self.epoch += 1
                 if what in ("all", "roi-head") or (name == "2-fast-rcnn"):
                     self._evaluate(name, model)
@@ -248,6 +271,7 @@ class Trainer:
                  "epoch": self.epoch, "models": {k: m.state_dict() for k, m in self.models.items()},
                  "optimizer": self.optimizer.state_dict() if self.optimizer else None,
                  "history": self.history, "evals": self.evals, "elapsed_s": self.elapsed_s, "rng": self.rng.bit_generator.state,
+                 "iteration": self.iteration, "epoch_rng": self.epoch_rng,
                  "torch_rng": torch.get_rng_state()}
         tmp = self.out / "checkpoint.pt.tmp"
         torch.save(state, tmp)
@@ -273,15 +297,16 @@ class Trainer:
         self.stage, self.epoch = state["stage"], state["epoch"]
         self.history, self.evals = state["history"], state["evals"]
         self.elapsed_s = state.get("elapsed_s", 0.0)
+        self.iteration, self.epoch_rng = state.get("iteration", 0), state.get("epoch_rng")
         self.rng.bit_generator.state = state["rng"]
         torch.set_rng_state(state["torch_rng"])
-        if self.stage < len(self.stages()) and self.epoch > 0:
+        if self.stage < len(self.stages()) and (self.epoch > 0 or self.iteration > 0):
             self._pending_optimizer = state["optimizer"]
         if self.stage >= len(self.stages()):
             _log(self.out, f"resumed from {path}: training already finished")
         else:
             _log(self.out, f"resumed from {path}: stage {self.stage + 1} of {len(self.stages())}, "
-                           f"{self.epoch} epochs of it done")
+                           f"{self.epoch} epochs of it done" + (f" and {self.iteration} batches" if self.iteration else ""))
 
     def write_curves(self):
         with open(self.out / "history.csv", "w", newline="") as fh:

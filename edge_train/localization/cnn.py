@@ -150,10 +150,16 @@ class CNNTrainConfig:
     limit: int = 0                   # train on the first N images only (0: all)
     stop_after: int = 0              # stop after this many epochs in this call (0: run to the end)
     targets: list[str] = field(default_factory=lambda: ["latitude", "longitude", "compass_deg"])
+    solver: str = "sgdm"             # "sgdm" (the paper's) or "adam" (MATLAB's other solver; L2 as weight decay)
+    responses: str = "raw"           # "raw": degrees as recorded (the paper as written); "normalised":
+    #                                  each response standardised by its training mean and standard
+    #                                  deviation (MATLAB's documented advice), folded back at export
 
 
+RESPONSES = ("raw", "normalised")
 RESUME_MUST_MATCH = ("data", "arch", "epochs", "batch", "lr", "lr_drop_every", "lr_drop", "momentum", "l2",
-                     "seed", "limit")
+                     "seed", "limit", "responses", "solver")
+SOLVERS = ("sgdm", "adam")
 
 
 
@@ -167,10 +173,23 @@ class CNNTrainer:
         samples = train.samples[: cfg.limit] if cfg.limit else train.samples
         _log(self.out, f"loading {len(samples)} training images at {arch.input_hw[1]}x{arch.input_hw[0]}")
         self.images = np.stack([load_image(s.image, arch.input_hw) for s in samples])
-        self.targets = np.array([[getattr(s, k) for k in cfg.targets] for s in samples], np.float32)
+        raw = np.array([[getattr(s, k) for k in cfg.targets] for s in samples], np.float64)
+        if cfg.responses not in RESPONSES:
+            raise ValueError(f"responses must be one of {RESPONSES}, not {cfg.responses!r}")
+        if cfg.responses == "normalised":
+            self.response_mean, self.response_std = raw.mean(axis=0), np.maximum(raw.std(axis=0), 1e-12)
+        else:
+            self.response_mean, self.response_std = np.zeros(raw.shape[1]), np.ones(raw.shape[1])
+        self.targets = ((raw - self.response_mean) / self.response_std).astype(np.float32)
         mean = torch.from_numpy(self.images.mean(axis=0)).permute(2, 0, 1).float()
         self.model = arch(mean)
-        self.opt = torch.optim.SGD(self.model.parameters(), lr=cfg.lr, momentum=cfg.momentum, weight_decay=cfg.l2)
+        if cfg.solver not in SOLVERS:
+            raise ValueError(f"solver must be one of {SOLVERS}, not {cfg.solver!r}")
+        if cfg.solver == "adam":     # MATLAB's adam: beta 0.9 / 0.999, epsilon 1e-8
+            self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.lr, betas=(0.9, 0.999), eps=1e-8,
+                                        weight_decay=cfg.l2)
+        else:
+            self.opt = torch.optim.SGD(self.model.parameters(), lr=cfg.lr, momentum=cfg.momentum, weight_decay=cfg.l2)
         self.epoch = 0
         self.history: list[dict] = []
         self.elapsed_s = 0.0
@@ -202,7 +221,8 @@ class CNNTrainer:
                 y = self.model(x)
                 loss = 0.5 * ((y - t) ** 2).sum(dim=1).mean()     # MATLAB regressionLayer: half-MSE
                 if not torch.isfinite(loss):
-                    raise FloatingPointError(f"epoch {self.epoch + 1}: the loss is {loss.item()}")
+                    raise ValueError(f"epoch {self.epoch + 1}, iteration {it + 1}: the loss diverged "
+                                     f"({loss.item()}); lower --lr (the last finished epoch's checkpoint is kept)")
                 self.opt.zero_grad(set_to_none=True)
                 loss.backward()
                 self.opt.step()
@@ -211,7 +231,7 @@ class CNNTrainer:
             done_here += 1
             dt = time.time() - t0
             self.elapsed_s += dt
-            rmse = np.sqrt(2 * np.mean(losses[-per_epoch:]) / len(cfg.targets))   # per output, degrees
+            rmse = np.sqrt(2 * np.mean(losses[-per_epoch:]) / len(cfg.targets))   # per output, training units
             self.history.append({"epoch": self.epoch, "lr": self.lr_at(self.epoch - 1), "loss": float(np.mean(losses)),
                                  "rmse": float(rmse), "seconds": dt})
             _log(self.out, f"epoch {self.epoch}/{cfg.epochs}  lr {self.lr_at(self.epoch - 1):.0e}  "
@@ -226,7 +246,8 @@ class CNNTrainer:
 
     def save(self):
         state = {"config": asdict(self.cfg), "epoch": self.epoch, "model": self.model.state_dict(),
-                 "optimizer": self.opt.state_dict(), "history": self.history, "elapsed_s": self.elapsed_s}
+                 "optimizer": self.opt.state_dict(), "history": self.history, "elapsed_s": self.elapsed_s,
+                 "response_mean": self.response_mean.tolist(), "response_std": self.response_std.tolist()}
         tmp = self.out / "checkpoint.pt.tmp"
         torch.save(state, tmp)
         tmp.replace(self.out / "checkpoint.pt")
@@ -238,10 +259,15 @@ class CNNTrainer:
             return
         state = torch.load(path, map_location="cpu", weights_only=False)
         old = state["config"]
-        changed = [k for k in RESUME_MUST_MATCH if old.get(k) != getattr(self.cfg, k)]
+        defaults = asdict(CNNTrainConfig(data=""))           # keys added later: their defaults
+        changed = [k for k in RESUME_MUST_MATCH if old.get(k, defaults[k]) != getattr(self.cfg, k)]
         if changed:
             raise ValueError(f"{path}: the checkpoint was trained with other settings ({', '.join(changed)}); "
                              f"use another --work folder or the same settings")
+        if "response_mean" in state and not (np.allclose(state["response_mean"], self.response_mean, rtol=0, atol=1e-9)
+                                             and np.allclose(state["response_std"], self.response_std, rtol=1e-9)):
+            raise ValueError(f"{path}: the training responses' mean or deviation changed since the checkpoint "
+                             f"(was the data set re-rendered?); use another --work folder")
         self.model.load_state_dict(state["model"])
         self.opt.load_state_dict(state["optimizer"])
         self.epoch, self.history, self.elapsed_s = state["epoch"], state["history"], state.get("elapsed_s", 0.0)
@@ -252,10 +278,12 @@ class CNNTrainer:
             w = csv.DictWriter(fh, fieldnames=["epoch", "lr", "loss", "rmse", "seconds"])
             w.writeheader()
             w.writerows(self.history)
-        plot_history(self.history, self.out / "curves.png", f"{self.cfg.arch} (paper schedule)")
+        units = "degrees²" if self.cfg.responses == "raw" else "normalised units²"
+        plot_history(self.history, self.out / "curves.png",
+                     f"{self.cfg.arch}, {self.cfg.solver} lr {self.cfg.lr:g}, {self.cfg.responses} responses", units)
 
 
-def plot_history(history, path: Path, title: str) -> None:
+def plot_history(history, path: Path, title: str, units: str = "degrees²") -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -263,7 +291,7 @@ def plot_history(history, path: Path, title: str) -> None:
     ax.plot([h["epoch"] for h in history], [h["loss"] for h in history], "o-", ms=3)
     ax.set_yscale("log")
     ax.set_xlabel("epoch")
-    ax.set_ylabel("half mean squared error (degrees²)")
+    ax.set_ylabel(f"half mean squared error ({units})")
     ax.set_title(title)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -279,11 +307,36 @@ def predict(model: nn.Module, images: np.ndarray, batch: int = 32) -> np.ndarray
     return np.concatenate(out)
 
 
+class WithResponseMean(nn.Module):
+    """A network trained on standardised responses, giving degrees again: its last fully
+    connected layer scaled by the responses' deviation (W' = diag(std) W, b' = std b), and the
+    mean added in float64 after it (a mean of 139.5 deg folded into a float32 bias would round
+    the longitude by metres). The output is float64 (ONNX: Cast, Add)."""
+
+    def __init__(self, net: nn.Module, mean, std):
+        super().__init__()
+        last = [m for m in net.modules() if isinstance(m, nn.Linear)][-1]
+        std64 = torch.as_tensor(std, dtype=torch.float64)
+        with torch.no_grad():
+            last.weight.copy_((last.weight.double() * std64[:, None]).float())
+            last.bias.copy_((last.bias.double() * std64).float())
+        self.net = net
+        self.input_hw = net.input_hw
+        self.register_buffer("mean", torch.as_tensor(mean, dtype=torch.float64))
+
+    def forward(self, x):
+        return self.net(x).double() + self.mean
+
+
 def load_cnn_checkpoint(path) -> tuple[nn.Module, dict]:
+    """The trained network from a checkpoint, mapping RGB 0..255 to latitude, longitude and
+    compass in degrees (normalised responses undone: :class:`WithResponseMean`)."""
     state = torch.load(path, map_location="cpu", weights_only=False)
     cfg = state["config"]
     model = ARCHITECTURES[cfg["arch"]]()
     model.load_state_dict(state["model"])
+    if cfg.get("responses", "raw") != "raw":
+        model = WithResponseMean(model, state["response_mean"], state["response_std"])
     model.eval()
     return model, state
 

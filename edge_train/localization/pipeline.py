@@ -36,6 +36,13 @@ def _write(models: Path, entry: dict) -> dict:
     return entry
 
 
+def _record_training(models: Path, stem: str, samples, data) -> dict:
+    """Writes the content hashes of the images a localizer was trained on
+    (``train-images/STEM.sha256``); the ``training`` fields that name them."""
+    from edge_tools.leakage import FIELD, record_training_images
+    return {FIELD: record_training_images(models, stem, [s.image for s in samples], str(data))}
+
+
 # -- the paper's FFNN ---------------------------------------------------------------------
 def ship_paper_ffnn(work, data, models, name: str, command: str, progress=print) -> list[dict]:
     from edge_tools.localization.dataset import load_geo_set
@@ -65,8 +72,10 @@ def ship_paper_ffnn(work, data, models, name: str, command: str, progress=print)
         "trainbr": {k: summary[k] for k in ("epochs_run", "stop", "gamma", "n_params", "alpha", "beta", "sse")},
     }
     out = []
+    hashes = _record_training(models, f"ffnn-{name}", gs.samples, data)
     for precision, f in (("fp32", fp32), ("int8", int8)):
         e = _entry(f"ffnn-{name}-{precision}", f, "localizer-ffnn", "paper", precision, command, **common)
+        e["training"].update(hashes)
         e["training"].update({"data": str(data), "train_images": summary["train_images"],
                               "targets": "recorded geotags", "duration_s": round(summary["seconds"])})
         out.append(_write(models, e))
@@ -140,13 +149,27 @@ def ship_paper_cnn(work, data, models, name: str, command: str, progress=print) 
     }
     out = []
     history = state["history"]
+    limit = cfg.get("limit") or 0
+    hashes = _record_training(models, f"{arch}-{name}", gs.samples[:limit] if limit else gs.samples, data)
     for precision, f in (("fp32", fp32), ("int8", int8)):
         e = _entry(f"{arch}-{name}-{precision}", f, "localizer-cnn", "paper", precision, command, **common)
         e["training"]["checkpoint"] = ckpt
+        e["training"].update(hashes)
         e["training"].update({k: cfg[k] for k in ("data", "epochs", "batch", "lr", "lr_drop_every", "lr_drop",
                                                     "momentum", "l2", "seed")})
-        e["training"].update({"solver": "sgdm", "loss": "half mean squared error (MATLAB regressionLayer)",
-                              "targets": "recorded geotags, raw degrees", "train_images": len(gs),
+        responses = cfg.get("responses", "raw")
+        solver = cfg.get("solver", "sgdm")
+        as_written = responses == "raw" and cfg["lr"] == 1e-6 and cfg["epochs"] == 48 and solver == "sgdm"
+        e["training"].update({"solver": solver, "loss": "half mean squared error (MATLAB regressionLayer)",
+                              "procedure": "the paper as written" if as_written else
+                              "documented deviation: " + ", ".join(
+                                  ([f"responses {responses} (training mean {np.round(state['response_mean'], 6).tolist()}, "
+                                    f"deviation {np.round(state['response_std'], 6).tolist()}; folded into the last layer)"]
+                                   if responses != "raw" else [])
+                                  + ([f"solver {solver} (MATLAB's defaults)"] if solver != "sgdm" else [])
+                                  + ([f"initial learning rate {cfg['lr']:g}"] if cfg["lr"] != 1e-6 else [])
+                                  + ([f"{cfg['epochs']} epochs"] if cfg["epochs"] != 48 else [])),
+                              "targets": f"recorded geotags, {responses} degrees", "train_images": len(gs),
                               "duration_s": round(state.get("elapsed_s", 0)),
                               "final_half_mse": history[-1]["loss"] if history else None})
         out.append(_write(models, e))
@@ -190,6 +213,7 @@ def ship_edge_cnn(work, data, models, name: str, command: str, progress=print) -
     y_val = targets_of(val, cfg["labels"], gs.datum, gs.declination_deg)
     x_val = [np.ascontiguousarray(load_small(s.image).transpose(2, 0, 1)[None], dtype=np.float32) for s in val]
     out = []
+    hashes = _record_training(models, f"edge-cnn-{name}", train, data)
     for precision, f in (("fp32", fp32), ("int8", int8)):
         sess = ort.InferenceSession(str(f), providers=["CPUExecutionProvider"])
         pred = np.concatenate([sess.run(None, {"image": x})[0] for x in x_val]).astype(np.float64)
@@ -214,6 +238,7 @@ def ship_edge_cnn(work, data, models, name: str, command: str, progress=print) -
                                "p95_m": float(np.percentile(dist, 95)), "heading_mean_deg": float(dh.mean())})
         e["training"].update({k: cfg[k] for k in ("data", "epochs", "batch", "lr", "weight_decay", "huber_m",
                                                     "seed", "labels", "val_fraction")})
+        e["training"].update(hashes)
         e["training"].update({"best_epoch": (state.get("best") or {}).get("epoch"), "train_images": len(train),
                               "checkpoint": ckpt,
                               "duration_s": round(state.get("elapsed_s", 0)),
@@ -238,7 +263,8 @@ def ship_place_database(data, models, name: str, command: str, features: int = 4
     e = _entry(f"place-db-{name}", f, "place-database", "edge", "n/a", command,
                contents={"images": len(db), "descriptors": len(db.descriptors), "features_per_image": features,
                          "poses": "surveyed poses of the training images: east m, north m, true heading deg"})
-    e["training"].update({"data": str(data), "duration_s": round(time.time() - t0)})
+    e["training"].update({"data": str(data), "duration_s": round(time.time() - t0),
+                          **_record_training(models, f"place-db-{name}", gs.samples, data)})
     progress(f"shipped {f} ({f.stat().st_size / 1e6:.1f} MB, {len(db)} images)")
     return _write(models, e)
 
