@@ -1,4 +1,4 @@
-"""``edge record`` and ``edge import gopro | dataset``."""
+"""``edge record`` and ``edge import gopro | dataset | merge``."""
 
 from __future__ import annotations
 
@@ -41,6 +41,19 @@ def register(groups) -> None:
                    help="degrees east, to turn true EXIF image directions magnetic")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_dataset)
+
+    p = sub.add_parser("merge", help="simulated data sets of several worlds -> one detection data set",
+                       description="Merge simulated (COCO) detection data sets with the same categories into "
+                       "one, to train a detector across worlds: images hard-linked (else copied) as "
+                       "<source folder>-<name>, fresh ids, each source's own train/test split kept. No "
+                       "geotags.csv or landmarks.json: the localizers refuse a merged set.")
+    p.add_argument("sources", nargs="+", metavar="DIR", help="data set folders (edge simulate dataset), "
+                   "at least two, with distinct folder names")
+    p.add_argument("--out", required=True, metavar="OUT", help="a new or empty folder")
+    p.add_argument("--force", action="store_true", help="write into an existing non-empty OUT (its data set "
+                   "files are replaced)")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.set_defaults(func=cmd_merge)
 
 
 def cmd_record(args) -> int:
@@ -85,4 +98,20 @@ def cmd_dataset(args) -> int:
     else:
         print(f"{summary['images']} images ({summary['train']} train / {summary['test']} test), {summary['boxes']} boxes "
               f"of {len(summary['classes'])} classes, {summary['geotagged']} geotagged -> {args.out}")
+    return 0
+
+
+def cmd_merge(args) -> int:
+    with needs_extra("edge import merge", "tools"):
+        from edge_tools.detection.merge import merge_detection_sets
+
+    n = len(args.sources)
+    eprint(f"edge import merge: {n} data set{'' if n == 1 else 's'} -> {args.out}")
+    summary = merge_detection_sets(args.sources, args.out, args.force, progress=eprint)
+    if args.json:
+        print_json(summary)
+    else:
+        print(f"{summary['images']} images ({summary['train']} train / {summary['test']} test), {summary['boxes']} "
+              f"boxes of {len(summary['classes'])} classes from {len(summary['sources'])} data sets "
+              f"({summary['linked']} linked, {summary['copied']} copied) -> {args.out}")
     return 0

@@ -60,8 +60,8 @@ def procedure(entry: dict) -> str:
         return "edge method"
     if t.get("procedure"):
         return t["procedure"]
-    if entry.get("task") == "detector":           # the paper: 4 steps x 20 epochs, lr 1e-4, MATLAB's SGDM
-        parts = ["AdamW with cosine decay per step (the paper: SGD with momentum)"]
+    if entry.get("task") == "landmark-detector":  # the paper: 4 steps x 20 epochs, lr 1e-4, MATLAB's SGDM
+        parts = ["AdamW with cosine decay per step (the paper names none; MATLAB's default: SGD with momentum)"]
         if t.get("step_epochs") != [20, 20, 20, 20]:
             parts.append(f"step epochs {t.get('step_epochs')} (the paper: 20 each)")
         if t.get("lr") != 1e-4:
@@ -144,22 +144,26 @@ def table2(data: str) -> dict:
     return out
 
 
+def _where(what: str, p: dict) -> str:
+    return (f"{what}: `{p['command']}` at commit {p['commit'][:7]}{' (dirty)' if p['dirty'] else ''}, "
+            f"{p['machine']['cpus']} CPUs ({p['machine']['processor']}), {p['date_utc']}.")
+
+
 def _m(x, d=1):
     return "-" if x is None else (f"{x:.{d}f}" if abs(x) < 1e4 else f"{x:.3g}")
 
 
 def write_page(rec: dict, page: Path, png: Path) -> None:
     from edge_tools.localization.metrics import PAPER_TABLE2
-    where = f"commit {rec['commit'][:7]}{' (dirty)' if rec['dirty'] else ''}, {rec['machine']['cpus']} CPUs, " \
-            f"{rec['date_utc']}"
     lines = ["# Measured: the paper's Table 1 and Table 2 beside ours (issue 15)", "",
-             f"Every figure below is printed by `{rec['command']}` ({where}), simulated data "
+             "Every figure below is printed by the command named above its table, simulated data "
              f"(the simulated paper data set `{rec.get('data', 'data/sim-paper')}`, its test split, scored against "
              "the simulator's truth; images found in a model's training split by content hash are refused and "
              "counted). Each row says whether it is the paper's procedure as written, a documented deviation "
              "or the edge method.", ""]
-    t1 = rec.get("table1")
+    t1 = (rec.get("table1") or {}).get("rows")
     if t1:
+        lines += [_where("Table 1", rec["table1"]["provenance"]), ""]
         lines += ["## Table 1: the landmark detector", "",
                   "| row | procedure | precision | mAP @0.5 | mAP @0.7 | test images (refused) | training time (2 cores) | command |",
                   "| --- | --- | --- | --- | --- | --- | --- | --- |",
@@ -169,8 +173,9 @@ def write_page(rec: dict, page: Path, png: Path) -> None:
             lines.append(f"| {r['row']} | {r['procedure']} | {r['precision']} | {r['map50']:.4f} | {r['map70']:.4f} "
                          f"| {r['images']} ({r.get('refused_training_images')}) | {dur} | `{r['command']}` |")
         lines.append("")
-    t2 = rec.get("table2")
+    t2 = (rec.get("table2") or {}).get("result")
     if t2:
+        lines += [_where("Table 2", rec["table2"]["provenance"]), ""]
         lines += ["## Table 2: the localizers", "",
                   "| method | procedure | precision | mean distance (m) | mean compass (deg) | paper (m / deg) | "
                   "target (1.5x paper) | training time (2 cores) | command |",
@@ -196,7 +201,7 @@ def write_page(rec: dict, page: Path, png: Path) -> None:
                      f"{_m(a['compass_deg'])} | 49.8 / 17.0 | - | about 60 min | (not re-run: {a['note']}) |")
         c = t2["constant_guess"]
         lines.append(f"| constant guess (control) | the training geotags' mean | - | {_m(c['distance_m']['mean'])} "
-                     f"| {_m(c['compass_deg']['mean'])} | - | - | - | `{rec['command']}` |")
+                     f"| {_m(c['compass_deg']['mean'])} | - | - | - | `{rec['table2']['provenance']['command']}` |")
         lines += ["", "Test images scored per run (refused as training images): " + "; ".join(
             f"{run}: {r['images']} ({r.get('refused_training_images')})" for run, r in t2["runs"].items()) + "."]
         lines += [f"Left out: {x}." for x in t2.get("left_out", [])]
@@ -267,7 +272,8 @@ def plot(rec: dict, png: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from edge_tools.localization.metrics import PAPER_TABLE2
-    run = next((r for k, r in rec["table2"]["runs"].items() if k.startswith("paper methods") and "int8" in k), None)
+    run = next((r for k, r in rec["table2"]["result"]["runs"].items()
+                if k.startswith("paper methods") and "int8" in k), None)
     if run is None:
         return
     methods = [m for m in ("frcnn_ffnn", "cnn", "alexnet") if m in run["methods"]]
@@ -285,6 +291,23 @@ def plot(rec: dict, png: Path) -> None:
     plt.close(fig)
 
 
+def _upgrade(rec: dict) -> dict:
+    """A record whose tables hold their own provenance (older records had one for the whole
+    file); Table 1's procedure labels refreshed from the manifest (they describe the training,
+    not the measurement)."""
+    keys = ("commit", "dirty", "command", "date_utc", "machine")
+    for n in ("1", "2"):
+        t = rec.get(f"table{n}")
+        if t and "provenance" not in t:
+            rec[f"table{n}"] = {"rows" if n == "1" else "result": t, "provenance": {k: rec[k] for k in keys}}
+    if rec.get("table1"):
+        manifest = {m["file"]: m for m in load_manifest(ROOT / "models" / "manifest.json")["models"]}
+        for key, row in rec["table1"]["rows"].items():
+            if f"{key}.onnx" in manifest:
+                row["procedure"] = procedure(manifest[f"{key}.onnx"])
+    return rec
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", default="data/sim-paper")
@@ -299,7 +322,7 @@ def main() -> int:
     THREADS = args.threads
     record, page, png = Path(args.record), Path(args.page), Path(args.png)
     if args.page_only:
-        write_page(json.loads(record.read_text()), page, png)
+        write_page(_upgrade(json.loads(record.read_text())), page, png)
         return 0
     if not (ROOT / args.data / "splits" / "test.txt").is_file():
         raise SystemExit(f"{args.data}: no data set (edge simulate dataset --preset paper --seed 0 --out {args.data})")
@@ -308,8 +331,13 @@ def main() -> int:
     rec["data"] = args.data
     old = json.loads(record.read_text()) if record.is_file() else {}
     tables = set(args.tables.split(","))
-    rec["table1"] = table1(args.data) if "1" in tables else old.get("table1")
-    rec["table2"] = table2(args.data) if "2" in tables else old.get("table2")
+    keys = ("commit", "dirty", "command", "date_utc", "machine")
+    for n, measure in (("1", table1), ("2", table2)):
+        if n in tables:
+            rec[f"table{n}"] = {"rows" if n == "1" else "result": measure(args.data),
+                                "provenance": {k: rec[k] for k in keys}}
+        elif old.get(f"table{n}"):                 # kept, with the provenance of the run that measured it
+            rec[f"table{n}"] = _upgrade(old)[f"table{n}"]
     record.write_text(json.dumps(rec, indent=1, default=float) + "\n")
     write_page(rec, page, png)
     print(f"wrote {record}, {page}, {png}")

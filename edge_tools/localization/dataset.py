@@ -68,7 +68,7 @@ def load_geo_set(root, split: str = "test", classes: list[str] | None = None) ->
     det = load_detection_set(root, split, classes)
     tags_file = root / "geotags.csv"
     if not tags_file.is_file():
-        raise FileNotFoundError(f"{tags_file}: a localization data set needs geotags.csv")
+        raise ValueError(_no_geotags(root, tags_file))
     with open(tags_file, newline="") as handle:
         rows = {Path(r["file"]).name: r for r in csv.DictReader(handle)}
     meta = json.loads((root / "dataset.json").read_text()) if (root / "dataset.json").is_file() else {}
@@ -111,6 +111,21 @@ def load_geo_set(root, split: str = "test", classes: list[str] | None = None) ->
     if not samples:
         raise ValueError(f"{root}: none of the {len(det)} images of split {split!r} has a geotag")
     return GeoSet(root, split, det.classes, datum, declination, truth, samples)
+
+
+def _no_geotags(root: Path, tags_file: Path) -> str:
+    """The one-line error for a folder without geotags.csv; a merge of several worlds
+    (``edge import merge``) says so, since it has no single street to localize in."""
+    msg = f"{tags_file}: missing; a localization data set needs geotags.csv"
+    try:
+        meta = json.loads((root / "dataset.json").read_text())
+    except (OSError, ValueError):
+        return msg
+    if isinstance(meta, dict) and meta.get("source") == "merged":
+        worlds = ", ".join(str(s.get("folder")) for s in meta.get("sources") or [] if isinstance(s, dict))
+        msg += (f" ({root} merges several worlds with edge import merge: {worlds}; it has no single street, so it "
+                "trains detectors only: give one world's data set)")
+    return msg
 
 
 def enu_to_latlon(east_m, north_m, datum: Datum):
