@@ -293,18 +293,22 @@ def plot(rec: dict, png: Path) -> None:
 
 def _upgrade(rec: dict) -> dict:
     """A record whose tables hold their own provenance (older records had one for the whole
-    file); Table 1's procedure labels refreshed from the manifest (they describe the training,
-    not the measurement)."""
+    file); the procedure labels refreshed from the manifest (they describe the training, not
+    the measurement)."""
     keys = ("commit", "dirty", "command", "date_utc", "machine")
     for n in ("1", "2"):
         t = rec.get(f"table{n}")
         if t and "provenance" not in t:
             rec[f"table{n}"] = {"rows" if n == "1" else "result": t, "provenance": {k: rec[k] for k in keys}}
+    manifest = {m["file"]: m for m in load_manifest(ROOT / "models" / "manifest.json")["models"]}
     if rec.get("table1"):
-        manifest = {m["file"]: m for m in load_manifest(ROOT / "models" / "manifest.json")["models"]}
         for key, row in rec["table1"]["rows"].items():
             if f"{key}.onnx" in manifest:
                 row["procedure"] = procedure(manifest[f"{key}.onnx"])
+    if rec.get("table2"):
+        for f, info in rec["table2"]["result"]["models"].items():
+            if f in manifest:
+                info["procedure"] = procedure(manifest[f])
     return rec
 
 

@@ -234,7 +234,14 @@ def test_train_detector_ships_the_hashes_of_what_it_trained_on(tmp_path):
     assert load_training_hashes(models / "train-images" / "detector-t.sha256") == \
         {image_sha256(s.image) for s in train[:4]}
     r = edge_cli("eval", "detector", "--data", str(tmp_path / "photos"), "--model",
+                 str(models / "detector-t.int8.onnx"), "--split", "all", "--json", "--plots", str(tmp_path / "plots"))
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout)
+    everything = load_detection_set(tmp_path / "photos", "all").samples
+    assert (res["images"], res["refused_training_images"]) == (len(everything) - 4, 4)
+    # --split train is the training fit, asked for by name: nothing refused
+    r = edge_cli("eval", "detector", "--data", str(tmp_path / "photos"), "--model",
                  str(models / "detector-t.int8.onnx"), "--split", "train", "--json", "--plots", str(tmp_path / "plots"))
     assert r.returncode == 0, r.stderr
     res = json.loads(r.stdout)
-    assert (res["images"], res["refused_training_images"]) == (len(train) - 4, 4)
+    assert (res["images"], res["refused_training_images"]) == (len(train), None)

@@ -164,7 +164,7 @@ def ship_paper_cnn(work, data, models, name: str, command: str, progress=print) 
                               "procedure": "the paper as written" if as_written else
                               "documented deviation: " + ", ".join(
                                   ([f"responses {responses} (training mean {np.round(state['response_mean'], 6).tolist()}, "
-                                    f"deviation {np.round(state['response_std'], 6).tolist()}; folded into the last layer)"]
+                                    f"deviation {np.round(state['response_std'], 6).tolist()}; undone after the last layer, in float64)"]
                                    if responses != "raw" else [])
                                   + ([f"solver {solver} (MATLAB's defaults)"] if solver != "sgdm" else [])
                                   + ([f"initial learning rate {cfg['lr']:g}"] if cfg["lr"] != 1e-6 else [])
