@@ -144,11 +144,7 @@ def _members(pairs) -> dict[str, str]:
         key, sep, value = pair.partition("=")
         if not sep or not key or not value or "/" in value:
             raise ValueError(f"--member {pair!r}: expected KEY=FILE, a file name in --models")
-        try:
-            value.format(precision="int8")
-        except (KeyError, IndexError, ValueError):
-            raise ValueError(f"--member {pair!r}: the only placeholder a file name may hold is {{precision}}") from None
-        out[key] = value
+        out[key] = value                   # its placeholders are checked with the suite's own members
     return out
 
 
@@ -181,8 +177,8 @@ def cmd_eval(args) -> int:
     refused = None
     if args.split != "train":
         from edge_tools.leakage import refuse_suite_training_images
-        members = sorted({f.format(precision=args.precision) for f in suite.config["models"].values()
-                          if (suite.file.parent / f.format(precision=args.precision)).is_file()})
+        files = {f.format(precision=args.precision) for f in suite.config["models"].values()}
+        members = sorted(f for f in files if (suite.file.parent / f).is_file())
         gs.samples, refused, msg = refuse_suite_training_images(gs.samples, suite.file.parent, members)
         eprint(msg)
     eprint(f"localizing {len(gs)} {args.split} images of {args.data} with {', '.join(suite.methods)} "

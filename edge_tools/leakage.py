@@ -146,17 +146,9 @@ def refuse_training_images(items: list, model_path, entry: dict) -> tuple[list, 
     Every item (image path or Sample) whose content hash is in the model's sidecar is refused.
     A model without a sidecar keeps everything, count None, and the message warns that leakage
     cannot be checked. Raises ValueError when every item is refused (nothing left to evaluate)."""
-    hashes = training_hashes_for(model_path, entry)
     name = Path(model_path).name
-    if hashes is None:
-        return list(items), None, (f"warning: {name} names no training-image hashes "
-                                   f"(training.{FIELD} in its manifest): leakage cannot be checked")
-    kept, refused = drop_leaked(items, hashes)
-    msg = f"refused {len(refused)} of {len(items)} images found in the model's training split (by content hash)"
-    if items and not kept:
-        raise ValueError(f"all {len(items)} images are in the training split of {name} (by content hash): "
-                         "nothing left to evaluate")
-    return kept, len(refused), msg
+    return _refuse(items, {name: training_hashes_for(model_path, entry)}, "the model's", name,
+                   f"{name} names no training-image hashes")
 
 
 def refuse_suite_training_images(items: list, models_dir, files: Iterable[str]) -> tuple[list, int | None, str]:
@@ -167,18 +159,23 @@ def refuse_suite_training_images(items: list, models_dir, files: Iterable[str]) 
     from edge.detection.manifest import MANIFEST, load_manifest
 
     entries = {m["file"]: m for m in load_manifest(Path(models_dir) / MANIFEST)["models"]}
-    hashes: set[str] = set()
-    unchecked = []
-    for f in files:
-        found = training_hashes_for(Path(models_dir) / f, entries.get(f, {}))
-        (unchecked.append(f) if found is None else hashes.update(found))
-    if len(unchecked) == len(list(files)):
-        return list(items), None, ("warning: no member model names training-image hashes "
-                                   f"(training.{FIELD} in its manifest): leakage cannot be checked")
+    named = {f: training_hashes_for(Path(models_dir) / f, entries.get(f, {})) for f in files}
+    return _refuse(items, named, "a member model's", "the suite's models",
+                   "no member model names training-image hashes")
+
+
+def _refuse(items: list, named: dict[str, frozenset[str] | None], whose: str, what: str,
+            none_named: str) -> tuple[list, int | None, str]:
+    """The rule for the union of the hashes ``named`` (model file -> its hashes, None where it
+    names none); ``none_named`` starts the warning when none names any."""
+    unchecked = [f for f, h in named.items() if h is None]
+    if len(unchecked) == len(named):
+        return list(items), None, (f"warning: {none_named} (training.{FIELD} in its manifest): leakage cannot "
+                                   "be checked")
+    hashes = frozenset().union(*(h for h in named.values() if h is not None))
     kept, refused = drop_leaked(items, hashes)
-    msg = (f"refused {len(refused)} of {len(items)} images found in a member model's training split "
-           "(by content hash)" + (f"; not checkable: {', '.join(unchecked)}" if unchecked else ""))
     if items and not kept:
-        raise ValueError(f"all {len(items)} images are in the training split of the suite's models "
-                         "(by content hash): nothing left to evaluate")
-    return kept, len(refused), msg
+        raise ValueError(f"all {len(items)} images are in the training split of {what} (by content hash): "
+                         "nothing left to evaluate")
+    return kept, len(refused), (f"refused {len(refused)} of {len(items)} images found in {whose} training split "
+                                "(by content hash)" + (f"; not checkable: {', '.join(unchecked)}" if unchecked else ""))

@@ -88,9 +88,13 @@ def test_eval_localization_prints_table2_and_writes_plots(street, tmp_path, caps
     assert rc == 0
     out = capsys.readouterr()
     res = json.loads(out.out)
-    # 12 of the 16 views are training images of the shipped models (byte for byte): refused
-    assert res["refused_training_images"] == 12 and "refused 12 of 16 images" in out.err
-    assert res["images"] == 4 and res["reference"] == "truth"
+    # the views that are training images of a shipped model (byte for byte, by its sidecar) are refused
+    from edge_tools.leakage import image_sha256, load_training_hashes
+    trained = set().union(*(load_training_hashes(f) for f in (MODELS / "train-images").glob("*.sha256")))
+    leaked = sum(image_sha256(p) in trained for p in sorted((street / "images").glob("*.jpg")))
+    assert leaked > 0                                      # the tiny set's views are images 0-15 of the paper set
+    assert res["refused_training_images"] == leaked and f"refused {leaked} of 16 images" in out.err
+    assert res["images"] == 16 - leaked and res["reference"] == "truth"
     assert set(res["methods"]) == {"frcnn_ffnn", "cnn", "edge_cnn", "place", "edge"}
     for m, areas in res["by_area"]["methods"].items():
         assert sum(a["images"] for a in areas.values()) == res["methods"][m]["images"]

@@ -190,9 +190,8 @@ class Trainer:
                 t0 = time.time()
                 sums: dict[str, float] = {}
                 skip = self.iteration                  # resumed within this epoch: its first batches are done
-                if skip:
+                if skip:                               # (the torch RNG is the checkpoint's: skipping draws none)
                     self.rng.bit_generator.state = self.epoch_rng
-                    torch_state = torch.get_rng_state()
                 else:
                     self.epoch_rng = copy.deepcopy(self.rng.bit_generator.state)
                 done_here = 0
@@ -202,7 +201,6 @@ class Trainer:
                                                               flip=self.cfg.flip)):
                     if i < skip:                       # the same draws as before, so the same order
                         if i + 1 == skip:
-                            torch.set_rng_state(torch_state)
                             _log(self.out, f"[{name} epoch {self.epoch + 1}/{epochs}] resuming at batch {skip + 1}")
                         continue
                     lr = self._lr(epochs, self.epoch * per_epoch + i, per_epoch)
