@@ -10,6 +10,8 @@ def register(groups) -> None:
     p.add_argument("session", metavar="SESSION.mcap")
     p.add_argument("--models", help="models folder (default: the configuration's, models)")
     p.add_argument("--config", help="a loop configuration (TOML); its source sections are ignored")
+    p.add_argument("--receiver", metavar="PRESET", help="the GPS receiver preset (bu353s4, ublox-m8, phone-grade; "
+                   "default: the configuration's gps.receiver, else bu353s4)")
     p.add_argument("--map", metavar="MAPDIR", help="the map to localize in (edge map build; default: the "
                    "configuration's vision.map, else the models' own simulated street)")
     pace = p.add_mutually_exclusive_group()
@@ -27,7 +29,7 @@ def register(groups) -> None:
 
 
 def cmd_replay(args) -> int:
-    from edge.loop.config import LoopConfig, load_config
+    from edge.loop.config import default_config, load_config
     from edge.loop.replay import replay_session
     from edge_tools.replay_report import build_report, comparison_table, save_report, write_plots
 
@@ -41,7 +43,7 @@ def cmd_replay(args) -> int:
     if not integrity.intact:
         eprint(f"edge replay: {args.session}: {integrity.summary()}; replaying the {integrity.messages} "
                f"messages intact")
-    cfg = load_config(args.config) if args.config else LoopConfig()
+    cfg = load_config(args.config, args.receiver) if args.config else default_config(args.receiver)
     if args.map:
         cfg.vision.map = args.map
     if args.methods:

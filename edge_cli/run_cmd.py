@@ -37,6 +37,8 @@ def register(groups) -> None:
     p = groups.add_parser("run", help="run the loop on the robot: camera, GPS, compass in; NMEA out")
     p.add_argument("--config", required=True, help="the loop configuration (TOML; see systemd/edge.toml)")
     p.add_argument("--map", metavar="MAPDIR", help="the map to localize in (edge map build; overrides vision.map)")
+    p.add_argument("--receiver", metavar="PRESET", help="the GPS receiver preset (bu353s4, ublox-m8, phone-grade; "
+                   "overrides gps.receiver): sets the GPS noise, the filter's bias model and the alarm rate")
     p.add_argument("--check", action="store_true", help="validate the configuration and what it needs here (devices, files, "
                    "models: loaded once, camera: one frame read, TCP ports: bound), then exit")
     p.add_argument("--duration", type=float, help="stop after this many seconds (tests, bench)")
@@ -53,7 +55,7 @@ def cmd_run(args) -> int:
 
     logging.getLogger().setLevel(min(logging.getLogger().level, logging.INFO))
     try:
-        cfg = load_config(args.config)
+        cfg = load_config(args.config, args.receiver)
     except ConfigError as exc:
         eprint(f"edge run: {exc}")
         return 2

@@ -29,17 +29,29 @@ def register_simulate(sub) -> None:
     p.add_argument("--outage-s", type=float, help="outage scenario: the first outage lasts this long (s)")
     p.add_argument("--gps-grade", choices=("consumer", "rtk"), default="consumer",
                    help="the receiver: consumer (the paper's, default) or rtk (a survey-grade one, for mapping)")
+    p.add_argument("--gps-profile", metavar="NAME|FILE.toml",
+                   help="another receiver: a shipped profile (bu353s4, ublox-m8, phone-grade) or a TOML file's [gps] "
+                        "(docs/profiles.md)")
+    p.add_argument("--compass-profile", metavar="NAME|FILE.toml",
+                   help="another compass and platform: a shipped profile (compass-mast, compass-deck) or a TOML "
+                        "file's [compass]: noise, tilt, motor field, hard-iron drift, rate")
+    p.add_argument("--no-camera", action="store_true", help="leave the camera out (sensor studies: GPS and compass only)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_simulate_session)
 
 
 def cmd_simulate_session(args) -> int:
     with needs_extra("edge simulate session", "sim"):
+        from sim.profiles import load_compass_profile, load_gps_profile
         from sim.session import generate_session
 
-    eprint(f"edge simulate session: {args.scenario}, {args.duration:g} s, seed {args.seed} -> {args.out}")
+    gps = load_gps_profile(args.gps_profile) if args.gps_profile else None
+    compass = load_compass_profile(args.compass_profile) if args.compass_profile else None
+    named = "".join(f", {what} {p.name}" for what, p in (("receiver", gps), ("compass", compass)) if p)
+    eprint(f"edge simulate session: {args.scenario}, {args.duration:g} s, seed {args.seed}{named} -> {args.out}")
     summary = generate_session(args.out, args.scenario, args.duration, args.seed, args.camera_hz, args.workers,
-                               progress=eprint, outage_s=args.outage_s, gps_grade=args.gps_grade)
+                               progress=eprint, outage_s=args.outage_s, gps_grade=args.gps_grade, gps_profile=gps,
+                               compass_profile=compass, camera=not args.no_camera)
     if args.json:
         print_json(summary)
     else:

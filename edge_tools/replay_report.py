@@ -273,6 +273,8 @@ def build_report(run: ReplayRun) -> dict:
                    "asleep_off_map": run.trace.frames_off_map,
                    "vision_rate_hz": run.trace.frames_taken / run.trace.duration_s if run.trace.duration_s else None},
         "counts": {"loop": dict(sorted(run.loop.counts.items())), "filter": dict(sorted(run.loop.filter.counts.items()))},
+        "compass_learning": run.loop.learning.summary() if run.loop.learning is not None else None,
+        "receiver": run.config.gps.receiver,
         "nmea_out": run.emitter_stats,
         "gps_input": _gps_input(run),
         "session_integrity": SessionReader(run.session, quiet=True).integrity.to_json(),
@@ -356,6 +358,11 @@ def comparison_table(report: dict) -> str:
     if nis:
         lines.append("NIS (mean / dof, inside the gate): " + ", ".join(
             f"{k} {v['mean_nis']:.2f}/{v['dof']} {100 * v['inside_gate']:.0f} %" for k, v in nis.items()))
+    cl = report.get("compass_learning")
+    if cl:
+        lines.append(f"compass learned against GPS course ({report.get('receiver', '-')} preset): {cl['samples']} pairs; "
+                     f"offset {cl['offset_deg']:.1f} deg, once-per-turn {cl['hard_iron_deg']:.1f} deg, motors "
+                     f"{cl['motor_deg_at_1_5_mps']:.1f} deg at 1.5 m/s, residual {cl['residual_sigma_deg'] or 0:.1f} deg")
     mp = report.get("map")
     if mp:
         lines.append(f"map: {mp['name']}; vision fixes {mp['vision_fixes']}, fused {mp['fused']}; refused: off the map "

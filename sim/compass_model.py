@@ -69,16 +69,26 @@ class CompassSimulator:
             total += m.field_at(east, north, up)
         return total
 
-    def field_chip(self, heading_true_deg: float, east: float, north: float, noise: bool = True) -> np.ndarray:
-        """What the chip measures (gauss, chip axes) on a level robot at (east, north)."""
+    def field_chip(self, heading_true_deg: float, east: float, north: float, noise: bool = True,
+                   roll_deg: float = 0.0, pitch_deg: float = 0.0, robot_extra_ga=None,
+                   hard_iron_extra_ga=None) -> np.ndarray:
+        """What the chip measures (gauss, chip axes) at (east, north): on a level robot, or one
+        rolled (right side down, deg) and pitched (nose up, deg); ``robot_extra_ga`` a field fixed
+        in the robot's frame (its motors), ``hard_iron_extra_ga`` a drift of the chip's offset."""
         b = self.earth_field_enu() + self.disturbance_enu(east, north)
         psi = math.radians(heading_true_deg)
         # ENU to robot (x forward, y left, z up) for a robot facing psi from true north.
         fwd = np.array([math.sin(psi), math.cos(psi), 0.0])
         left = np.array([-math.cos(psi), math.sin(psi), 0.0])
         robot = np.array([b @ fwd, b @ left, b[2]])
+        if roll_deg or pitch_deg:
+            robot = tilt_matrix(roll_deg, pitch_deg).T @ robot
+        if robot_extra_ga is not None:
+            robot = robot + robot_extra_ga
         chip = self.mounting.T @ robot
         measured = self.soft_iron @ chip + self.hard_iron_ga
+        if hard_iron_extra_ga is not None:
+            measured = measured + hard_iron_extra_ga
         if noise:
             measured = measured + self.rng.normal(0.0, self.noise_ga, 3)
         return measured
@@ -101,6 +111,27 @@ class CompassSimulator:
         return true @ self.soft_iron.T + self.hard_iron_ga + self.rng.normal(0, self.noise_ga, (n, 3))
 
 
+def tilt_matrix(roll_deg: float, pitch_deg: float) -> np.ndarray:
+    """The tilted robot's axes (columns: forward, left, up) in the level robot frame: pitched
+    nose up by ``pitch_deg`` about its left axis, then rolled right side down by ``roll_deg``
+    about its forward axis."""
+    th, ph = math.radians(pitch_deg), math.radians(roll_deg)
+    pitch = np.array([[math.cos(th), 0.0, -math.sin(th)], [0.0, 1.0, 0.0], [math.sin(th), 0.0, math.cos(th)]])
+    roll = np.array([[1.0, 0.0, 0.0], [0.0, math.cos(ph), -math.sin(ph)], [0.0, math.sin(ph), math.cos(ph)]])
+    return pitch @ roll
+
+
+def horizontal_field_ga() -> float:
+    """The earth's horizontal field at the simulated place (gauss)."""
+    return TOTAL_GA * math.cos(math.radians(INCLINATION_DEG))
+
+
+def tilt_heading_error_per_deg() -> float:
+    """A level-assumed heading's worst error per degree of tilt at the simulated place:
+    tan(inclination) (deg per deg), 1.15 at 49 degrees."""
+    return math.tan(math.radians(INCLINATION_DEG))
+
+
 def metal_from_quads(quads) -> list[MetalObject]:
     """The compass disturbers of a world: every face of a vending machine or a car."""
     out = []
@@ -116,3 +147,35 @@ def to_hmc_counts(field_ga: np.ndarray, lsb_per_gauss: float = HMC_LSB_PER_GAUSS
     counts = np.rint(np.asarray(field_ga) * lsb_per_gauss).astype(np.int64)
     lo, hi = COUNT_RANGE
     return np.where((counts < lo) | (counts > hi), OVERFLOW, counts)
+
+
+def platform_series(profile, t_s: np.ndarray, speed_mps: np.ndarray, rng: np.random.Generator,
+                    max_speed_mps: float = 1.5) -> dict:
+    """What the platform does to the chip at the times ``t_s`` (s) for the compass ``profile``
+    (:class:`sim.profiles.CompassProfile`): ``roll_deg`` and ``pitch_deg`` (each a Gauss-Markov
+    process), ``motor_ga`` (n, 3) a field in the robot's frame that follows the speed, and
+    ``drift_ga`` (n, 3) the hard-iron offset's drift in the chip's frame. A term that the profile
+    leaves at zero draws nothing from ``rng`` (a default profile's session is as before)."""
+    n = len(t_s)
+    out = {"roll_deg": np.zeros(n), "pitch_deg": np.zeros(n), "motor_ga": None, "drift_ga": None}
+    if profile.tilt_sigma_deg > 0 and n:
+        dt = np.diff(t_s, prepend=t_s[0])
+        for key in ("roll_deg", "pitch_deg"):
+            x = np.empty(n)
+            x[0] = rng.normal(0.0, profile.tilt_sigma_deg)
+            steps = rng.normal(0.0, 1.0, n)
+            for i in range(1, n):
+                phi = math.exp(-dt[i] / profile.tilt_tau_s)
+                x[i] = phi * x[i - 1] + math.sqrt(1 - phi * phi) * profile.tilt_sigma_deg * steps[i]
+            out[key] = x
+    if profile.motor_field_uT > 0:
+        direction = rng.normal(size=3)
+        direction /= np.linalg.norm(direction)
+        share = np.clip(np.asarray(speed_mps, float) / max_speed_mps, 0.0, 1.0)
+        out["motor_ga"] = share[:, None] * direction[None, :] * profile.motor_field_uT / 100.0
+    if profile.hard_iron_drift_uT_per_h > 0:
+        direction = rng.normal(size=3)
+        direction /= np.linalg.norm(direction)
+        out["drift_ga"] = (np.asarray(t_s, float) / 3600.0)[:, None] * direction[None, :] \
+            * profile.hard_iron_drift_uT_per_h / 100.0
+    return out

@@ -16,6 +16,7 @@ writes as the receiver would.
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as dt
 import math
 from dataclasses import dataclass, field
@@ -25,13 +26,12 @@ import numpy as np
 from edge.geodesy import Datum, local_to_geodetic
 from firmware_bridge.nmea.fix import GpsFix
 
-OPEN_SKY_BIAS_M = 3.6  # per axis, one sigma
-OPEN_SKY_NOISE_M = 1.5  # per axis, one sigma
+from .profiles import OUTAGE_GAP_S, RTK, GpsProfile
+
+OPEN_SKY_BIAS_M = GpsProfile.bias_sigma_m    # per axis, one sigma (the default profile's)
+OPEN_SKY_NOISE_M = GpsProfile.white_sigma_m  # per axis, one sigma
 """Together about 3.9 m per axis: a mean horizontal error of 3.9 * sqrt(pi / 2) = 4.9 m."""
-GRADES = {                      # (bias, noise) per axis (m), GGA quality, HDOP centre
-    "consumer": (OPEN_SKY_BIAS_M, OPEN_SKY_NOISE_M, 1, 0.95),
-    "rtk": (0.01, 0.015, 4, 0.6),   # an RTK-fixed survey receiver: centimetres
-}
+GRADES = {"consumer": GpsProfile(), "rtk": RTK}   # the receivers of ``--gps-grade``
 
 
 @dataclass
@@ -56,22 +56,26 @@ def open_sky_error(rng: np.random.Generator) -> np.ndarray:
 
 @dataclass
 class GpsSimulator:
-    """Produces one fix per call to ``fix_at`` for increasing times ``t`` (s)."""
+    """Produces one fix per call to ``fix_at`` for increasing times ``t`` (s), as the receiver of
+    ``profile`` would (or of ``grade``: ``consumer``, the default profile, or ``rtk``)."""
 
     datum: Datum
     start_utc: dt.datetime
     rng: np.random.Generator
     degradations: list[Degradation] = field(default_factory=list)
-    tau_s: float = 60.0
-    rate_hz: float = 1.0
-    grade: str = "consumer"         # or "rtk" (GRADES)
+    grade: str = "consumer"         # or "rtk" (GRADES); a ``profile`` given wins
+    profile: GpsProfile | None = None
     _bias: np.ndarray = field(default_factory=lambda: np.zeros(3))
     _t: float | None = None
 
     def __post_init__(self):
-        if self.grade not in GRADES:
-            raise ValueError(f"unknown GPS grade {self.grade!r}; choose from {', '.join(GRADES)}")
-        self._bias_m, self._noise_m, self._quality, self._hdop = GRADES[self.grade]
+        if self.profile is None:
+            if self.grade not in GRADES:
+                raise ValueError(f"unknown GPS grade {self.grade!r}; choose from {', '.join(GRADES)}")
+            self.profile = GRADES[self.grade]
+        p = self.profile
+        self.tau_s, self.rate_hz = p.bias_tau_s, p.rate_hz
+        self._bias_m, self._noise_m, self._quality, self._hdop = p.bias_sigma_m, p.white_sigma_m, p.quality, p.hdop
         self._bias = np.array([*self.rng.normal(0, self._bias_m, 2), self.rng.normal(0, 2 * self._bias_m)])
 
     def _step_bias(self, t: float) -> None:
@@ -107,8 +111,9 @@ class GpsSimulator:
         err, active = self.error_at(t)
         utc = self.start_utc + dt.timedelta(seconds=t)
         revealed = any(d.revealed for d in active)
-        sats = int(self.rng.integers(8, 12))
-        hdop = float(np.clip(self.rng.normal(self._hdop, 0.12), 0.5, 1.6))
+        lo, hi = self.profile.satellites
+        sats = int(self.rng.integers(lo, hi + 1))
+        hdop = float(np.clip(self.rng.normal(self._hdop, 0.12), 0.5, max(1.6, self._hdop + 0.65)))
         if revealed:
             sats = max(int(sats - self.rng.integers(3, 6)), 4)
             hdop = float(self.rng.uniform(2.2, 6.0))
@@ -122,35 +127,53 @@ class GpsSimulator:
         fix = GpsFix(utc=utc, lat_deg=float(lat), lon_deg=float(lon), alt_msl_m=float(alt), geoid_sep_m=36.7,
                      quality=self._quality, satellites=sats, hdop=round(hdop, 2), pdop=round(hdop * 1.6, 2),
                      vdop=round(hdop * 1.3, 2), speed_mps=round(speed, 3), course_deg=course, mag_var_deg=-7.6)
+        if self.profile.sends_gst:
+            fix = self._with_gst(fix, active)
         return fix, err
+
+    def _with_gst(self, fix: GpsFix, active: list[Degradation]) -> GpsFix:
+        """The receiver's own error estimate (GST): its open-sky sigma, and during a revealed span
+        the span's size as well; a hidden span leaves it as it was (the receiver does not know)."""
+        per_axis = math.hypot(self._bias_m, self._noise_m) * float(self.rng.uniform(0.85, 1.15))
+        for d in active:
+            if d.revealed and d.kind == "multipath":
+                per_axis = math.hypot(per_axis, 0.5 * math.hypot(*d.offset_en))
+        lat_s, lon_s = per_axis * float(self.rng.uniform(0.9, 1.1)), per_axis * float(self.rng.uniform(0.9, 1.1))
+        return dataclasses.replace(fix, rms_m=round(per_axis * 1.2, 2), sigma_lat_m=round(lat_s, 2),
+                                   sigma_lon_m=round(lon_s, 2), sigma_alt_m=round(2 * per_axis, 2))
 
 
 def schedule(kind: str, duration_s: float, rng: np.random.Generator, facade_normal_en=(0.0, 1.0),
-             outage_s: float | None = None) -> list[Degradation]:
+             outage_s: float | None = None, profile: GpsProfile | None = None) -> list[Degradation]:
     """Degradations for a session scenario (``clear``, ``urban-canyon``, ``outage``,
-    ``drift``; others get none). ``outage_s`` fixes the length of the first outage (s)."""
+    ``drift``; others get none), at the rates and sizes of ``profile`` (default: the default
+    receiver). ``outage_s`` fixes the length of the first outage (s)."""
+    p = profile or GpsProfile()
     out: list[Degradation] = []
     first = min(duration_s, 120.0) * rng.uniform(0.15, 0.3)  # the first span starts early enough to be seen
-    if kind == "urban-canyon":
+    if kind == "urban-canyon" and p.multipath_per_min > 0:
         t = first
+        gap = p.multipath_gap_scale()
         while t < duration_s - 5:
-            length = float(rng.uniform(5, 60))
-            size = float(rng.uniform(10, 60))
+            length = float(rng.uniform(*p.multipath_hold_s))
+            size = float(rng.uniform(*p.multipath_jump_m))
             angle = math.atan2(facade_normal_en[1], facade_normal_en[0]) + rng.normal(0, 0.5)
             offset = (size * math.cos(angle) * rng.choice([-1, 1]), size * math.sin(angle) * rng.choice([-1, 1]))
             out.append(Degradation("multipath", float(t), float(min(t + length, duration_s)),
-                                   bool(rng.random() < 0.5), (float(offset[0]), float(offset[1]))))
-            t += length + rng.uniform(15, 60)
-    elif kind == "outage":
+                                   bool(rng.random() < p.multipath_revealed_fraction),
+                                   (float(offset[0]), float(offset[1]))))
+            t += length + rng.uniform(15, 60) * gap
+    elif kind == "outage" and (p.outage_per_min > 0 or outage_s is not None):
         t = first
+        gap = p.outage_gap_scale() if p.outage_per_min > 0 else math.inf
         while t < duration_s - 10:
-            length = float(min(rng.uniform(20, 300), duration_s - t))
+            length = float(min(rng.uniform(*p.outage_s), duration_s - t))
             if outage_s is not None and not out:
                 if t + outage_s > duration_s:
                     raise ValueError(f"an outage of {outage_s:g} s from {t:.0f} s does not fit in {duration_s:g} s")
                 length = float(outage_s)
             out.append(Degradation("outage", float(t), float(t + length), True))
-            t += length + rng.uniform(30, 120)
+            t += length + rng.uniform(*OUTAGE_GAP_S) * gap
     elif kind == "drift":
         t = first
         while t < duration_s - 10:

@@ -25,20 +25,23 @@ import numpy as np
 from edge.compass.calibration import fit_calibration
 from edge.geodesy import local_to_geodetic
 from edge.session.writer import SessionWriter
+from firmware_bridge.compass.hmc5883l import RATES_HZ as HMC_RATES_HZ
 from firmware_bridge.nmea.encode import encode_epoch
 
 from .camera import CameraPose, Intrinsics
-from .compass_model import HMC_LSB_PER_GAUSS, CompassSimulator, MetalObject, magnetic_from_true, metal_from_quads, to_hmc_counts
-from .gps_model import GpsSimulator, schedule
-from .motion import survey_duration_s, survey_path, wheelchair_path
+from .compass_model import (HMC_LSB_PER_GAUSS, CompassSimulator, MetalObject, horizontal_field_ga, magnetic_from_true,
+                            metal_from_quads, platform_series, to_hmc_counts)
+from .gps_model import GRADES, GpsSimulator, schedule
+from .motion import MAX_SPEED_MPS, survey_duration_s, survey_path, wheelchair_path
+from .profiles import CompassProfile, GpsProfile
 from .render import Conditions, Renderer
 from .world import World, build_world, car_quads, person_quad
 
 SCENARIOS = ("clear", "urban-canyon", "outage", "drift", "magnetic-disturbance", "survey")
 GPS_GRADES = ("consumer", "rtk")
 WORLD_SEED = 0  # sessions happen in the surveyed world (sim/data/landmarks-seed0.json)
-COMPASS_HZ = 75.0
-GPS_BAUD = 4800
+COMPASS_HZ = CompassProfile.rate_hz   # the default profile's
+GPS_BAUD = GpsProfile.baud
 GPS_SENTENCES = ("GGA", "RMC", "VTG", "GSA")
 COMPASS_DISTURBED_DEG = 3.0
 EPOCH = dt.datetime(1970, 1, 1, tzinfo=dt.timezone.utc)
@@ -112,18 +115,27 @@ def _compass_spans(t, errors) -> list[dict]:
 
 def generate_session(out: str | Path, scenario: str, duration_s: float, seed: int, camera_hz: float = 10.0,
                      workers: int = 2, progress=print, camera: bool = True, outage_s: float | None = None,
-                     gps_grade: str = "consumer") -> dict:
+                     gps_grade: str = "consumer", gps_profile: GpsProfile | None = None,
+                     compass_profile: CompassProfile | None = None) -> dict:
     """Write a session; ``camera=False`` leaves the camera out (sensor studies only);
     ``outage_s`` fixes the length of the first GPS outage (scenario ``outage``). Scenario
     ``survey``: a mapping drive along both sidewalks of the seed's area (even: area1, odd:
     area2), both ways, no stops, open sky (about 240 s; ``edge map build`` takes it);
-    ``gps_grade``: ``consumer`` (the paper's receiver) or ``rtk`` (a survey-grade receiver)."""
+    ``gps_grade``: ``consumer`` (the paper's receiver) or ``rtk`` (a survey-grade receiver);
+    ``gps_profile`` and ``compass_profile`` (:mod:`sim.profiles`): another receiver, another compass
+    and platform (a GPS profile replaces the grade)."""
     if scenario not in SCENARIOS:
         raise ValueError(f"unknown scenario {scenario!r}; choose from {', '.join(SCENARIOS)}")
     if not 2 <= camera_hz <= 30:
         raise ValueError("camera rate must be 2-30 frames/s")
     if duration_s <= 2:
         raise ValueError("a session lasts more than 2 s")
+    if gps_profile is not None and gps_grade != "consumer":
+        raise ValueError("--gps-grade and --gps-profile both name the receiver: give one")
+    if gps_grade not in GRADES:
+        raise ValueError(f"unknown GPS grade {gps_grade!r}; choose from {', '.join(GRADES)}")
+    gp = gps_profile or GRADES[gps_grade]
+    cp = compass_profile or CompassProfile()
     started = time.monotonic()
     world = build_world(WORLD_SEED)
     rng = np.random.default_rng(seed)
@@ -143,10 +155,11 @@ def generate_session(out: str | Path, scenario: str, duration_s: float, seed: in
         return t0_ns + int(round(t * 1e9))
 
     # Sensors.
+    sentences = GPS_SENTENCES + (("GST",) if gp.sends_gst else ())
     if outage_s is not None and scenario != "outage":
         raise ValueError("--outage-s belongs to the outage scenario")
-    gps_spans = schedule(scenario, duration_s, np.random.default_rng(seed + 2), tuple(area.left), outage_s)
-    gps = GpsSimulator(world.datum, start_utc, np.random.default_rng(seed + 3), gps_spans, grade=gps_grade)
+    gps_spans = schedule(scenario, duration_s, np.random.default_rng(seed + 2), tuple(area.left), outage_s, gp)
+    gps = GpsSimulator(world.datum, start_utc, np.random.default_rng(seed + 3), gps_spans, profile=gp)
     metal = metal_from_quads(world.quads)
     if scenario == "magnetic-disturbance":
         for _ in range(8):  # steel plates, bins, parked machinery by the path
@@ -156,6 +169,8 @@ def generate_session(out: str | Path, scenario: str, duration_s: float, seed: in
             metal.append(MetalObject(float(traj.east[k] + off * math.cos(h)), float(traj.north[k] - off * math.sin(h)),
                                      float(rng.uniform(0.03, 0.06))))
     compass = CompassSimulator.typical(np.random.default_rng(seed + 4), metal)
+    if cp.noise_deg != CompassProfile.noise_deg:       # the default stays 0.0015 G exactly
+        compass.noise_ga = math.radians(cp.noise_deg) * horizontal_field_ga()
     calibration = fit_calibration(compass.calibration_sweep(), source="simulated calibration sweep")
     cond = Conditions.sample(np.random.default_rng(seed + 5))
     intr = Intrinsics()
@@ -166,25 +181,31 @@ def generate_session(out: str | Path, scenario: str, duration_s: float, seed: in
         "scenario": scenario, "seed": seed, "duration_s": duration_s, "start_utc": start_utc.isoformat(),
         "area": area.name, "datum": world.landmark_map()["datum"], "world_seed": WORLD_SEED,
         "camera": intr.to_json(), "camera_hz": camera_hz, "camera_height_m": mount_h,
-        "gps": {"receiver": "simulated SiRF IV (BU-353-S4 class)" if gps_grade == "consumer" else
-                "simulated RTK-fixed survey receiver", "grade": gps_grade, "baud": GPS_BAUD,
-                "sentences": list(GPS_SENTENCES)},
-        "compass": {"chip": "hmc5883l", "lsb_per_gauss": HMC_LSB_PER_GAUSS, "rate_hz": COMPASS_HZ},
+        "gps": {"receiver": gp.receiver, "grade": gps_grade, "baud": gp.baud, "rate_hz": gp.rate_hz,
+                "sentences": list(sentences), "profile": gp.to_json()},
+        "compass": {"chip": "hmc5883l", "lsb_per_gauss": HMC_LSB_PER_GAUSS, "rate_hz": cp.rate_hz,
+                    "profile": cp.to_json()},
         "conditions": cond.__dict__, "generator": "edge simulate session",
     }
     writer = SessionWriter(out, metadata)
     writer.camera_calibration(ns(0.0), intr.to_json())
     writer.write("/compass/config", ns(0.0), {
-        "chip": "hmc5883l", "address": 0x1E, "lsb_per_gauss": HMC_LSB_PER_GAUSS, "rate_hz": COMPASS_HZ,
-        "registers": {"cra": 0x78, "crb": 0x20, "mode": 0x00}, "calibration": calibration.to_json(),
+        "chip": "hmc5883l", "address": 0x1E, "lsb_per_gauss": HMC_LSB_PER_GAUSS, "rate_hz": cp.rate_hz,
+        "registers": {"cra": 0x60 | HMC_RATES_HZ.index(cp.rate_hz) << 2, "crb": 0x20, "mode": 0x00}, "calibration": calibration.to_json(),
         "declination_deg": compass.declination_deg})
 
     # Compass and truth timelines.
-    tc = np.arange(0.0, duration_s, 1.0 / COMPASS_HZ)
+    tc = np.arange(0.0, duration_s, 1.0 / cp.rate_hz)
+    states = [traj.at(float(t)) for t in tc]
+    platform = platform_series(cp, tc, np.array([s["speed_mps"] for s in states]), np.random.default_rng(seed + 8),
+                               MAX_SPEED_MPS)
     counts, errors = [], []
-    for t in tc:
-        s = traj.at(float(t))
-        counts.append(to_hmc_counts(compass.field_chip(s["heading_deg"], s["east"], s["north"])))
+    for i, s in enumerate(states):
+        counts.append(to_hmc_counts(compass.field_chip(
+            s["heading_deg"], s["east"], s["north"], roll_deg=float(platform["roll_deg"][i]),
+            pitch_deg=float(platform["pitch_deg"][i]),
+            robot_extra_ga=None if platform["motor_ga"] is None else platform["motor_ga"][i],
+            hard_iron_extra_ga=None if platform["drift_ga"] is None else platform["drift_ga"][i])))
         errors.append(compass.heading_error_deg(s["heading_deg"], s["east"], s["north"]))
     labels = [d.to_json() for d in gps_spans] + _compass_spans(tc, errors)
     events: list[tuple[float, int, str, object]] = []  # (t, order, kind, payload)
@@ -192,14 +213,18 @@ def generate_session(out: str | Path, scenario: str, duration_s: float, seed: in
         events.append((float(t), 1, "compass", c))
     for t in np.arange(0.0, duration_s, 0.1):
         events.append((float(t), 0, "truth", traj.at(float(t))))
-    gps_times = np.arange(1.0, duration_s, 1.0)
+    gps_times = np.arange(1.0, duration_s, 1.0 / gp.rate_hz)
     for t in gps_times:
         s = traj.at(float(t))
         fix, _ = gps.fix_at(float(t), np.array([s["east"], s["north"], 0.0]), s["heading_deg"], s["speed_mps"])
-        arrival = float(t) + 0.05
-        for sentence in encode_epoch(fix, GPS_SENTENCES, "GP"):
-            arrival += len(sentence) * 10 / GPS_BAUD
+        arrival = float(t) + gp.latency_s
+        for sentence in encode_epoch(fix, sentences, "GP"):
+            arrival += len(sentence) * 10 / gp.baud
             events.append((arrival, 2, "nmea", sentence))
+        if arrival > t + 1.0 / gp.rate_hz + gp.latency_s:
+            raise ValueError(f"GPS profile {gp.name}: at {gp.baud} baud an epoch's sentences take "
+                             f"{arrival - t - gp.latency_s:.2f} s, more than its period of {1 / gp.rate_hz:.2f} s: "
+                             f"raise baud or lower rate_hz")
     for span in labels:
         events.append((span["start_s"], 0, "label", span))
     events.sort(key=lambda e: (e[0], e[1]))

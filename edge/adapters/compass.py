@@ -44,4 +44,4 @@ class CompassAdapter:
         heading = self.true_deg(circular_mean_deg(np.array(self._buf)))
         self._buf.clear()
         return Measurement("compass", Model.HEADING, (math.radians(heading),),
-                           [[math.radians(self.cfg.sigma_deg) ** 2]], sample.t, sample.t)
+                           [[math.radians(self.cfg.heading_sigma_deg) ** 2]], sample.t, sample.t)

@@ -33,10 +33,15 @@ from firmware_bridge.compass.emulator.faults import parse_fault
 from firmware_bridge.nmea.encode import DEFAULT_SENTENCES, validate_sentence_set
 from firmware_bridge.nmea_out.budget import check_config
 
+from ..compass.learning import tilt_heading_sigma_deg
 from ..fusion.compass_health import CompassHealthConfig
 from ..fusion.ekf import SENSORS, FilterConfig
 from ..fusion.gps_health import HealthConfig
 from .sinkspec import SERIAL_BAUDS, SinkSpecError, parse_sink_spec
+
+
+RECEIVER_DIR = Path(__file__).with_name("receivers")
+PRESET_SECTIONS = ("gps", "filter", "health")
 
 
 class ConfigError(ValueError):
@@ -53,6 +58,8 @@ class CameraConfig:
 
 @dataclass
 class GpsConfig:
+    receiver: str = "bu353s4"   # the receiver preset (edge/loop/receivers/NAME.toml) that sets the GPS noise,
+                                # the filter's bias model and the monitor's alarm rate; keys given here win
     port: str = ""              # the receiver's serial device
     baud: int = 0               # 0: detect
     latency_s: float = 0.2      # from a fix's time of validity to its first sentence's arrival
@@ -79,11 +86,21 @@ class CompassConfig:
     rate_hz: float = 75.0       # the chip's output rate
     calibration: str = ""       # a calibration JSON (edge calibrate compass)
     declination_deg: float = -7.6   # east positive: true = magnetic + declination
-    sigma_deg: float = 2.0      # one sigma of a calibrated heading
+    sigma_deg: float = 2.0      # one sigma of a calibrated heading on a level platform
+    tilt_sigma_deg: float = 0.0     # the platform's roll and pitch (one sigma each) without an accelerometer:
+                                # adds tan(inclination_deg) x this to the heading's sigma (docs/profiles.md)
+    inclination_deg: float = 49.0   # the field's dip here (deg; 49 at Tokyo; the WMM gives yours)
+    learn: bool = True          # learn the heading errors of motors and stale hard iron against GPS course
+                                # while driving straight on trusted GPS, and take them off (edge/compass/learning.py)
     update_hz: float = 10.0     # averaged readings enter the filter at this rate
     emulated_heading_deg: float = 90.0  # bus "emulated": the magnetic heading the emulated chip sees
     emulated_fault: str = ""    # bus "emulated": a register fault, KIND@T0[-T1] (seconds after start; freeze,
                                 # stop, nack, counts:x=V,...), for fault-injection runs
+
+    @property
+    def heading_sigma_deg(self) -> float:
+        """One sigma of a heading update (deg): the level chip's, and the tilt budget's."""
+        return math.hypot(self.sigma_deg, tilt_heading_sigma_deg(self.tilt_sigma_deg, self.inclination_deg))
 
 
 # each vision stage's latency on the reference machine (2 cores, int8 models; the medians of
@@ -162,7 +179,7 @@ RANGES = {
     "gps.white_floor_m": (0.0, 20), "gps.min_speed_mps": (0, 10), "gps.speed_sigma_mps": (0.01, 10),
     "gps.course_sigma_deg": (0.1, 90), "gps.plane_far_m": (1000.0, 2.1e7), "gps.max_age_s": (0.0, 10.0),
     "compass.address": (0, 0x77), "compass.rate_hz": (0.75, 200), "compass.declination_deg": (-60, 60),
-    "compass.sigma_deg": (0.1, 45), "compass.update_hz": (0.5, 50), "compass.emulated_heading_deg": (-360, 360),
+    "compass.sigma_deg": (0.1, 45), "compass.tilt_sigma_deg": (0.0, 20), "compass.inclination_deg": (-89, 89), "compass.update_hz": (0.5, 50), "compass.emulated_heading_deg": (-360, 360),
     "vision.min_support": (0, 10000), "vision.init_min_support": (0, 10000), "vision.threads": (1, 64),
     "vision.budget_ms": (10, 2000), "vision.max_rate_hz": (0.1, 30), "vision.max_sigma_m": (0.5, 100),
     "vision.sigma_scale": (0.5, 10), "vision.min_sigma_m": (0.0, 20), "vision.prior_sigma_floor_m": (0.5, 50),
@@ -187,6 +204,7 @@ CHOICES = {
     "vision.precision": ("int8", "fp32"), "compass.chip": ("hmc5883l", "qmc5883l"), "output.talker": ("GP", "GN"),
     "output.vision_quality": (1, 6), "vision.latency": ("modelled", "measured"), "gps.baud": (0, *SERIAL_BAUDS),
 }
+# gps.receiver: the names of the shipped presets (receiver_names()), checked when it is loaded
 CHIP_RATES_HZ = {"hmc5883l": HMC_RATES_HZ, "qmc5883l": QMC_RATES_HZ}
 CHIP_ADDRESSES = {"hmc5883l": HMC_ADDRESS, "qmc5883l": QMC_ADDRESS}
 FUSABLE = ("landmarks", "edge", "place", "geometric", "edge_cnn")   # methods that state their uncertainty
@@ -263,10 +281,26 @@ def _check(section: str, key: str, value, default) -> object:
     return value
 
 
-def config_from_dict(raw: dict, where: str = "configuration") -> LoopConfig:
+def config_from_dict(raw: dict, where: str = "configuration", receiver: str | None = None) -> LoopConfig:
     """A validated :class:`LoopConfig` from parsed TOML: the checks that need no file or
-    device (those are :func:`check_devices`'s)."""
+    device (those are :func:`check_devices`'s). The receiver preset (``receiver``, else
+    ``gps.receiver``, else bu353s4) is applied first; the keys that ``raw`` gives win."""
     cfg = LoopConfig()
+    name = receiver
+    if name is None:
+        gps = raw.get("gps")
+        name = gps.get("receiver", cfg.gps.receiver) if isinstance(gps, dict) else cfg.gps.receiver
+        if not isinstance(name, str):
+            raise ConfigError(f"{where}: gps.receiver: expected a preset's name ({', '.join(receiver_names())}), "
+                              f"not {name!r}")
+    _apply(cfg, load_receiver(name), f"receiver preset {name}")
+    _apply(cfg, raw, where)
+    cfg.gps.receiver = name
+    _cross_checks(cfg, where)
+    return cfg
+
+
+def _apply(cfg: LoopConfig, raw: dict, where: str) -> None:
     sections = {f.name: f for f in dataclasses.fields(LoopConfig)}
     for section, values in raw.items():
         if section not in sections:
@@ -286,7 +320,6 @@ def config_from_dict(raw: dict, where: str = "configuration") -> LoopConfig:
                 setattr(target, key, _check(section, key, value, getattr(target, key)))
             except ConfigError as exc:
                 raise ConfigError(f"{where}: {exc}") from None
-    _cross_checks(cfg, where)
     return cfg
 
 
@@ -393,19 +426,21 @@ def check_line_budget(cfg: LoopConfig, refuse) -> None:
                 refuse(f"output.nmea {spec!r}: {problem}")
 
 
-def parse_config(text: str, where: str = "configuration") -> LoopConfig:
-    """The validated configuration of TOML ``text`` (``where`` names it in errors)."""
+def parse_config(text: str, where: str = "configuration", receiver: str | None = None) -> LoopConfig:
+    """The validated configuration of TOML ``text`` (``where`` names it in errors); ``receiver``:
+    the receiver preset, over the file's ``gps.receiver``."""
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{where}: not valid TOML: {exc}") from None
     except RecursionError:
         raise ConfigError(f"{where}: not valid TOML: nested too deeply") from None
-    return config_from_dict(raw, where)
+    return config_from_dict(raw, where, receiver)
 
 
-def load_config(path: str | Path) -> LoopConfig:
-    """The validated configuration of a TOML file; :class:`ConfigError` says what is wrong."""
+def load_config(path: str | Path, receiver: str | None = None) -> LoopConfig:
+    """The validated configuration of a TOML file; :class:`ConfigError` says what is wrong;
+    ``receiver``: the receiver preset, over the file's ``gps.receiver``."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -413,7 +448,32 @@ def load_config(path: str | Path) -> LoopConfig:
         raise ConfigError(f"{path}: no such configuration file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{path}: cannot read the configuration: {exc}") from None
-    return parse_config(text, str(path))
+    return parse_config(text, str(path), receiver)
+
+
+def default_config(receiver: str | None = None) -> LoopConfig:
+    """The shipped configuration, with the receiver preset ``receiver`` (default bu353s4)."""
+    return config_from_dict({}, "the defaults", receiver)
+
+
+def receiver_names() -> list[str]:
+    """The shipped receiver presets (``edge/loop/receivers/*.toml``)."""
+    return sorted(p.stem for p in RECEIVER_DIR.glob("*.toml"))
+
+
+def load_receiver(name: str) -> dict:
+    """The settings of the receiver preset ``name``: [gps], [filter] and [health] tables."""
+    names = receiver_names()
+    if name not in names:
+        near = difflib.get_close_matches(name, names, 1, 0.5)
+        hint = f" (did you mean {near[0]}?)" if near else ""
+        raise ConfigError(f"gps.receiver = {name!r}: no such receiver preset{hint}; shipped: {', '.join(names)}")
+    path = RECEIVER_DIR / f"{name}.toml"
+    raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    for section, values in raw.items():
+        if section not in PRESET_SECTIONS or not isinstance(values, dict) or "receiver" in values:
+            raise ConfigError(f"{path}: a receiver preset sets [{'], ['.join(PRESET_SECTIONS)}] only")
+    return raw
 
 
 def check_devices(cfg: LoopConfig) -> list[str]:

@@ -49,19 +49,22 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..adapters.compass import CompassAdapter
+from ..adapters.compass import CompassAdapter, CompassSample
+from ..angles import circular_mean_deg
+from ..compass.learning import CompassLearning
 from ..adapters.gps import GpsAdapter, GpsReading, fix_from_gga
 from ..adapters.vision import VisionAdapter
 from ..fusion.compass_health import DATA_FAULTS, CompassHealth
 from ..fusion.ekf import FusionFilter
 from ..fusion.gps_health import GpsHealth, Transition
-from ..fusion.measurements import Measurement
+from ..fusion.measurements import YAW_RATE, Measurement
 from ..geodesy import Datum, Plane
 from ..localization.suite import Prior
 from .config import LoopConfig
 from .events import CompassEvent, FrameEvent, GgaEvent, GpsEpochEvent, VisionEvent
 
 CONTRIBUTION_WINDOW_S = 2.0   # a sensor counts as feeding the fix if it updated the filter this recently
+MOTOR_REPORT_DEG = 3.0        # a learned motor term above this at full speed is reported
 COMPASS_RECENT_S = 1.0        # a compass heading this recent may set the heading of a first fix
 PRIOR_MAX_SIGMA_M = 10.0      # the filter offers vision its position while at least this certain
 GPS_PLACES_S = 3.0            # a GPS fix this recent says where the robot is, for the map's footprint
@@ -257,6 +260,9 @@ class Loop:
         self._gps_last: tuple[float, float, float, float] | None = None      # t, e, n, sigma of the newest fix
         self._placed_by_vision = False           # the filter's position came from vision and no GPS since
         self._seen = {"gps": 0, "compass": 0, "camera": 0}
+        self.learning = CompassLearning() if config.compass.learn else None
+        self._compass_raw: deque = deque(maxlen=max(8, int(config.compass.rate_hz)))   # (t, raw magnetic deg), 1 s
+        self._motor_reported = False
         self._published = 0
 
     # -- the one dispatch ----------------------------------------------------------------------
@@ -317,6 +323,7 @@ class Loop:
         accepted = self._gga[1] if early else self._position(reading)
         for sink in self.sinks:
             sink.gps(reading)
+        self._learn(reading)
         if accepted and reading.motion is not None:
             res = self._update(reading.motion)
             if res.accepted and reading.moving:
@@ -355,7 +362,7 @@ class Loop:
                 compass = self.last_compass_true
                 use = compass is not None and r.t_valid - compass[0] < COMPASS_RECENT_S
                 self.filter.initialise(r.t_valid, r.east_m, r.north_m, r.sigma_m,
-                                       *((compass[1], self.config.compass.sigma_deg) if use else ()),
+                                       *((compass[1], self.config.compass.heading_sigma_deg) if use else ()),
                                        reason="first GPS fix")
                 self.heading_known = use
                 self._placed_by_vision = False
@@ -401,6 +408,7 @@ class Loop:
         self.compass_health.reading(s.t, s.magnetic_deg, s.field_ut)
         if s.field_ut is not None:
             self.compass_health.field(s.t, s.field_ut)
+        s = self._learned(s)
         self._compass_magnetic = s.magnetic_deg
         if self.compass_health.trusted:
             self.last_compass_true = (s.t, self.compass.true_deg(s.magnetic_deg))
@@ -413,14 +421,14 @@ class Loop:
         # vision) has confirmed the filter's heading lately
         confirmed = any(s.t - self.last_update.get(k, -1e9) <= CONTRIBUTION_WINDOW_S for k in ("gps", "vision"))
         if self.heading_known and confirmed and \
-                self.filter.state_at(s.t).heading_sigma_deg < 3.0 * c.sigma_deg:
+                self.filter.state_at(s.t).heading_sigma_deg < 3.0 * c.heading_sigma_deg:
             self.compass_health.gate(s.t, not self.filter.test(m).accepted)
         self._log_transitions()
         if not self.compass_health.trusted:
             self.counts["compass_left_out"] += 1
             return
         if not self.heading_known:
-            self.filter.reset_heading(s.t, heading, c.sigma_deg, "first compass heading")
+            self.filter.reset_heading(s.t, heading, c.heading_sigma_deg, "first compass heading")
             self.heading_known = True
             return
         if self._update(m).accepted:
@@ -431,9 +439,41 @@ class Loop:
         # again and again: the filter lost the heading (a fast turn it did not follow)
         self._compass_refused += 1
         if self._compass_refused >= 5 and not confirmed:
-            self.filter.reset_heading(s.t, heading, c.sigma_deg, "compass refused 5 times, unconfirmed")
+            self.filter.reset_heading(s.t, heading, c.heading_sigma_deg, "compass refused 5 times, unconfirmed")
             self.counts["heading_resets"] += 1
             self._compass_refused = 0
+
+    def _learned(self, s: CompassSample) -> CompassSample:
+        """The raw reading kept for learning; the reading with the learned error taken off."""
+        if self.learning is None:
+            return s
+        self._compass_raw.append((s.t, s.magnetic_deg))
+        speed = self.filter.state_at(s.t).speed_mps if self.initialised else 0.0
+        correction = self.learning.correction_deg(self.compass.true_deg(s.magnetic_deg), speed)
+        if correction:
+            self.counts["compass_corrected"] += 1
+            return CompassSample(s.t, (s.magnetic_deg - correction) % 360.0, s.field_ut)
+        return s
+
+    def _learn(self, r: GpsReading) -> None:
+        """A moving epoch on good GPS, the compass's field normal: its course against the raw compass."""
+        if self.learning is None or not r.moving or r.fix.course_deg is None or self.gps_health.state != "ok" \
+                or self.compass_health.state != "ok" or not self.initialised:
+            return
+        near = [m for t, m in self._compass_raw if abs(t - r.t_valid) <= 0.1]
+        if not near:
+            return
+        magnetic = float(circular_mean_deg(np.array(near)))
+        state = self.filter.state_at(max(r.t_valid, self.filter.t))
+        learned = self.learning.learn(r.t_valid, self.compass.true_deg(magnetic), float(r.fix.course_deg),
+                                      float(r.fix.speed_mps or 0.0), math.degrees(float(state.x[YAW_RATE])))
+        self.counts["compass_learned"] += learned
+        motor = self.learning.motor_deg_at_full_speed()
+        if learned and not self._motor_reported and self.learning.motor_field_found(MOTOR_REPORT_DEG):
+            self._motor_reported = True
+            self.events.append(HealthEvent(r.t_arrival, "compass", "ok", "corrected",
+                                           f"a field that follows the speed (motors): {motor:.1f} deg at 1.5 m/s, "
+                                           "learned against GPS course and taken off each reading"))
 
     # -- camera and vision ----------------------------------------------------------------------
     def _on_frame(self, ev: FrameEvent) -> None:
@@ -474,7 +514,7 @@ class Loop:
         if not self.initialised:
             compass = self.last_compass_true
             if compass is not None and result.t_frame - compass[0] < COMPASS_RECENT_S:
-                h, sigma_h = compass[1], self.config.compass.sigma_deg       # the compass knows better
+                h, sigma_h = compass[1], self.config.compass.heading_sigma_deg       # the compass knows better
             self.filter.initialise(result.t_frame, e, n, sigma, h, sigma_h, reason="first vision fix")
             self.heading_known = True
             self._placed_by_vision = True

@@ -76,7 +76,9 @@ def compass_events(reader: SessionReader, t0_ns: int) -> Iterator[CompassEvent]:
         return
     recording, config = compass_recording(reader)
     cal = CompassCalibration.from_json(config["calibration"]) if config.get("calibration") else None
-    rep = replay_recording(recording, config.get("chip", "hmc5883l"), cal)
+    rate = config.get("rate_hz")
+    rep = replay_recording(recording, config.get("chip", "hmc5883l"), cal,
+                           rate_hz=float(rate) if isinstance(rate, (int, float)) and not isinstance(rate, bool) else None)
     if not rep.readings:
         return
     raw = np.array([r.gauss for r in rep.readings])

@@ -1,0 +1,176 @@
+"""Issue 16: the loop on receivers and compasses that the filter does not assume.
+
+    .venv/bin/python scripts/eval_profiles.py [--sessions data/sessions/profiles] [--out out/profiles]
+        [--record docs/results/profiles.json] [--simulate-only] [--no-simulate] [--only NAME,...]
+
+Each shipped receiver profile (sim/profiles/: bu353s4, ublox-m8, phone-grade) drives fresh seeds of
+urban-canyon (300 s), outage (420 s, the first outage 120 s) and clear (1800 s: the false alarms per
+hour), every one on a tilting wheelchair with a compass beside its motors (compass-deck). The camera
+runs at 2 frames/s: vision takes at most 2 a second (vision.max_rate_hz), so the frames it gets are
+the same. Two more drives (urban-canyon, the default receiver) isolate the compass: compass-mast and
+the level compass of the default profile.
+
+Every session is replayed twice: with the shipped configuration (its receiver preset is the default,
+bu353s4: a mismatch for the other receivers) and with the receiver's own preset
+(``edge replay --receiver NAME``). The table and ``docs/results/profiles.json`` (commit, machine,
+command) give, per replay: fused mean and max, the degradation figures (spans flagged, mean delay,
+false alarms per hour) and the fused heading's error. A plot (docs/profiles.png) shows fused means
+and false alarms per receiver, matched and mismatched.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from eval_loop import provenance  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+RECEIVERS = ("bu353s4", "ublox-m8", "phone-grade")
+DRIVES = (("urban-canyon", 300, None), ("outage", 420, 120), ("clear", 1800, None))
+SEED0 = 81        # fresh: never simulated before issue 16
+CAMERA_HZ = 2
+TARGETS = {"urban_mean_m": 2.0, "urban_max_m": 8.0, "false_alarms_per_h": 2.0, "heading_mean_deg": 3.0}
+
+
+def matrix() -> list[dict]:
+    """Every session of the measurement: name, scenario, seconds, outage, seed, receiver, compass."""
+    out = []
+    for i, receiver in enumerate(RECEIVERS):
+        for j, (scenario, seconds, outage) in enumerate(DRIVES):
+            seed = SEED0 + 10 * i + j
+            out.append({"name": f"{receiver}-{scenario}-s{seed}", "scenario": scenario, "seconds": seconds,
+                        "outage": outage, "seed": seed, "receiver": receiver, "compass": "compass-deck"})
+    for k, compass in enumerate(("compass-mast", "")):
+        seed = SEED0 + 40 + k
+        out.append({"name": f"bu353s4-urban-canyon-{compass or 'level'}-s{seed}", "scenario": "urban-canyon",
+                    "seconds": 300, "outage": None, "seed": seed, "receiver": "bu353s4", "compass": compass})
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sessions", default=str(ROOT / "data" / "sessions" / "profiles"))
+    ap.add_argument("--out", default=str(ROOT / "out" / "profiles"))
+    ap.add_argument("--record", help="write the figures with their provenance to this JSON")
+    ap.add_argument("--plot", default=str(ROOT / "docs" / "profiles.png"))
+    ap.add_argument("--simulate-only", action="store_true")
+    ap.add_argument("--no-simulate", action="store_true")
+    ap.add_argument("--only", help="these sessions only (comma-separated names)")
+    ap.add_argument("--workers", type=int, default=2)
+    args = ap.parse_args()
+    sessions, out = Path(args.sessions), Path(args.out)
+    sessions.mkdir(parents=True, exist_ok=True)
+
+    def edge(*a) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-m", "edge_cli.main", *map(str, a)], cwd=ROOT, text=True,
+                              capture_output=True)
+
+    command = "python scripts/eval_profiles.py " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    where = provenance(ROOT, command)
+    only = set(args.only.split(",")) if args.only else None
+    rows = []
+    todo = [s for s in matrix() if only is None or s["name"] in only]
+    for n, s in enumerate(todo, 1):
+        path = sessions / f"{s['name']}.mcap"
+        if not path.exists():
+            if args.no_simulate:
+                print(f"{path}: missing", file=sys.stderr)
+                return 1
+            print(f"[{n}/{len(todo)}] simulating {s['name']} ({s['seconds']} s)...", file=sys.stderr, flush=True)
+            tmp = path.with_suffix(".partial.mcap")
+            extra = (["--outage-s", s["outage"]] if s["outage"] else []) + \
+                (["--compass-profile", s["compass"]] if s["compass"] else [])
+            r = edge("simulate", "session", "--scenario", s["scenario"], "--seed", s["seed"], "--duration",
+                     s["seconds"], "--gps-profile", s["receiver"], "--camera-hz", CAMERA_HZ, "--workers",
+                     args.workers, "--out", tmp, *extra)
+            if r.returncode:
+                print(r.stderr, file=sys.stderr)
+                return 1
+            tmp.rename(path)
+        if args.simulate_only:
+            continue
+        presets = ("bu353s4",) if s["receiver"] == "bu353s4" else ("bu353s4", s["receiver"])
+        for preset in presets:
+            label = f"{s['name']}@{preset}"
+            print(f"[{n}/{len(todo)}] replaying {label}...", file=sys.stderr, flush=True)
+            r = edge("replay", path.resolve(), "--fast", "--receiver", preset, "--report",
+                     (out / label).resolve(), "--json", "--quiet")
+            if r.returncode:
+                print(r.stderr, file=sys.stderr)
+                return 1
+            rows.append((s, preset, json.loads(r.stdout)))
+    if args.simulate_only:
+        return 0
+    table = [summarise(s, preset, rep) for s, preset, rep in rows]
+    print_table(table)
+    plot(table, Path(args.plot))
+    if args.record:
+        record = {**where, "simulated": True, "camera_hz": CAMERA_HZ, "targets": TARGETS,
+                  "filter_tuned_to_simulator": "the shipped preset (bu353s4) was chosen from the default receiver's "
+                                               "constants; the other receivers are not what it assumes",
+                  "replays": table}
+        Path(args.record).write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")
+        print(f"recorded {args.record}", file=sys.stderr)
+    return 0
+
+
+def summarise(s: dict, preset: str, rep: dict) -> dict:
+    f = rep["fused"]
+    d = rep["degradation"]
+    return {"session": s["name"], "scenario": s["scenario"], "receiver": s["receiver"], "compass": s["compass"] or "level",
+            "preset": preset, "matched": preset == s["receiver"], "seconds": s["seconds"],
+            "gps_mean_m": rep["gps"]["position_error_m"]["mean"], "fused_mean_m": f["position_error_m"]["mean"],
+            "fused_max_m": f["position_error_m"]["max"], "heading_mean_deg": f["heading_error_deg"]["mean"],
+            "heading_max_deg": f["heading_error_deg"]["max"], "spans": d["spans"], "flagged": d["detected"],
+            "mean_delay_s": d.get("mean_delay_s"), "false_alarms": d["false_alarms"],
+            "false_alarms_per_h": d["false_alarms_per_hour"], "compass_states_s": rep.get("time_in_state_s", {})}
+
+
+def print_table(table: list[dict]) -> None:
+    print("| session | preset | GPS mean (m) | fused mean / max (m) | heading mean / max (deg) | spans flagged | "
+          "mean delay (s) | false alarms (per h) |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+    for r in table:
+        fa = r["false_alarms_per_h"]
+        delay = r["mean_delay_s"]
+        print(f"| {r['session']} | {r['preset']}{'' if r['matched'] else ' (mismatch)'} | {r['gps_mean_m']:.2f} | "
+              f"{r['fused_mean_m']:.2f} / {r['fused_max_m']:.1f} | {r['heading_mean_deg']:.2f} / "
+              f"{r['heading_max_deg']:.1f} | {r['flagged']}/{r['spans']} | {'-' if delay is None else f'{delay:.2f}'} | "
+              f"{r['false_alarms']} ({'-' if fa is None else f'{fa:.1f}'}) |")
+
+
+def plot(table: list[dict], path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4))
+    for ax, scenario, key, target, label in (
+            (axes[0], "urban-canyon", "fused_mean_m", TARGETS["urban_mean_m"], "urban-canyon fused mean (m)"),
+            (axes[1], "clear", "false_alarms_per_h", TARGETS["false_alarms_per_h"], "clear: false alarms per hour"),
+            (axes[2], None, "heading_mean_deg", TARGETS["heading_mean_deg"], "fused heading mean (deg), every drive")):
+        rows = [r for r in table if scenario is None or r["scenario"] == scenario]
+        names = [f"{r['session'].rsplit('-s', 1)[0]}\n@{r['preset']}" for r in rows]
+        values = [r[key] if r[key] is not None else 0.0 for r in rows]
+        colours = ["tab:green" if r["matched"] else "tab:orange" for r in rows]
+        ax.barh(range(len(rows)), values, color=colours)
+        ax.set_yticks(range(len(rows)), names, fontsize=6)
+        ax.axvline(target, color="k", ls="--", lw=1)
+        ax.set_title(label, fontsize=9)
+        ax.invert_yaxis()
+    fig.suptitle("issue 16 (simulated): green = the receiver's own preset, orange = the shipped (bu353s4) preset; "
+                 "dashed = target", fontsize=9)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    print(f"plot {path}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
