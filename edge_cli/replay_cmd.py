@@ -22,6 +22,8 @@ def register(groups) -> None:
     p.add_argument("--report", metavar="DIR", help="write replay.json and the plots here")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--no-camera", action="store_true",
+                   help="leave the session's frames out: GPS and compass only (sensor studies; the report says so)")
     p.add_argument("--latency", choices=("modelled", "measured"),
                    help="vision latency: modelled per stage (the default: the same report on any machine) or "
                         "measured on this machine (load studies)")
@@ -53,7 +55,7 @@ def cmd_replay(args) -> int:
     if not args.quiet:
         eprint(f"edge replay: {args.session}, {'as fast as possible' if args.speed is None else f'{args.speed:g}x'}")
     run = replay_session(args.session, cfg, args.models, speed=args.speed, out_mcap=args.out,
-                         progress=not args.quiet, latency=args.latency)
+                         progress=not args.quiet, latency=args.latency, camera=not args.no_camera)
     report = build_report(run)
     if args.report:
         save_report(report, args.report)

@@ -5,10 +5,15 @@
 
 Each shipped receiver profile (sim/profiles/: bu353s4, ublox-m8, phone-grade) drives fresh seeds of
 urban-canyon (300 s), outage (420 s, the first outage 120 s) and clear (1800 s: the false alarms per
-hour), every one on a tilting wheelchair with a compass beside its motors (compass-deck). The camera
-runs at 2 frames/s: vision takes at most 2 a second (vision.max_rate_hz), so the frames it gets are
-the same. Two more drives (urban-canyon, the default receiver) isolate the compass: compass-mast and
-the level compass of the default profile.
+hour), every one on a tilting wheelchair with a compass beside its motors (compass-deck). Two more
+drives (urban-canyon, the default receiver) isolate the compass: compass-mast and the level compass
+of the default profile.
+
+Vision runs on the urban-canyon drives only: its camera at 2 frames/s (vision takes at most 2 a
+second, vision.max_rate_hz, so it gets the same frames). The outage and clear drives replay GPS and
+compass only (``edge replay --no-camera``). On 2 cores a vision replay takes about 0.6 s per second
+of drive, and the clear drives alone would take 1.5 hours. Their figures (spans flagged, delay,
+false alarms per hour, heading) are those of the GPS monitor and the compass, without vision's help.
 
 Every session is replayed twice: with the shipped configuration (its receiver preset is the default,
 bu353s4: a mismatch for the other receivers) and with the receiver's own preset
@@ -25,6 +30,7 @@ import json
 import shlex
 import subprocess
 import sys
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -33,6 +39,7 @@ from eval_loop import provenance  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 RECEIVERS = ("bu353s4", "ublox-m8", "phone-grade")
 DRIVES = (("urban-canyon", 300, None), ("outage", 420, 120), ("clear", 1800, None))
+WITH_CAMERA = ("urban-canyon",)     # the other drives replay GPS and compass only (see the docstring)
 SEED0 = 81        # fresh: never simulated before issue 16
 CAMERA_HZ = 2
 TARGETS = {"urban_mean_m": 2.0, "urban_max_m": 8.0, "false_alarms_per_h": 2.0, "heading_mean_deg": 3.0}
@@ -62,7 +69,8 @@ def main() -> int:
     ap.add_argument("--simulate-only", action="store_true")
     ap.add_argument("--no-simulate", action="store_true")
     ap.add_argument("--only", help="these sessions only (comma-separated names)")
-    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--workers", type=int, default=2, help="rendering processes")
+    ap.add_argument("--jobs", type=int, default=2, help="replays at once (default 2)")
     args = ap.parse_args()
     sessions, out = Path(args.sessions), Path(args.out)
     sessions.mkdir(parents=True, exist_ok=True)
@@ -74,7 +82,7 @@ def main() -> int:
     command = "python scripts/eval_profiles.py " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     where = provenance(ROOT, command)
     only = set(args.only.split(",")) if args.only else None
-    rows = []
+    jobs = []
     todo = [s for s in matrix() if only is None or s["name"] in only]
     for n, s in enumerate(todo, 1):
         path = sessions / f"{s['name']}.mcap"
@@ -85,7 +93,8 @@ def main() -> int:
             print(f"[{n}/{len(todo)}] simulating {s['name']} ({s['seconds']} s)...", file=sys.stderr, flush=True)
             tmp = path.with_suffix(".partial.mcap")
             extra = (["--outage-s", s["outage"]] if s["outage"] else []) + \
-                (["--compass-profile", s["compass"]] if s["compass"] else [])
+                (["--compass-profile", s["compass"]] if s["compass"] else []) + \
+                ([] if s["scenario"] in WITH_CAMERA else ["--no-camera"])
             r = edge("simulate", "session", "--scenario", s["scenario"], "--seed", s["seed"], "--duration",
                      s["seconds"], "--gps-profile", s["receiver"], "--camera-hz", CAMERA_HZ, "--workers",
                      args.workers, "--out", tmp, *extra)
@@ -96,17 +105,28 @@ def main() -> int:
         if args.simulate_only:
             continue
         presets = ("bu353s4",) if s["receiver"] == "bu353s4" else ("bu353s4", s["receiver"])
-        for preset in presets:
-            label = f"{s['name']}@{preset}"
-            print(f"[{n}/{len(todo)}] replaying {label}...", file=sys.stderr, flush=True)
-            r = edge("replay", path.resolve(), "--fast", "--receiver", preset, "--report",
-                     (out / label).resolve(), "--json", "--quiet")
-            if r.returncode:
-                print(r.stderr, file=sys.stderr)
-                return 1
-            rows.append((s, preset, json.loads(r.stdout)))
+        jobs += [(s, preset, path) for preset in presets]
+
+    def replay(job):
+        s, preset, path = job
+        label = f"{s['name']}@{preset}"
+        print(f"replaying {label}...", file=sys.stderr, flush=True)
+        r = edge("replay", path.resolve(), "--fast", "--receiver", preset, "--report", (out / label).resolve(),
+                 "--json", "--quiet", *([] if s["scenario"] in WITH_CAMERA else ["--no-camera"]))
+        if r.returncode:
+            raise RuntimeError(f"{label}: {r.stderr.strip()}")
+        print(f"  done {label}", file=sys.stderr, flush=True)
+        return s, preset, json.loads(r.stdout)
+
     if args.simulate_only:
         return 0
+    jobs.sort(key=lambda j: j[0]["scenario"] not in WITH_CAMERA)      # the long vision replays first
+    with ThreadPoolExecutor(max_workers=args.jobs) as pool:
+        try:
+            rows = list(pool.map(replay, jobs))
+        except RuntimeError as exc:
+            print(exc, file=sys.stderr)
+            return 1
     table = [summarise(s, preset, rep) for s, preset, rep in rows]
     print_table(table)
     plot(table, Path(args.plot))
@@ -123,7 +143,7 @@ def main() -> int:
 def summarise(s: dict, preset: str, rep: dict) -> dict:
     f = rep["fused"]
     d = rep["degradation"]
-    return {"session": s["name"], "scenario": s["scenario"], "receiver": s["receiver"], "compass": s["compass"] or "level",
+    return {"session": s["name"], "scenario": s["scenario"], "vision": s["scenario"] in WITH_CAMERA, "receiver": s["receiver"], "compass": s["compass"] or "level",
             "preset": preset, "matched": preset == s["receiver"], "seconds": s["seconds"],
             "gps_mean_m": rep["gps"]["position_error_m"]["mean"], "fused_mean_m": f["position_error_m"]["mean"],
             "fused_max_m": f["position_error_m"]["max"], "heading_mean_deg": f["heading_error_deg"]["mean"],

@@ -201,9 +201,10 @@ class ReplayDriver:
 
 def replay_session(path: str | Path, cfg: LoopConfig | None = None, models_dir: str | None = None,
                    speed: float | None = None, out_mcap: str | Path | None = None, progress: bool = True,
-                   vision: VisionStage | None = None, latency: str | None = None) -> ReplayRun:
+                   vision: VisionStage | None = None, latency: str | None = None, camera: bool = True) -> ReplayRun:
     """Replay a session through the loop. ``latency``: ``modelled`` or ``measured`` (default: the
-    configuration's ``vision.latency``)."""
+    configuration's ``vision.latency``); ``camera=False``: the session's frames are left out (GPS
+    and compass only, for sensor studies)."""
     cfg = cfg or LoopConfig()
     if speed is not None and speed <= 0:
         raise ValueError("--speed must be positive")
@@ -224,7 +225,7 @@ def replay_session(path: str | Path, cfg: LoopConfig | None = None, models_dir: 
     next_progress = PROGRESS_EVERY_S
     try:
         trace.nmea_in = NmeaReader()
-        for ev in merged(reader, t0_ns, nmea=trace.nmea_in):
+        for ev in merged(reader, t0_ns, camera=camera, nmea=trace.nmea_in):
             if ev.t > duration + 1.0:
                 break
             driver.run_until(ev.t)
