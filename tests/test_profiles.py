@@ -178,3 +178,21 @@ def test_a_session_with_profiles_is_read_back_as_the_loop_reads_it(tmp_path):
     both = run_edge("simulate", "session", "--gps-profile", "ublox-m8", "--gps-grade", "rtk", "--no-camera",
                     "--out", str(tmp_path / "y.mcap"))
     assert both.returncode != 0 and "give one" in both.stderr
+
+
+@pytest.mark.slow
+def test_a_replay_takes_the_receiver_preset_and_reports_what_the_compass_learned(tmp_path):
+    out = tmp_path / "deck.mcap"
+    r = run_edge("simulate", "session", "--scenario", "clear", "--duration", "90", "--seed", "6",
+                 "--compass-profile", "compass-deck", "--no-camera", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    rep = run_edge("replay", str(out), "--receiver", "ublox-m8", "--no-camera", "--json", "--quiet")
+    assert rep.returncode == 0, rep.stderr
+    import json
+
+    report = json.loads(rep.stdout)
+    assert report["receiver"] == "ublox-m8" and report["frames"]["camera"] == 0
+    learning = report["compass_learning"]
+    assert learning["samples"] > 5 and learning["residual_sigma_deg"] is not None
+    bad = run_edge("replay", str(out), "--receiver", "sirf", "--no-camera", "--quiet")
+    assert bad.returncode != 0 and "no such receiver preset" in bad.stderr and "Traceback" not in bad.stderr
