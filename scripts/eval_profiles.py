@@ -6,8 +6,8 @@
 Each shipped receiver profile (sim/profiles/: bu353s4, ublox-m8, phone-grade) drives fresh seeds of
 urban-canyon (300 s), outage (420 s, the first outage 120 s) and clear (1800 s: the false alarms per
 hour), every one on a tilting wheelchair with a compass beside its motors (compass-deck). Two more
-drives (urban-canyon, the default receiver) isolate the compass: compass-mast and the level compass
-of the default profile.
+drives isolate the compass: the first drive again (the same seed: the same path, GPS and frames)
+with compass-mast, and with the level compass of the default profile.
 
 Vision runs on the urban-canyon drives only: its camera at 2 frames/s (vision takes at most 2 a
 second, vision.max_rate_hz, so it gets the same frames). The outage and clear drives replay GPS and
@@ -53,10 +53,9 @@ def matrix() -> list[dict]:
             seed = SEED0 + 10 * i + j
             out.append({"name": f"{receiver}-{scenario}-s{seed}", "scenario": scenario, "seconds": seconds,
                         "outage": outage, "seed": seed, "receiver": receiver, "compass": "compass-deck"})
-    for k, compass in enumerate(("compass-mast", "")):
-        seed = SEED0 + 40 + k
-        out.append({"name": f"bu353s4-urban-canyon-{compass or 'level'}-s{seed}", "scenario": "urban-canyon",
-                    "seconds": 300, "outage": None, "seed": seed, "receiver": "bu353s4", "compass": compass})
+    for compass in ("compass-mast", ""):       # the first drive again, only its compass changed
+        out.append({"name": f"bu353s4-urban-canyon-{compass or 'level'}-s{SEED0}", "scenario": "urban-canyon",
+                    "seconds": 300, "outage": None, "seed": SEED0, "receiver": "bu353s4", "compass": compass})
     return out
 
 

@@ -253,9 +253,44 @@ def headline(after: dict | None, runtime: dict | None, faults: dict | None = Non
     return "\n".join(rows)
 
 
+def profiles_page(rec: dict) -> str:
+    """Issue 16's page: every replay of ``scripts/eval_profiles.py``, against the targets."""
+    t = rec["targets"]
+    lines = ["# Receivers and compasses the filter does not assume (issue 16)", "",
+             f"Simulated; measured by `{rec['command']}` at {rec['commit'][:7]}"
+             f"{' (uncommitted changes)' if rec.get('dirty') else ''}, {_where(rec)}. "
+             f"Filter tuning: {rec['filter_tuned_to_simulator']}. Every drive is on a tilting wheelchair with its "
+             "compass beside the motors (compass-deck) unless the session's name says otherwise. Vision runs on "
+             "the urban-canyon drives only; outage and clear drives are GPS and compass only (docs/profiles.md). "
+             "`(mismatch)`: the shipped preset on another receiver. Plot: `docs/profiles.png`.", "",
+             f"Targets under mismatch: urban-canyon fused mean at most {t['urban_mean_m']:g} m and max at most "
+             f"{t['urban_max_m']:g} m, false alarms at most {t['false_alarms_per_h']:g} per hour, heading mean at most "
+             f"{t['heading_mean_deg']:g} deg with a tilting platform.", "",
+             "| session | preset | GPS mean (m) | fused mean / max (m) | heading mean / max (deg) | spans flagged | "
+             "mean delay (s) | false alarms (per h) | targets |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for r in rec["replays"]:
+        verdict = []
+        if r["scenario"] == "urban-canyon":
+            verdict.append("position " + ("met" if r["fused_mean_m"] <= t["urban_mean_m"]
+                                          and r["fused_max_m"] <= t["urban_max_m"] else "not met"))
+        if r["false_alarms_per_h"] is not None and r["scenario"] == "clear":
+            verdict.append("alarms " + ("met" if r["false_alarms_per_h"] <= t["false_alarms_per_h"] else "not met"))
+        verdict.append("heading " + ("met" if r["heading_mean_deg"] <= t["heading_mean_deg"] else "not met"))
+        fa = r["false_alarms_per_h"]
+        lines.append(f"| {r['session']} | {r['preset']}{'' if r['matched'] else ' (mismatch)'} | {_f(r['gps_mean_m'])} | "
+                     f"{_f(r['fused_mean_m'])} / {_f(r['fused_max_m'], 1)} | {_f(r['heading_mean_deg'])} / "
+                     f"{_f(r['heading_max_deg'], 1)} | {r['flagged']}/{r['spans']} | {_f(r['mean_delay_s'])} | "
+                     f"{r['false_alarms']} ({_f(fa, 1)}) | {', '.join(verdict)} |")
+    return "\n".join(lines) + "\n"
+
+
 def render() -> dict[Path, str]:
     after, before, runtime = load("loop-after.json"), load("loop-before.json"), load("runtime.json")
     out = {}
+    profiles = load("profiles.json")
+    if profiles:
+        out[RESULTS / "profiles.md"] = profiles_page(profiles)
     if after:
         out[RESULTS / "loop.md"] = loop_page(before, after, runtime)
     readme = ROOT / "README.md"
