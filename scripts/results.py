@@ -6,7 +6,9 @@ command, commit and machine that measured it.
     .venv/bin/python scripts/results.py --check  # exit 1 where a page differs from its JSON
 
 Inputs: ``docs/results/loop-before.json`` and ``loop-after.json`` (``scripts/eval_loop.py
---record``), ``docs/results/runtime.json`` (``scripts/measure_runtime.py``).
+--record``; the README's headline takes ``loop-now.json`` instead where it exists: the same set
+replayed by newer code), ``docs/results/runtime.json`` (``scripts/measure_runtime.py``) and
+``docs/results/profiles.json`` (``scripts/eval_profiles.py``, issue 16's page).
 """
 
 from __future__ import annotations
@@ -213,6 +215,8 @@ def headline(after: dict | None, runtime: dict | None, faults: dict | None = Non
     rows = ["| what | target | measured | command |", "| --- | --- | --- | --- |"]
     cmd = "`python scripts/eval_loop.py --set issue12`"
     if after:
+        rows.insert(0, f"Loop figures measured at commit `{after['commit'][:7]}` ({after['date_utc'][:10]}), simulated.\n")
+    if after:
         s = after["sessions"]
         for name in ("urban-canyon-s33", "urban-canyon-s61", "urban-canyon-s62"):
             if name in s:
@@ -296,7 +300,8 @@ def render() -> dict[Path, str]:
     readme = ROOT / "README.md"
     text = readme.read_text()
     a, b = text.index(BEGIN) + len(BEGIN), text.index(END)
-    out[readme] = text[:a] + "\n" + headline(after, runtime, load("faults.json")) + "\n" + text[b:]
+    now = load("loop-now.json")       # the issue-12 set replayed by the newest code, where it was
+    out[readme] = text[:a] + "\n" + headline(now or after, runtime, load("faults.json")) + "\n" + text[b:]
     return out
 
 
