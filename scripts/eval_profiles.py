@@ -70,7 +70,13 @@ def main() -> int:
     ap.add_argument("--only", help="these sessions only (comma-separated names)")
     ap.add_argument("--workers", type=int, default=2, help="rendering processes")
     ap.add_argument("--jobs", type=int, default=2, help="replays at once (default 2)")
+    ap.add_argument("--from-record", metavar="JSON", help="print the table and draw the plot of a record; replay nothing")
     args = ap.parse_args()
+    if args.from_record:
+        table = json.loads(Path(args.from_record).read_text())["replays"]
+        print_table(table)
+        plot(table, Path(args.plot))
+        return 0
     sessions, out = Path(args.sessions), Path(args.out)
     sessions.mkdir(parents=True, exist_ok=True)
 
@@ -169,17 +175,17 @@ def plot(table: list[dict], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 3, figsize=(14, 4))
+    fig, axes = plt.subplots(1, 3, figsize=(16, 7))
     for ax, scenario, key, target, label in (
             (axes[0], "urban-canyon", "fused_mean_m", TARGETS["urban_mean_m"], "urban-canyon fused mean (m)"),
             (axes[1], "clear", "false_alarms_per_h", TARGETS["false_alarms_per_h"], "clear: false alarms per hour"),
             (axes[2], None, "heading_mean_deg", TARGETS["heading_mean_deg"], "fused heading mean (deg), every drive")):
         rows = [r for r in table if scenario is None or r["scenario"] == scenario]
-        names = [f"{r['session'].rsplit('-s', 1)[0]}\n@{r['preset']}" for r in rows]
+        names = [f"{r['session'].rsplit('-s', 1)[0]} @{r['preset']}" for r in rows]
         values = [r[key] if r[key] is not None else 0.0 for r in rows]
         colours = ["tab:green" if r["matched"] else "tab:orange" for r in rows]
         ax.barh(range(len(rows)), values, color=colours)
-        ax.set_yticks(range(len(rows)), names, fontsize=6)
+        ax.set_yticks(range(len(rows)), names, fontsize=7)
         ax.axvline(target, color="k", ls="--", lw=1)
         ax.set_title(label, fontsize=9)
         ax.invert_yaxis()

@@ -261,8 +261,7 @@ def profiles_page(rec: dict) -> str:
     """Issue 16's page: every replay of ``scripts/eval_profiles.py``, against the targets."""
     t = rec["targets"]
     lines = ["# Receivers and compasses the filter does not assume (issue 16)", "",
-             f"Simulated; measured by `{rec['command']}` at {rec['commit'][:7]}"
-             f"{' (uncommitted changes)' if rec.get('dirty') else ''}, {_where(rec)}. "
+             f"Simulated; measured at {_where(rec)}{' (uncommitted changes)' if rec.get('dirty') else ''}. "
              f"Filter tuning: {rec['filter_tuned_to_simulator']}. Every drive is on a tilting wheelchair with its "
              "compass beside the motors (compass-deck) unless the session's name says otherwise. Vision runs on "
              "the urban-canyon drives only; outage and clear drives are GPS and compass only (docs/profiles.md). "
