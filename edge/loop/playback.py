@@ -21,6 +21,8 @@ from collections.abc import Iterator
 
 import numpy as np
 
+from firmware_bridge.compass.hmc5883l import RATES_HZ as HMC_RATES_HZ
+from firmware_bridge.compass.qmc5883l import RATES_HZ as QMC_RATES_HZ
 from firmware_bridge.gps_serial import GpsSerialConfig
 from firmware_bridge.nmea.reader import NmeaReader
 from firmware_bridge.nmea.sentences import GGA
@@ -32,6 +34,8 @@ from ..session import format as fmt
 from ..session.channels import compass_recording, fields
 from ..session.reader import SessionReader
 from .events import CompassEvent, FrameEvent, GgaEvent, GpsEpochEvent
+
+CHIP_RATES_HZ = {"hmc5883l": HMC_RATES_HZ, "qmc5883l": QMC_RATES_HZ}
 
 
 def session_start_ns(reader: SessionReader) -> int:
@@ -76,9 +80,11 @@ def compass_events(reader: SessionReader, t0_ns: int) -> Iterator[CompassEvent]:
         return
     recording, config = compass_recording(reader)
     cal = CompassCalibration.from_json(config["calibration"]) if config.get("calibration") else None
-    rate = config.get("rate_hz")
-    rep = replay_recording(recording, config.get("chip", "hmc5883l"), cal,
-                           rate_hz=float(rate) if isinstance(rate, (int, float)) and not isinstance(rate, bool) else None)
+    chip = config.get("chip", "hmc5883l")
+    rate = config.get("rate_hz")      # the chip's recorded rate where it is one of the chip's (an imported
+    # recording's magnetometer, e.g. a GoPro's 25 Hz, is replayed at the chip's default, its samples held)
+    known = isinstance(rate, (int, float)) and not isinstance(rate, bool) and float(rate) in CHIP_RATES_HZ.get(chip, ())
+    rep = replay_recording(recording, chip, cal, rate_hz=float(rate) if known else None)
     if not rep.readings:
         return
     raw = np.array([r.gauss for r in rep.readings])
