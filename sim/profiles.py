@@ -230,8 +230,5 @@ def load_compass_profile(spec: str | Path) -> CompassProfile:
 
 def shipped_profiles() -> dict[str, str]:
     """{name: section} of the profiles in ``sim/profiles/``."""
-    out = {}
-    for path in sorted(PROFILE_DIR.glob("*.toml")):
-        text = path.read_text(encoding="utf-8")
-        out[path.stem] = "gps" if "[gps]" in text else "compass"
-    return out
+    return {path.stem: next(iter(tomllib.loads(path.read_text(encoding="utf-8"))), "")
+            for path in sorted(PROFILE_DIR.glob("*.toml"))}

@@ -79,6 +79,7 @@ class CompassLearning:
         self.config = config or LearningConfig()
         self.a0 = np.eye(5) / prior_deg ** 2 * 16.0      # in units of a 4-degree residual: the prior's information
         self.a = self.a0.copy()
+        self._p = np.linalg.inv(self.a)      # A's inverse, kept with A: every reading's correction reads it
         self.b = np.zeros(5)
         self.theta = np.zeros(5)
         self.samples = 0
@@ -90,7 +91,7 @@ class CompassLearning:
     @property
     def p(self) -> np.ndarray:
         """The fit's covariance, in units of the residual's variance."""
-        return np.linalg.inv(self.a)
+        return self._p
 
     @property
     def residual_sigma_deg(self) -> float:
@@ -113,7 +114,8 @@ class CompassLearning:
         x = regressors(course_deg, speed_mps)
         self.a = lam * self.a + (1.0 - lam) * self.a0 + np.outer(x, x)
         self.b = lam * self.b + x * residual
-        self.theta = np.linalg.solve(self.a, self.b)
+        self._p = np.linalg.inv(self.a)
+        self.theta = self._p @ self.b
         self._sq = lam * self._sq + float(residual - x @ self.theta) ** 2
         self._w = lam * self._w + 1.0
         self.samples += 1
@@ -122,14 +124,19 @@ class CompassLearning:
     def error_deg(self, heading_deg: float, speed_mps: float) -> tuple[float, float]:
         """The learned error at a true heading and a speed, and its sigma (deg)."""
         x = regressors(heading_deg, speed_mps)
-        sigma = math.sqrt(max(float(x @ np.linalg.solve(self.a, x)), 0.0)) * self.residual_sigma_deg
+        sigma = math.sqrt(max(float(x @ self._p @ x), 0.0)) * self.residual_sigma_deg
         return float(x @ self.theta), sigma
+
+    @property
+    def ready(self) -> bool:
+        """Whether enough pairs were learned for any correction."""
+        return self.samples >= self.config.min_samples
 
     def correction_deg(self, reading_true_deg: float, speed_mps: float) -> float:
         """What to take off a reading (deg): once the fit is certain here, the learned error shrunk
         by e^2 / (e^2 + (2 sigma)^2). An error well above its sigma is taken off whole, and one
         within the noise hardly at all, so a good compass is left as it is. Before that: 0."""
-        if self.samples < self.config.min_samples:
+        if not self.ready:
             return 0.0
         speed = max(speed_mps, 0.0)
         heading = reading_true_deg
@@ -147,12 +154,12 @@ class CompassLearning:
     def motor_sigma_deg_at_full_speed(self) -> float:
         """One sigma of that amplitude (deg): large where the drive cannot tell the motor term from
         the once-per-turn one (one street, one speed)."""
-        cov = np.linalg.inv(self.a)[3:, 3:] * self.residual_sigma_deg ** 2
+        cov = self._p[3:, 3:] * self.residual_sigma_deg ** 2
         return float(math.sqrt(max(np.trace(cov) / 2.0, 0.0)) * FULL_SPEED_MPS)
 
     def motor_field_found(self, limit_deg: float) -> bool:
         """Whether the motor term is over ``limit_deg`` at full speed, and three of its sigmas clear of zero."""
-        if self.samples < self.config.min_samples:
+        if not self.ready:
             return False
         motor = self.motor_deg_at_full_speed()
         return motor > limit_deg and motor > 3.0 * self.motor_sigma_deg_at_full_speed()

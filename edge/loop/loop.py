@@ -448,6 +448,8 @@ class Loop:
         if self.learning is None:
             return s
         self._compass_raw.append((s.t, s.magnetic_deg))
+        if not self.learning.ready:
+            return s
         speed = self.filter.state_at(s.t).speed_mps if self.initialised else 0.0
         correction = self.learning.correction_deg(self.compass.true_deg(s.magnetic_deg), speed)
         if correction:

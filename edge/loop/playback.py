@@ -21,8 +21,6 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from firmware_bridge.compass.hmc5883l import RATES_HZ as HMC_RATES_HZ
-from firmware_bridge.compass.qmc5883l import RATES_HZ as QMC_RATES_HZ
 from firmware_bridge.gps_serial import GpsSerialConfig
 from firmware_bridge.nmea.reader import NmeaReader
 from firmware_bridge.nmea.sentences import GGA
@@ -33,9 +31,8 @@ from ..compass.replay import replay_recording
 from ..session import format as fmt
 from ..session.channels import compass_recording, fields
 from ..session.reader import SessionReader
+from .config import CHIP_RATES_HZ
 from .events import CompassEvent, FrameEvent, GgaEvent, GpsEpochEvent
-
-CHIP_RATES_HZ = {"hmc5883l": HMC_RATES_HZ, "qmc5883l": QMC_RATES_HZ}
 
 
 def session_start_ns(reader: SessionReader) -> int:
