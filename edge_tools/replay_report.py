@@ -274,11 +274,20 @@ def build_report(run: ReplayRun) -> dict:
                    "vision_rate_hz": run.trace.frames_taken / run.trace.duration_s if run.trace.duration_s else None},
         "counts": {"loop": dict(sorted(run.loop.counts.items())), "filter": dict(sorted(run.loop.filter.counts.items()))},
         "compass_learning": run.loop.learning.summary() if run.loop.learning is not None else None,
+        "compass_bias": _compass_bias(run.loop.filter),
         "receiver": run.config.gps.receiver,
         "nmea_out": run.emitter_stats,
         "gps_input": _gps_input(run),
         "session_integrity": SessionReader(run.session, quiet=True).integrity.to_json(),
     }
+
+
+def _compass_bias(f) -> dict | None:
+    """The filter's estimate of the compass's wandering error at the end (deg; compass = true + it)."""
+    if not f.initialised:
+        return None
+    st = f.state_at(f.t)
+    return {"deg": round(st.compass_bias_deg, 3), "sigma_deg": round(st.compass_bias_sigma_deg, 3)}
 
 
 WRONG_PLACE_M = 10.0
@@ -363,6 +372,9 @@ def comparison_table(report: dict) -> str:
         lines.append(f"compass learned against GPS course ({report.get('receiver', '-')} preset): {cl['samples']} pairs; "
                      f"offset {cl['offset_deg']:.1f} deg, once-per-turn {cl['hard_iron_deg']:.1f} deg, motors "
                      f"{cl['motor_deg_at_1_5_mps']:.1f} deg at 1.5 m/s, residual {cl['residual_sigma_deg'] or 0:.1f} deg")
+    cb = report.get("compass_bias")
+    if cb:
+        lines.append(f"the filter's compass bias at the end: {cb['deg']:+.1f} +- {cb['sigma_deg']:.1f} deg")
     mp = report.get("map")
     if mp:
         lines.append(f"map: {mp['name']}; vision fixes {mp['vision_fixes']}, fused {mp['fused']}; refused: off the map "

@@ -253,7 +253,7 @@ def test_the_filterpy_predict_is_f_p_ft_plus_q(psi, v, w, dt):
     x0, p0 = f.kf.x.copy(), f.kf.P.copy()
     fj, q = transition_jacobian_and_noise(x0, dt, f.config)
     f.kf.advance(dt)
-    assert np.allclose(f.kf.x, transition(x0, dt, f.config.gps_bias_tau_s))
+    assert np.allclose(f.kf.x, transition(x0, dt, f.config))
     assert np.allclose(f.kf.P, fj @ p0 @ fj.T + q)
 
 
@@ -276,3 +276,63 @@ def test_a_vision_reset_keeps_the_motion_a_first_fix_starts_at_rest():
     g = FusionFilter()
     g.initialise(0.0, 5.0, 5.0, 1.0, keep_motion=True)        # nothing to keep: at rest
     assert g.state_at(0.0).speed_mps == 0.0
+
+
+def test_every_model_observes_only_state_entries_and_wraps_every_heading_row():
+    """Each row of H is 0/1 over the state's own entries, and every row that holds the
+    heading is an angle row (a vision pose's heading once was not: a pose at 350 deg against a
+    filter at -10 deg read as a 360 deg residual, and every fix on a westward leg failed the
+    gate)."""
+    from edge.fusion.measurements import HEADING, STATE_DIM
+    for model in Model:
+        h = model.h
+        assert h.shape == (model.dim, STATE_DIM) and set(np.unique(h)) <= {0.0, 1.0}
+        assert model.angle_rows == tuple(i for i in range(model.dim) if h[i, HEADING])
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(0.0, 359.99))
+def test_a_vision_pose_agreeing_with_the_filter_passes_at_any_heading(deg):
+    f = FusionFilter()
+    f.initialise(0.0, 0.0, 0.0, 2.0, deg, 2.0)
+    m = Measurement("vision", Model.POSE, (0.0, 0.0, math.radians(deg % 360.0)),
+                    np.diag([1.0, 1.0, math.radians(2.0) ** 2]), 0.0, 0.0)
+    r = f.update(m)
+    assert r.accepted and r.nis < 1e-6
+
+
+def test_a_biased_compass_is_learnt_from_gps_course_and_the_heading_follows_the_course():
+    """A compass 6 deg off while GPS course is right: the filter's compass bias goes to +6 deg
+    and its heading to the course's; the track is not turned aside."""
+    rng = np.random.default_rng(3)
+    f = FusionFilter()
+    f.initialise(0.0, 0.0, 0.0, 3.0, 96.0, 2.0)
+    v = 1.5
+    for k in range(1, 1201):                      # 120 s at 10 Hz
+        t = k / 10.0
+        f.update(heading(t, 96.0 + rng.normal(0, 1.0), 2.0))
+        if k % 10 == 0:
+            f.update(Measurement("gps_velocity", Model.GPS_VELOCITY, (v, math.radians(90.0 + rng.normal(0, 3.0))),
+                                 np.diag([0.1 ** 2, math.radians(5.0) ** 2]), t, t))
+            f.update(gps(t, v * t + rng.normal(0, 1.5), rng.normal(0, 1.5), 1.5))
+    s = f.state_at(120.0)
+    assert s.compass_bias_deg == pytest.approx(6.0, abs=1.5)
+    assert abs(s.heading_deg - 90.0) < 1.5
+    assert abs(s.north_m) < 3.0
+
+
+def test_a_heading_from_the_compass_takes_the_learnt_bias_off():
+    f = FusionFilter()
+    f.initialise(0.0, 0.0, 0.0, 3.0, 96.0, 2.0)
+    for k in range(1, 301):
+        t = k / 10.0
+        f.update(heading(t, 96.0, 2.0))
+        f.update(Measurement("vision", Model.POSE, (0.0, 0.0, math.radians(90.0)),
+                             np.diag([1.0, 1.0, math.radians(1.0) ** 2]), t, t))
+    bias = f.state_at(30.0).compass_bias_deg
+    assert bias == pytest.approx(6.0, abs=1.0)
+    assert f.reset_heading(30.0, 96.0, 2.0, "test", from_compass=True)
+    s = f.state_at(30.0)
+    assert s.heading_deg == pytest.approx(96.0 - bias, abs=1e-6)
+    assert s.heading_sigma_deg == pytest.approx(math.hypot(2.0, s.compass_bias_sigma_deg), rel=1e-6)
+    assert np.linalg.eigvalsh(s.p).min() > -1e-12

@@ -1,11 +1,18 @@
 """The fusion filter: an extended Kalman filter over :mod:`.motion`'s CTRV state plus the GPS
-receiver's wandering bias, which owns time.
+receiver's wandering bias and the compass's, which owns time.
 
 State x = [east m, north m, heading rad (clockwise from true north), speed m/s, yaw rate
-rad/s (clockwise), GPS bias east m, GPS bias north m], ENU of the map's datum. The bias is a
-first-order Gauss-Markov process (``gps_bias_sigma_m``, ``gps_bias_tau_s``): a consumer
-receiver's error is mostly a slowly wandering bias, not white noise, and with vision in the
-filter the bias is observable, so a jump shows as a jump of the innovation.
+rad/s (clockwise), GPS bias east m, GPS bias north m, compass bias rad], ENU of the map's datum.
+
+- The GPS bias is a first-order Gauss-Markov process (``gps_bias_sigma_m``, ``gps_bias_tau_s``):
+  a consumer receiver's error is mostly a slowly wandering bias, not white noise, and with
+  vision in the filter the bias is observable, so a jump shows as a jump of the innovation.
+- The compass bias (``compass_bias_sigma_deg``, ``compass_bias_tau_s``, also Gauss-Markov) is
+  the compass's slowly wandering error: what a calibration at rest leaves, a motor field at a
+  steady speed, hard iron that drifts. The compass measures heading + bias; GPS course and
+  vision measure the heading itself, so while either does the bias is learnt, and a biased
+  compass neither turns the dead-reckoned track aside nor drags the position through the GPS
+  bias. In an outage the bias learnt before it is kept (a long ``compass_bias_tau_s``).
 
 filterpy is used as designed: :class:`CtrvEKF` is filterpy's ``ExtendedKalmanFilter`` with
 ``predict_x`` overridden, as filterpy's documentation says to do for a nonlinear transition;
@@ -35,7 +42,8 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
 from .chi2 import chi2_quantile
-from .measurements import BIAS_EAST, BIAS_NORTH, EAST, HEADING, NORTH, SPEED, STATE_DIM, YAW_RATE, Measurement
+from .measurements import (BIAS_EAST, BIAS_NORTH, COMPASS_BIAS, EAST, HEADING, NORTH, SPEED, STATE_DIM, YAW_RATE,
+                           Measurement)
 from .motion import DIM as MOTION_DIM
 from .motion import ctrv, ctrv_jacobian, process_noise, wrap_pi
 
@@ -52,6 +60,8 @@ class FilterConfig:
     initial_heading_sigma_deg: float = 180.0
     gps_bias_sigma_m: float = 3.5         # per axis, the receiver's wandering error (one sigma)
     gps_bias_tau_s: float = 60.0          # its correlation time
+    compass_bias_sigma_deg: float = 3.0   # the compass's wandering error (one sigma)
+    compass_bias_tau_s: float = 600.0     # its correlation time
     gate_gps: float = 0.99                # each sensor's chi-square gate probability on its NIS
     gate_gps_velocity: float = 0.99
     gate_gps_speed: float = 0.99
@@ -109,12 +119,22 @@ class FilterState:
     def heading_sigma_deg(self) -> float:
         return math.degrees(math.sqrt(max(self.p[HEADING, HEADING], 0.0)))
 
+    @property
+    def compass_bias_deg(self) -> float:
+        """The compass's error as the filter has it (deg): compass = true heading + this."""
+        return math.degrees(float(self.x[COMPASS_BIAS]))
 
-def transition(x: np.ndarray, dt: float, bias_tau_s: float) -> np.ndarray:
-    """The state after ``dt`` s: CTRV for the motion, exp(-dt/tau) for the bias."""
+    @property
+    def compass_bias_sigma_deg(self) -> float:
+        return math.degrees(math.sqrt(max(self.p[COMPASS_BIAS, COMPASS_BIAS], 0.0)))
+
+
+def transition(x: np.ndarray, dt: float, c: FilterConfig) -> np.ndarray:
+    """The state after ``dt`` s: CTRV for the motion, exp(-dt/tau) for each bias."""
     out = np.array(x, dtype=float)
     out[:MOTION_DIM] = ctrv(x[:MOTION_DIM], dt)
-    out[BIAS_EAST:] *= math.exp(-dt / bias_tau_s)
+    out[BIAS_EAST:BIAS_NORTH + 1] *= math.exp(-dt / c.gps_bias_tau_s)
+    out[COMPASS_BIAS] *= math.exp(-dt / c.compass_bias_tau_s)
     return out
 
 
@@ -128,6 +148,9 @@ def transition_jacobian_and_noise(x: np.ndarray, dt: float, c: FilterConfig) -> 
     q = np.zeros((DIM, DIM))
     q[:m, :m] = process_noise(x[:m], dt, c.accel_sigma_mps2, c.yaw_accel_sigma_radps2)
     q[BIAS_EAST, BIAS_EAST] = q[BIAS_NORTH, BIAS_NORTH] = c.gps_bias_sigma_m ** 2 * (1 - phi * phi)
+    phi = math.exp(-dt / c.compass_bias_tau_s)
+    f[COMPASS_BIAS, COMPASS_BIAS] = phi
+    q[COMPASS_BIAS, COMPASS_BIAS] = math.radians(c.compass_bias_sigma_deg) ** 2 * (1 - phi * phi)
     return f, q
 
 
@@ -141,7 +164,7 @@ class CtrvEKF(ExtendedKalmanFilter):
         self.dt = 0.0
 
     def predict_x(self, u=0):
-        self.x = transition(self.x, self.dt, self.config.gps_bias_tau_s)
+        self.x = transition(self.x, self.dt, self.config)
 
     def advance(self, dt: float) -> None:
         if dt <= 0.0:
@@ -164,13 +187,17 @@ def _residual_fn(angle_rows: tuple[int, ...]):
 class Reset:
     """A filter operation at ``t``: a new position fix (``position`` = (east, north, sigma), speed
     and yaw rate back to rest unless ``keep_motion``) and/or a heading (``heading`` = (deg, sigma deg)) whose
-    correlations with the rest of the state are cleared."""
+    correlations with the rest of the state are cleared. ``from_compass``: the heading is a
+    compass reading, so the heading set is the reading less the filter's compass bias, its
+    variance the reading's plus the bias's, and it is correlated with the bias as that implies
+    (the exact update of a heading known only through the compass)."""
 
     t: float
     position: tuple[float, float, float] | None = None
     heading: tuple[float, float] | None = None
     reason: str = ""
     keep_motion: bool = False     # a position reset keeps the speed and yaw rate (and their variances)
+    from_compass: bool = False
 
 
 @dataclass
@@ -195,7 +222,8 @@ class FusionFilter:
         c = self.config
         self._initial_p = np.diag([c.initial_sigma_m ** 2, c.initial_sigma_m ** 2,
                                    math.radians(c.initial_heading_sigma_deg) ** 2, 4.0, 0.01,
-                                   c.gps_bias_sigma_m ** 2, c.gps_bias_sigma_m ** 2])
+                                   c.gps_bias_sigma_m ** 2, c.gps_bias_sigma_m ** 2,
+                                   math.radians(c.compass_bias_sigma_deg) ** 2])
         self.kf.x = np.zeros(DIM)
         self.kf.P = self._initial_p.copy()
         self.history: list[_Entry] = []
@@ -346,10 +374,15 @@ class FusionFilter:
             p = np.diag(d)
         if r.heading is not None:
             heading, sigma = r.heading
-            x[HEADING] = wrap_pi(math.radians(heading))
             p[HEADING, :] = 0.0
             p[:, HEADING] = 0.0
-            p[HEADING, HEADING] = math.radians(sigma) ** 2
+            if r.from_compass:           # heading = reading - bias
+                x[HEADING] = wrap_pi(math.radians(heading) - x[COMPASS_BIAS])
+                p[HEADING, :] = p[:, HEADING] = -p[COMPASS_BIAS, :]
+                p[HEADING, HEADING] = math.radians(sigma) ** 2 + p[COMPASS_BIAS, COMPASS_BIAS]
+            else:
+                x[HEADING] = wrap_pi(math.radians(heading))
+                p[HEADING, HEADING] = math.radians(sigma) ** 2
         self.kf.x, self.kf.P = x, p
         t = r.t if not self.history else max(r.t, self.history[-1].t)
         self.history.append(_Entry(t, x.copy(), p.copy(), r))
@@ -369,16 +402,20 @@ class FusionFilter:
 
     def initialise(self, t: float, east_m: float, north_m: float, sigma_m: float,
                    heading_deg: float | None = None, heading_sigma_deg: float | None = None,
-                   reason: str = "first fix", keep_motion: bool = False) -> bool:
+                   reason: str = "first fix", keep_motion: bool = False, from_compass: bool = False) -> bool:
         """Place the filter at a fix of time ``t``: position with its sigma per axis (m), speed and
         yaw rate at rest (``keep_motion``: as they were: the filter lost its place, not its
-        motion), optionally a true heading (deg, sigma deg); the GPS bias is kept."""
+        motion), optionally a true heading (deg, sigma deg; ``from_compass``: a compass reading,
+        see :class:`Reset`); the biases are kept."""
         heading = None if heading_deg is None else (heading_deg, heading_sigma_deg or 10.0)
         if not self.history:
             self.kf.x = np.zeros(DIM)
             self.kf.P = self._initial_p.copy()
-        return self._reset(Reset(t, (east_m, north_m, sigma_m), heading, reason, keep_motion and bool(self.history)))
+        return self._reset(Reset(t, (east_m, north_m, sigma_m), heading, reason, keep_motion and bool(self.history),
+                                 from_compass and heading is not None))
 
-    def reset_heading(self, t: float, heading_deg: float, sigma_deg: float, reason: str = "") -> bool:
-        """Set the heading at ``t`` (true, degrees) with its sigma, its correlations cleared."""
-        return self._reset(Reset(t, None, (heading_deg, sigma_deg), reason))
+    def reset_heading(self, t: float, heading_deg: float, sigma_deg: float, reason: str = "",
+                      from_compass: bool = False) -> bool:
+        """Set the heading at ``t`` (true, degrees) with its sigma, its correlations cleared
+        (``from_compass``: a compass reading, see :class:`Reset`)."""
+        return self._reset(Reset(t, None, (heading_deg, sigma_deg), reason, from_compass=from_compass))

@@ -6,12 +6,15 @@ from true north, m/s), its time of validity and arrival on the loop's clock (sec
 adapters (:mod:`edge.adapters`) build them from raw input; the filter
 (:class:`edge.fusion.ekf.FusionFilter`) applies them in time order.
 
-Models (state x = east, north, heading, speed, yaw rate, GPS bias east, GPS bias north):
+Models (state x = east, north, heading, speed, yaw rate, GPS bias east, GPS bias north, compass
+bias):
 
 - ``GPS_POSITION``: z = (east, north) of the receiver = position + receiver bias + white noise;
 - ``GPS_VELOCITY``: z = (speed over ground, course) = (speed, heading): no side slip;
 - ``GPS_SPEED``: z = (speed,): below walking pace the course is noise, the speed is not;
-- ``HEADING``: z = (true heading,): the compass through the declination;
+- ``HEADING``: z = (true heading,) = heading + the compass's slowly wandering error: the compass
+  through the declination (GPS course and vision observe the heading itself, so the compass's
+  error is observable while either does);
 - ``POSE``: z = (east, north, true heading): a vision fix with its own covariance.
 """
 
@@ -22,16 +25,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-EAST, NORTH, HEADING, SPEED, YAW_RATE, BIAS_EAST, BIAS_NORTH = range(7)
-STATE_DIM = 7
+EAST, NORTH, HEADING, SPEED, YAW_RATE, BIAS_EAST, BIAS_NORTH, COMPASS_BIAS = range(8)
+STATE_DIM = 8
+
+
+_PSI = HEADING      # the state index under another name: inside the enum's body, ``HEADING`` is a member
 
 
 class Model(enum.Enum):
     GPS_POSITION = ((EAST, BIAS_EAST), (NORTH, BIAS_NORTH))
-    GPS_VELOCITY = ((SPEED,), (HEADING,))
+    GPS_VELOCITY = ((SPEED,), (_PSI,))
     GPS_SPEED = ((SPEED,),)
-    HEADING = ((HEADING,),)
-    POSE = ((EAST,), (NORTH,), (HEADING,))
+    HEADING = ((_PSI, COMPASS_BIAS),)
+    POSE = ((EAST,), (NORTH,), (_PSI,))
 
     @property
     def dim(self) -> int:
@@ -39,7 +45,7 @@ class Model(enum.Enum):
 
     @property
     def h(self) -> np.ndarray:
-        """The (dim, 7) measurement matrix: each row sums the state entries it names."""
+        """The (dim, 8) measurement matrix: each row sums the state entries it names."""
         h = np.zeros((self.dim, STATE_DIM))
         for row, entries in enumerate(self.value):
             for k in entries:
@@ -49,7 +55,7 @@ class Model(enum.Enum):
     @property
     def angle_rows(self) -> tuple[int, ...]:
         """Rows whose residual is an angle (wrapped to [-pi, pi))."""
-        return tuple(i for i, entries in enumerate(self.value) if entries == (HEADING,))
+        return tuple(i for i, entries in enumerate(self.value) if HEADING in entries)
 
 
 @dataclass(frozen=True)

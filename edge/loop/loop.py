@@ -363,7 +363,7 @@ class Loop:
                 use = compass is not None and r.t_valid - compass[0] < COMPASS_RECENT_S
                 self.filter.initialise(r.t_valid, r.east_m, r.north_m, r.sigma_m,
                                        *((compass[1], self.config.compass.heading_sigma_deg) if use else ()),
-                                       reason="first GPS fix")
+                                       reason="first GPS fix", from_compass=use)
                 self.heading_known = use
                 self._placed_by_vision = False
                 self.counts["initialised_by_gps"] += 1
@@ -428,7 +428,7 @@ class Loop:
             self.counts["compass_left_out"] += 1
             return
         if not self.heading_known:
-            self.filter.reset_heading(s.t, heading, c.heading_sigma_deg, "first compass heading")
+            self.filter.reset_heading(s.t, heading, c.heading_sigma_deg, "first compass heading", from_compass=True)
             self.heading_known = True
             return
         if self._update(m).accepted:
@@ -439,7 +439,8 @@ class Loop:
         # again and again: the filter lost the heading (a fast turn it did not follow)
         self._compass_refused += 1
         if self._compass_refused >= 5 and not confirmed:
-            self.filter.reset_heading(s.t, heading, c.heading_sigma_deg, "compass refused 5 times, unconfirmed")
+            self.filter.reset_heading(s.t, heading, c.heading_sigma_deg, "compass refused 5 times, unconfirmed",
+                                      from_compass=True)
             self.counts["heading_resets"] += 1
             self._compass_refused = 0
 
@@ -515,9 +516,11 @@ class Loop:
             return
         if not self.initialised:
             compass = self.last_compass_true
-            if compass is not None and result.t_frame - compass[0] < COMPASS_RECENT_S:
+            use = compass is not None and result.t_frame - compass[0] < COMPASS_RECENT_S
+            if use:
                 h, sigma_h = compass[1], self.config.compass.heading_sigma_deg       # the compass knows better
-            self.filter.initialise(result.t_frame, e, n, sigma, h, sigma_h, reason="first vision fix")
+            self.filter.initialise(result.t_frame, e, n, sigma, h, sigma_h, reason="first vision fix",
+                                   from_compass=use)
             self.heading_known = True
             self._placed_by_vision = True
             self.counts["initialised_by_vision"] += 1
