@@ -107,3 +107,20 @@ def test_a_motor_field_is_reported_only_where_the_drive_shows_it():
     headings = np.where(rng.random(400) < 0.5, 40.0, 220.0)
     _drive(street, lambda psi, s: 4.0 * math.sin(math.radians(psi)), headings, np.full(400, 1.1), rng)
     assert not street.motor_field_found(3.0)
+
+
+@pytest.mark.parametrize("rate_hz", [1.0, 5.0])
+def test_a_level_compass_on_one_street_at_one_speed_shows_no_motor_field(rate_hz):
+    """The first minute on one heading at a cruise speed, a compass 2 deg off: the speed term
+    cannot be told from the offset, so no motor field is reported (a prior once in units of
+    the residual's spread reported 25 to 29 deg here), and the offset is still corrected."""
+    rng = np.random.default_rng(5)
+    learner = CompassLearning()
+    n = int(60 * rate_hz) + 10
+    for k in range(n):
+        s = 0.92 + rng.normal(0, 0.02)
+        learner.learn(k / rate_hz, 100.0 + 2.0 + rng.normal(0, 0.3), 100.0 + rng.normal(0, 3.0), s, 0.0)
+    assert learner.ready
+    assert not learner.motor_field_found(3.0)
+    assert learner.motor_sigma_deg_at_full_speed() > 5.0
+    assert abs(learner.correction_deg(102.0, 0.92) - 2.0) < 1.0

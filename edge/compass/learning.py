@@ -7,10 +7,12 @@ ground, in degrees, is modelled as
 
     e = c + a sin(psi) + b cos(psi) + s (p sin(psi) + q cos(psi))
 
-where psi is the robot's true heading (deg) and s the speed (m/s). The fit takes psi from the
-course itself. A correction has only the compass to go by, so it solves
-psi = reading - e(psi) by fixed-point iteration (it converges while the error changes by less
-than a degree per degree of heading, that is, for any error under 57 deg).
+where psi is the robot's true heading (deg) and s the speed (m/s). Both the fit and a
+correction take psi from the compass: psi = reading - e(psi), solved by fixed-point iteration
+(it converges while the error changes by less than a degree per degree of heading, that is,
+for any error under 57 deg). The fit must not take psi from the course: the course's noise is
+in the residual too, so the sine and cosine of a noisy course "explain" it (errors in the
+variables: on one street, 3 deg of course noise fitted as a 30 deg once-per-turn term).
 - c: a constant offset (a mounting yaw, or the declination set wrong);
 - a, b: a hard-iron residue (a calibration grown stale). It swings the heading once per turn;
 - p, q: a field fixed in the robot's frame that grows with the speed: the motors' current.
@@ -36,6 +38,7 @@ import numpy as np
 from ..angles import wrap_180
 
 FULL_SPEED_MPS = 1.5        # the motor term is reported at this speed
+MIN_RESIDUAL_SIGMA_DEG = 1.0    # pairs are weighted by their measured spread, never as if surer than this
 
 
 def regressors(heading_deg: float, speed_mps: float) -> np.ndarray:
@@ -67,19 +70,23 @@ class LearningConfig:
 class CompassLearning:
     """The fit and its corrections; times are the loop's (s), headings degrees.
 
-    The fit is kept in information form: A = sum of x x' and b = sum of x e, both forgotten
-    as exp(-dt / memory_s). Forgetting leans towards the prior, ``prior_deg`` on each
-    coefficient. A term that the drive does not excite then stays near its prior, instead of
-    winding up. An example: along one street only two headings are driven, so the
-    once-per-turn term and the motor term cannot be told apart. Their sum at the driven
-    headings and speed is still known, and that sum is the correction that matters there.
+    The fit is kept in information form: the data's A = sum of x x' and b = sum of x e, both
+    forgotten as exp(-dt / memory_s), weighted by the residuals' measured spread (at least
+    ``MIN_RESIDUAL_SIGMA_DEG``), and a prior of ``prior_deg`` (absolute degrees) on each
+    coefficient. A term that the drive does not excite then stays near its prior and keeps the
+    prior's uncertainty, instead of winding up or looking certain. An example: along one
+    street only two headings are driven, so the once-per-turn term and the motor term cannot
+    be told apart. Their sum at the driven headings and speed is still known, and that sum is
+    the correction that matters there. (The prior was once in units of the residual's spread:
+    a quiet course made the undriven terms look certain, and a level compass on one street
+    was reported to have a motor field of 25 deg.)
     """
 
     def __init__(self, config: LearningConfig | None = None, prior_deg: float = 10.0):
         self.config = config or LearningConfig()
-        self.a0 = np.eye(5) / prior_deg ** 2 * 16.0      # in units of a 4-degree residual: the prior's information
-        self.a = self.a0.copy()
-        self._p = np.linalg.inv(self.a)      # A's inverse, kept with A: every reading's correction reads it
+        self.a0 = np.eye(5) / prior_deg ** 2              # the prior's information (1/deg^2)
+        self.a = np.zeros((5, 5))            # the data's, unweighted
+        self._p = np.linalg.inv(self.a0)     # the fit's covariance (deg^2), kept with A: every correction reads it
         self.b = np.zeros(5)
         self.theta = np.zeros(5)
         self.samples = 0
@@ -90,13 +97,17 @@ class CompassLearning:
 
     @property
     def p(self) -> np.ndarray:
-        """The fit's covariance, in units of the residual's variance."""
+        """The fit's covariance (deg^2 per coefficient's unit)."""
         return self._p
 
     @property
     def residual_sigma_deg(self) -> float:
         """The spread of the fit's residuals (deg): the course noise and the tilt errors."""
         return math.sqrt(self._sq / self._w) if self._w > 0 else math.inf
+
+    def _weight_sigma_deg(self) -> float:
+        """The sigma a pair is weighted with: the residuals' spread, floored; before any: 4 deg."""
+        return max(self.residual_sigma_deg, MIN_RESIDUAL_SIGMA_DEG) if self._w > 0 else 4.0
 
     def learn(self, t: float, compass_true_deg: float, course_deg: float, speed_mps: float,
               yaw_rate_dps: float) -> bool:
@@ -111,11 +122,12 @@ class CompassLearning:
             return False
         lam = 1.0 if self._last_t is None else math.exp(-max(t - self._last_t, 0.0) / c.memory_s)
         self._last_t = t
-        x = regressors(course_deg, speed_mps)
-        self.a = lam * self.a + (1.0 - lam) * self.a0 + np.outer(x, x)
+        x = regressors(self._true_heading_deg(compass_true_deg, speed_mps), speed_mps)
+        self.a = lam * self.a + np.outer(x, x)
         self.b = lam * self.b + x * residual
-        self._p = np.linalg.inv(self.a)
-        self.theta = self._p @ self.b
+        w = self._weight_sigma_deg() ** -2
+        self._p = np.linalg.inv(self.a0 + w * self.a)
+        self.theta = self._p @ (w * self.b)
         self._sq = lam * self._sq + float(residual - x @ self.theta) ** 2
         self._w = lam * self._w + 1.0
         self.samples += 1
@@ -124,13 +136,19 @@ class CompassLearning:
     def error_deg(self, heading_deg: float, speed_mps: float) -> tuple[float, float]:
         """The learned error at a true heading and a speed, and its sigma (deg)."""
         x = regressors(heading_deg, speed_mps)
-        sigma = math.sqrt(max(float(x @ self._p @ x), 0.0)) * self.residual_sigma_deg
-        return float(x @ self.theta), sigma
+        return float(x @ self.theta), math.sqrt(max(float(x @ self._p @ x), 0.0))
 
     @property
     def ready(self) -> bool:
         """Whether enough pairs were learned for any correction."""
         return self.samples >= self.config.min_samples
+
+    def _true_heading_deg(self, reading_true_deg: float, speed_mps: float) -> float:
+        """psi = reading - e(psi), by fixed-point iteration from the reading."""
+        heading = reading_true_deg
+        for _ in range(4):
+            heading = reading_true_deg - self.error_deg(heading, speed_mps)[0]
+        return heading
 
     def correction_deg(self, reading_true_deg: float, speed_mps: float) -> float:
         """What to take off a reading (deg): once the fit is certain here, the learned error shrunk
@@ -139,10 +157,7 @@ class CompassLearning:
         if not self.ready:
             return 0.0
         speed = max(speed_mps, 0.0)
-        heading = reading_true_deg
-        for _ in range(4):
-            error, sigma = self.error_deg(heading, speed)
-            heading = reading_true_deg - error
+        error, sigma = self.error_deg(self._true_heading_deg(reading_true_deg, speed), speed)
         if not sigma <= self.config.apply_below_deg:
             return 0.0
         return error * error * error / (error * error + 4.0 * sigma * sigma) if error else 0.0
@@ -154,8 +169,7 @@ class CompassLearning:
     def motor_sigma_deg_at_full_speed(self) -> float:
         """One sigma of that amplitude (deg): large where the drive cannot tell the motor term from
         the once-per-turn one (one street, one speed)."""
-        cov = self._p[3:, 3:] * self.residual_sigma_deg ** 2
-        return float(math.sqrt(max(np.trace(cov) / 2.0, 0.0)) * FULL_SPEED_MPS)
+        return float(math.sqrt(max(np.trace(self._p[3:, 3:]) / 2.0, 0.0)) * FULL_SPEED_MPS)
 
     def motor_field_found(self, limit_deg: float) -> bool:
         """Whether the motor term is over ``limit_deg`` at full speed, and three of its sigmas clear of zero."""
