@@ -53,10 +53,8 @@ SENSORS = ("gps", "gps_velocity", "gps_speed", "compass", "vision")
 
 @dataclass
 class FilterConfig:
-    accel_sigma_mps2: float = 0.3         # white longitudinal acceleration: a robot that cruises and changes
-                                          # speed by ~1 m/s every ~10 s (0.3^2 = 1^2 / 10 per second); 1.0 let a
-                                          # pair of vision fixes with one shared error stop a moving robot's
-                                          # estimate (docs/loop.md)
+    accel_sigma_mps2: float = 1.0         # white longitudinal acceleration (0.3 was tried: better through
+                                          # outages, worse in clear sky; docs/loop.md)
     yaw_accel_sigma_radps2: float = 1.0   # white yaw acceleration (a wheelchair turns 35 deg/s in 0.5 s)
     history_s: float = 2.0                # late measurements within this are applied exactly; later: dropped
     initial_sigma_m: float = 50.0
