@@ -275,6 +275,7 @@ def build_report(run: ReplayRun) -> dict:
         "counts": {"loop": dict(sorted(run.loop.counts.items())), "filter": dict(sorted(run.loop.filter.counts.items()))},
         "compass_learning": run.loop.learning.summary() if run.loop.learning is not None else None,
         "compass_bias": _compass_bias(run.loop.filter),
+        "compass_motor_probe": run.loop.motor_probe.summary(),
         "receiver": run.config.gps.receiver,
         "nmea_out": run.emitter_stats,
         "gps_input": _gps_input(run),
@@ -372,6 +373,10 @@ def comparison_table(report: dict) -> str:
         lines.append(f"compass learned against GPS course ({report.get('receiver', '-')} preset): {cl['samples']} pairs; "
                      f"offset {cl['offset_deg']:.1f} deg, once-per-turn {cl['hard_iron_deg']:.1f} deg, motors "
                      f"{cl['motor_deg_at_1_5_mps']:.1f} deg at 1.5 m/s, residual {cl['residual_sigma_deg'] or 0:.1f} deg")
+    mp = report.get("compass_motor_probe")
+    if mp and mp["stops"]:
+        lines.append(f"compass at the robot's stops: {mp['stops']} stops, motors {mp['motor_deg_at_1_5_mps']:+.1f} deg "
+                     f"at 1.5 m/s (+- {mp['sigma_deg_at_1_5_mps'] if mp['sigma_deg_at_1_5_mps'] is not None else '-'})")
     cb = report.get("compass_bias")
     if cb:
         lines.append(f"the filter's compass bias at the end: {cb['deg']:+.1f} +- {cb['sigma_deg']:.1f} deg")

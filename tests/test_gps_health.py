@@ -87,3 +87,20 @@ def test_good_data_never_raises_an_alarm(epochs):
     for k, (sats, hdop, sigma) in enumerate(epochs):
         h.assess(GpsEpoch(float(k), 1, sats, hdop, sigma, True), nis=1.0)
         assert h.state == OK
+
+
+def test_after_a_re_anchor_a_new_dispute_starts_its_own_clock():
+    """Degraded on innovations, re-anchored (forget_innovations), then inconsistent again: the
+    dispute's clock starts at the first new inconsistent fix, so the loop can re-anchor again
+    (it once stayed None while the state stayed degraded, and the filter was stuck)."""
+    h = _ok_monitor()
+    h.assess(good(4.0), nis=40.0)
+    assert h.state == DEGRADED and h.nis_degraded_since == 4.0
+    h.assess(good(5.0), nis=40.0)
+    assert h.nis_degraded_since == 4.0                  # the same dispute
+    h.forget_innovations()
+    assert h.nis_degraded_since is None and h.state == DEGRADED
+    h.assess(good(6.0), nis=40.0)
+    assert h.nis_degraded_since == 6.0
+    h.assess(GpsEpoch(7.0, 1, satellites=9, hdop=7.0), nis=1.0)   # the receiver's own indicators now
+    assert h.state == DEGRADED and h.nis_degraded_since is None

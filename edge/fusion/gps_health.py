@@ -110,13 +110,13 @@ class GpsHealth:
 
     def _verdict(self, e: GpsEpoch, vision: float | None) -> tuple[str, str]:
         c = self.config
+        self._verdict_by_nis = False
         if e.fix_quality == 0 or e.fix_quality == 6 or e.rmc_valid is False:
             return LOST, "no fix" if e.fix_quality != 6 else "the receiver is dead reckoning"
         bad = _receiver(e, c.min_satellites, c.hdop_degraded, c.sigma_degraded_m)
         if bad:
             return DEGRADED, bad
         recent = list(self._nis)
-        self._verdict_by_nis = False
         for k in (1, 2):
             limit = chi2_quantile(c.nis_probability, 2 * k)
             if len(recent) >= k and sum(recent[-k:]) > limit:
@@ -136,6 +136,15 @@ class GpsHealth:
             self._good_since = None
             if verdict != self.state:
                 self._set(t, verdict, reason)
+            elif verdict == DEGRADED:
+                # still degraded: "on innovations alone, since" follows this epoch's reason. After a
+                # re-anchor (forget_innovations) a fresh dispute starts its own clock; before, it
+                # never did, and a filter re-anchored on a jumped fix stayed there while the GPS
+                # came back (the jump's end read as a new inconsistency, never as a new dispute)
+                if not self._verdict_by_nis:
+                    self.nis_degraded_since = None
+                elif self.nis_degraded_since is None:
+                    self.nis_degraded_since = t
             return self.state
         # better than now: only after recover_s of better data without a break
         if self._good_since is None:

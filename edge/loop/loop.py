@@ -52,6 +52,7 @@ import numpy as np
 from ..adapters.compass import CompassAdapter, CompassSample
 from ..angles import circular_mean_deg
 from ..compass.learning import CompassLearning
+from ..compass.motor import MotorFieldProbe
 from ..adapters.gps import GpsAdapter, GpsReading, fix_from_gga
 from ..adapters.vision import VisionAdapter
 from ..fusion.compass_health import DATA_FAULTS, CompassHealth
@@ -64,7 +65,7 @@ from .config import LoopConfig
 from .events import CompassEvent, FrameEvent, GgaEvent, GpsEpochEvent, VisionEvent
 
 CONTRIBUTION_WINDOW_S = 2.0   # a sensor counts as feeding the fix if it updated the filter this recently
-MOTOR_REPORT_DEG = 3.0        # a learned motor term above this at full speed is reported
+MOTOR_REPORT_DEG = 3.0        # a motor term (learned, or seen at stops) above this at full speed is reported
 COMPASS_RECENT_S = 1.0        # a compass heading this recent may set the heading of a first fix
 PRIOR_MAX_SIGMA_M = 10.0      # the filter offers vision its position while at least this certain
 GPS_PLACES_S = 3.0            # a GPS fix this recent says where the robot is, for the map's footprint
@@ -263,6 +264,8 @@ class Loop:
         self.learning = CompassLearning() if config.compass.learn else None
         self._compass_raw: deque = deque(maxlen=max(8, int(config.compass.rate_hz)))   # (t, raw magnetic deg), 1 s
         self._motor_reported = False
+        self.motor_probe = MotorFieldProbe()     # the motors' field, seen at the robot's stops
+        self._speed_mps = 0.0                    # the filter's speed at the newest compass measurement
         self._published = 0
 
     # -- the one dispatch ----------------------------------------------------------------------
@@ -408,6 +411,7 @@ class Loop:
         self.compass_health.reading(s.t, s.magnetic_deg, s.field_ut)
         if s.field_ut is not None:
             self.compass_health.field(s.t, s.field_ut)
+        self._probe_motors(s)
         s = self._learned(s)
         self._compass_magnetic = s.magnetic_deg
         if self.compass_health.trusted:
@@ -417,6 +421,7 @@ class Loop:
             self._log_transitions()
             return
         heading = math.degrees(m.z[0])
+        self._speed_mps = self.filter.state_at(s.t).speed_mps
         # the compass is judged against the filter only while another sensor (GPS course,
         # vision) has confirmed the filter's heading lately
         confirmed = any(s.t - self.last_update.get(k, -1e9) <= CONTRIBUTION_WINDOW_S for k in ("gps", "vision"))
@@ -443,6 +448,20 @@ class Loop:
                                       from_compass=True)
             self.counts["heading_resets"] += 1
             self._compass_refused = 0
+
+    def _probe_motors(self, s: CompassSample) -> None:
+        """The raw reading and the speed to the stop probe (a normal field only); a motor field it
+        finds is reported once (with the learned one's report, whichever comes first)."""
+        if not self.initialised or self.compass_health.verdict != "ok" or self.compass_health.fault:
+            return
+        if self.motor_probe.feed(s.t, s.magnetic_deg, self._speed_mps) and not self._motor_reported \
+                and self.motor_probe.found(MOTOR_REPORT_DEG):
+            self._motor_reported = True
+            p = self.motor_probe
+            self.events.append(HealthEvent(s.t, "compass", "ok", "motor field",
+                                           f"a field that follows the speed (motors): {p.motor_deg_at_full_speed():.1f} "
+                                           f"+- {p.sigma_deg_at_full_speed():.1f} deg at 1.5 m/s, seen at {len(p.k)} "
+                                           "stops (the heading shifts as the motors stop and start)"))
 
     def _learned(self, s: CompassSample) -> CompassSample:
         """The raw reading kept for learning; the reading with the learned error taken off."""
