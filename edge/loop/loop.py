@@ -452,7 +452,7 @@ class Loop:
     def _probe_motors(self, s: CompassSample) -> None:
         """The raw reading and the speed to the stop probe (a normal field only); a motor field it
         finds is reported once (with the learned one's report, whichever comes first)."""
-        if not self.initialised or self.compass_health.verdict != "ok" or self.compass_health.fault:
+        if not self.initialised or not self.compass_health.trusted:
             return
         if self.motor_probe.feed(s.t, s.magnetic_deg, self._speed_mps) and not self._motor_reported \
                 and self.motor_probe.found(MOTOR_REPORT_DEG):
