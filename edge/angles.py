@@ -11,6 +11,9 @@ import numpy as np
 
 def wrap_360(deg):
     """Into [0, 360)."""
+    if isinstance(deg, (float, int)):   # a scalar: Python's % is numpy's mod, bit for bit, 20x faster
+        out = float(deg) % 360.0
+        return 0.0 if out >= 360.0 else out
     out = np.mod(np.asarray(deg, dtype=float), 360.0)
     out = np.where(out >= 360.0, 0.0, out)  # np.mod(-1e-17, 360) rounds to 360.0
     return out if np.ndim(out) else float(out)
@@ -18,6 +21,9 @@ def wrap_360(deg):
 
 def wrap_180(deg):
     """Into [-180, 180)."""
+    if isinstance(deg, (float, int)):
+        out = (float(deg) + 180.0) % 360.0 - 180.0
+        return out - 360.0 if out >= 180.0 else out
     out = np.mod(np.asarray(deg, dtype=float) + 180.0, 360.0) - 180.0
     out = np.where(out >= 180.0, out - 360.0, out)
     return out if np.ndim(out) else float(out)

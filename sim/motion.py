@@ -115,22 +115,22 @@ def _follow(area: Area, pts, duration_s: float, rng: np.random.Generator, dt: fl
     k = 0
     steps = int(duration_s / dt) + 1
     out = np.empty((steps, 6))
+    targets = [tuple(float(x) for x in area.to_enu(tu, tv)) for tu, tv in pts]
     for i in range(steps):
         t = i * dt
-        tu, tv = pts[min(k, len(pts) - 1)]
-        te, tn = (float(x) for x in area.to_enu(tu, tv))
+        te, tn = targets[min(k, len(pts) - 1)]
         dist = math.hypot(te - e, tn - n)
         if dist < 1.2 and k < len(pts) - 1:
             k += 1
         done = k == len(pts) - 1 and dist < 1.2 and not stops   # the survey's last waypoint: wait there
         desired = math.degrees(math.atan2(te - e, tn - n))
         err = float(wrap_180(desired - heading))
-        rate_cmd = 0.0 if done else float(np.clip(1.5 * err, -MAX_YAW_RATE_DPS, MAX_YAW_RATE_DPS))
-        yaw_rate += float(np.clip(rate_cmd - yaw_rate, -90 * dt, 90 * dt))
+        rate_cmd = 0.0 if done else min(max(1.5 * err, -MAX_YAW_RATE_DPS), MAX_YAW_RATE_DPS)
+        yaw_rate += min(max(rate_cmd - yaw_rate, -90 * dt), 90 * dt)
         if stops and t >= stop_until and rng.random() < 0.015 * dt and t > 5:
             stop_until = t + float(rng.uniform(3, 10))
         speed_cmd = 0.0 if t < stop_until or done else min(cruise * max(math.cos(math.radians(err)), 0.15), MAX_SPEED_MPS)
-        speed += float(np.clip(speed_cmd - speed, -0.8 * dt, 0.4 * dt))
+        speed += min(max(speed_cmd - speed, -0.8 * dt), 0.4 * dt)
         heading = float(wrap_360(heading + yaw_rate * dt))
         e += speed * dt * math.sin(math.radians(heading))
         n += speed * dt * math.cos(math.radians(heading))

@@ -126,13 +126,14 @@ def road_signs_or_none() -> Path | None:
 
 
 # Modules whose tests render, train, load the shipped models, replay sessions, read every real
-# recording or start processes: `pytest -m "not slow"` leaves them out (under a minute here).
+# recording or start processes: `pytest -m "not slow"` leaves them out (under a minute here);
+# single tests that wait seconds of real time or run a model carry @pytest.mark.slow themselves.
 SLOW_MODULES = {
     "test_cli", "test_cli_reference", "test_compass_real", "test_detector_cli", "test_detector_runtime",
     "test_detector_training", "test_gpsd", "test_layers", "test_localization_suite", "test_localizer_training", "test_map", "test_real_clip",
     "test_loop_core", "test_nmea_output", "test_nmea_recordings", "test_place_recognition", "test_record_import",
     "test_replay", "test_results_pages", "test_service", "test_session", "test_sim_dataset", "test_sim_world",
-    "test_autopilot_contract", "test_fault_injection", "test_session_faults",
+    "test_autopilot_contract", "test_fault_injection", "test_session_faults", "test_dataset_merge",
 }
 
 

@@ -427,6 +427,7 @@ def test_start_refuses_the_same_configurations_with_the_same_line(rig, capsys):
         assert started == checked and started[0] == 2 and rows[name][1] in started[1][0], (name, started)
 
 
+@pytest.mark.slow              # starts edge processes
 @pytest.mark.parametrize("name, patch", [
     ("tcp-99999", {"output": {"nmea": ["tcp:99999"]}}),
     ("manifest-negative-bytes", None),

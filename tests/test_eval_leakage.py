@@ -113,6 +113,7 @@ def shipped_model_with_sidecar(tmp_path: Path, trained_on: list[Path] | None) ->
     return models / SIM_INT8.name
 
 
+@pytest.mark.slow              # runs a shipped detector over its images
 @needs_sim_model
 def test_eval_detector_refuses_training_images_and_says_how_many(tmp_path):
     names = write_voc_set(tmp_path / "photos", 6)
@@ -147,6 +148,7 @@ def test_eval_detector_refuses_training_images_and_says_how_many(tmp_path):
     assert "Traceback" not in r.stderr
 
 
+@pytest.mark.slow              # runs a shipped detector over its images
 @needs_sim_model
 def test_a_model_without_training_hashes_is_evaluated_with_a_warning(tmp_path):
     write_voc_set(tmp_path / "photos", 3)
@@ -187,6 +189,7 @@ def test_the_issue_case_an_imported_copy_of_the_road_signs(road_signs, tmp_path)
     assert (len(own), len(refused), len(kept)) == (156, 129, 27)
 
 
+@pytest.mark.slow              # runs a shipped detector over its images
 @needs_road_hashes
 def test_eval_road_sign_detector_refuses_renamed_training_photos(road_signs, tmp_path):
     split = json.loads((MODELS / "road-signs-split.json").read_text())

@@ -113,6 +113,17 @@ def test_wraps(a):
     assert math.isclose(math.cos(math.radians(wrap_360(a))), math.cos(math.radians(a)), abs_tol=1e-6)
 
 
+@settings(max_examples=500)
+@given(st.one_of(st.floats(allow_nan=True, allow_infinity=False), st.integers(-10**6, 10**6),
+                 st.sampled_from([0.0, -0.0, 180.0, -180.0, 360.0, -360.0, 540.0, -1e-17, 359.99999999999994])))
+def test_a_scalar_wraps_bit_for_bit_as_an_array(a):
+    """The scalar fast path (Python's %) gives exactly what the array path (np.mod) gives."""
+    for wrap in (wrap_360, wrap_180):
+        scalar, array = wrap(a), wrap(np.array([a], dtype=float))[0]
+        assert type(scalar) is float
+        assert (math.isnan(scalar) and math.isnan(array)) or scalar == array, (wrap.__name__, a, scalar, array)
+
+
 @settings(max_examples=300)
 @given(anything, anything)
 def test_angle_errors_are_wrapped_to_0_180(a, b):

@@ -13,6 +13,8 @@ import threading
 import time
 from pathlib import Path
 
+import pytest
+
 from firmware_bridge.gps_serial import GpsSerialConfig, SerialGpsReader
 from firmware_bridge.nmea.encode import encode_epoch
 from firmware_bridge.nmea.fix import GpsFix
@@ -127,6 +129,7 @@ def seq(item: GGA | GpsFix) -> int:
     return round(((t.hour - 1) * 3600 + t.minute * 60 + t.second + t.microsecond / 1e6) / 0.1)
 
 
+@pytest.mark.slow              # seconds of real time on the pseudo-terminal
 def test_baud_detection_finds_the_receivers_rate(tmp_path):
     gps = FakeReceiver(tmp_path / "gps", baud=38400)
     reader = SerialGpsReader(GpsSerialConfig(str(tmp_path / "gps"), detect_window_s=0.6))
@@ -159,6 +162,7 @@ def test_sentences_carry_monotonic_arrival_stamps(tmp_path):
     assert stamps == sorted(stamps)
 
 
+@pytest.mark.slow              # seconds of real time on the pseudo-terminal
 def test_unplugged_gps_is_read_again_within_2_s_and_nothing_is_lost_after(tmp_path):
     gps = FakeReceiver(tmp_path / "gps")
     reader = SerialGpsReader(GpsSerialConfig(str(tmp_path / "gps")))
@@ -190,6 +194,7 @@ ISSUE_14_GGA = b"$GPGGA,123510,4807.038,N,,,1,08,0.9,545.4,M,46.9,M,,*27\r\n"  #
 ROOT = Path(__file__).resolve().parents[1]
 
 
+@pytest.mark.slow              # seconds of real time on the pseudo-terminal
 def test_the_issues_half_position_gga_is_refused_and_the_reader_goes_on(tmp_path):
     gps = FakeReceiver(tmp_path / "gps")
     gps.extra = ISSUE_14_GGA
@@ -221,6 +226,7 @@ def test_edge_gps_read_survives_the_issues_gga(tmp_path):
     assert "GGA.position:half_position" in result.stderr and "Traceback" not in result.stderr
 
 
+@pytest.mark.slow              # seconds of real time on the pseudo-terminal
 def test_a_45_kb_burst_of_false_rtcm_headers_does_not_blank_the_gps(tmp_path):
     gps = FakeReceiver(tmp_path / "gps")
     reader = SerialGpsReader(GpsSerialConfig(str(tmp_path / "gps"), baud=115200))
@@ -242,6 +248,7 @@ def test_a_45_kb_burst_of_false_rtcm_headers_does_not_blank_the_gps(tmp_path):
     assert max(late) < 1.0 + 0.3
 
 
+@pytest.mark.slow              # seconds of real time on the pseudo-terminal
 def test_epochs_that_waited_in_the_ports_buffer_are_dropped_not_delivered_late(tmp_path):
     gps = FakeReceiver(tmp_path / "gps")
     reader = SerialGpsReader(GpsSerialConfig(str(tmp_path / "gps"), baud=9600, max_age_s=1.0))
