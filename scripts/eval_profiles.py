@@ -7,7 +7,9 @@ Each shipped receiver profile (sim/profiles/: bu353s4, ublox-m8, phone-grade) dr
 urban-canyon (300 s), outage (420 s, the first outage 120 s) and clear (1800 s: the false alarms per
 hour), every one on a tilting wheelchair with a compass beside its motors (compass-deck). Two more
 drives isolate the compass: the first drive again (the same seed: the same path, GPS and frames)
-with compass-mast, and with the level compass of the default profile.
+with compass-mast, and with the level compass of the default profile. And every receiver's drives
+again with compass-deck-imu: the same seeds (path, GPS, frames, compass noise and tilt), an MPU-6050
+added beside the compass for tilt compensation.
 
 Vision runs on the urban-canyon drives only: its camera at 2 frames/s (vision takes at most 2 a
 second, vision.max_rate_hz, so it gets the same frames). The outage and clear drives replay GPS and
@@ -53,6 +55,11 @@ def matrix() -> list[dict]:
             seed = SEED0 + 10 * i + j
             out.append({"name": f"{receiver}-{scenario}-s{seed}", "scenario": scenario, "seconds": seconds,
                         "outage": outage, "seed": seed, "receiver": receiver, "compass": "compass-deck"})
+    for i, receiver in enumerate(RECEIVERS):   # the same drives, an accelerometer beside the compass
+        for j, (scenario, seconds, outage) in enumerate(DRIVES):
+            seed = SEED0 + 10 * i + j
+            out.append({"name": f"{receiver}-{scenario}-imu-s{seed}", "scenario": scenario, "seconds": seconds,
+                        "outage": outage, "seed": seed, "receiver": receiver, "compass": "compass-deck-imu"})
     for compass in ("compass-mast", ""):       # the first drive again, only its compass changed
         out.append({"name": f"bu353s4-urban-canyon-{compass or 'level'}-s{SEED0}", "scenario": "urban-canyon",
                     "seconds": 300, "outage": None, "seed": SEED0, "receiver": "bu353s4", "compass": compass})

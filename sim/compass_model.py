@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from edge.angles import magnetic_from_true_deg, wrap_360
+from edge.angles import magnetic_from_true_deg
 from firmware_bridge.compass.hmc5883l import COUNT_RANGE, OVERFLOW
 
 DECLINATION_DEG = -7.6
@@ -179,3 +179,27 @@ def platform_series(profile, t_s: np.ndarray, speed_mps: np.ndarray, rng: np.ran
         out["drift_ga"] = (np.asarray(t_s, float) / 3600.0)[:, None] * direction[None, :] \
             * profile.hard_iron_drift_uT_per_h / 100.0
     return out
+
+
+ACCEL_RATE_HZ = 100.0
+ACCEL_LSB_PER_G = 16384.0          # the MPU-6050 at +-2 g
+G_MPS2 = 9.80665
+
+
+def accel_counts(traj, t_s: np.ndarray, tc: np.ndarray, roll_deg: np.ndarray, pitch_deg: np.ndarray,
+                 noise_mg: float, rng: np.random.Generator) -> np.ndarray:
+    """The MPU-6050's raw counts (n, 3; robot axes, x forward, y left, z up) at the times ``t_s``:
+    the specific force of the platform (its acceleration along the track, the centripetal
+    speed x yaw rate, and gravity) on a robot rolled and pitched as ``roll_deg``/``pitch_deg`` at
+    the compass's times ``tc`` (the same tilt the compass feels), plus white noise."""
+    speed = np.interp(t_s, traj.t, traj.speed_mps)
+    along = np.interp(t_s, traj.t, np.gradient(traj.speed_mps, traj.t))
+    yaw = np.radians(np.interp(t_s, traj.t, traj.yaw_rate_dps))
+    roll, pitch = np.interp(t_s, tc, roll_deg), np.interp(t_s, tc, pitch_deg)
+    out = np.empty((len(t_s), 3))
+    for i in range(len(t_s)):
+        level = np.array([along[i], -speed[i] * yaw[i], G_MPS2])
+        out[i] = tilt_matrix(float(roll[i]), float(pitch[i])).T @ level if roll[i] or pitch[i] else level
+    if noise_mg:
+        out = out + rng.normal(0.0, noise_mg / 1000.0 * G_MPS2, out.shape)
+    return np.clip(np.rint(out / G_MPS2 * ACCEL_LSB_PER_G), -32768, 32767).astype(np.int64)

@@ -36,6 +36,9 @@ Compass (``[compass]``):
   (full at 1.5 m/s). This is the motors' current, which no calibration at rest sees.
 - ``hard_iron_drift_uT_per_h``: the hard-iron offset drifts in a fixed random direction at this rate.
 - ``rate_hz``: the chip's output rate; one of the HMC5883L's rates.
+- ``accelerometer``: an MPU-6050 rides beside the compass (recorded at 100 Hz on ``/imu/accel``):
+  it feels the same roll and pitch, the platform's own acceleration (the speed's change and the
+  centripetal v x yaw rate) and white noise of ``accel_noise_mg`` (milli-g per axis).
 """
 
 from __future__ import annotations
@@ -106,6 +109,8 @@ class CompassProfile:
     motor_field_uT: float = 0.0
     hard_iron_drift_uT_per_h: float = 0.0
     rate_hz: float = 75.0
+    accelerometer: bool = False
+    accel_noise_mg: float = 3.0
     mounting: str = "level, clear of the motors"
     name: str = "default"
 
@@ -124,6 +129,7 @@ _RANGES = {
     "outage_per_min": (0.0, 30.0), "outage_s": (0.5, 3600.0), "hdop": (0.5, 20.0), "satellites": (4, 40),
     "quality": (1, 5), "noise_deg": (0.0, 30.0), "tilt_sigma_deg": (0.0, 30.0), "tilt_tau_s": (0.05, 600.0),
     "motor_field_uT": (0.0, 100.0), "hard_iron_drift_uT_per_h": (0.0, 100.0), "rate_hz_compass": (0.75, 75.0),
+    "accel_noise_mg": (0.0, 100.0),
 }
 
 

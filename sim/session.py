@@ -29,8 +29,9 @@ from firmware_bridge.compass.hmc5883l import RATES_HZ as HMC_RATES_HZ
 from firmware_bridge.nmea.encode import encode_epoch
 
 from .camera import CameraPose, Intrinsics
-from .compass_model import (HMC_LSB_PER_GAUSS, CompassSimulator, MetalObject, horizontal_field_ga, magnetic_from_true,
-                            metal_from_quads, platform_series, to_hmc_counts)
+from .compass_model import (ACCEL_LSB_PER_G, ACCEL_RATE_HZ, HMC_LSB_PER_GAUSS, CompassSimulator, MetalObject,
+                            accel_counts, horizontal_field_ga, magnetic_from_true, metal_from_quads, platform_series,
+                            to_hmc_counts)
 from .gps_model import GRADES, GpsSimulator, schedule
 from .motion import MAX_SPEED_MPS, survey_duration_s, survey_path, wheelchair_path
 from .profiles import CompassProfile, GpsProfile
@@ -211,6 +212,14 @@ def generate_session(out: str | Path, scenario: str, duration_s: float, seed: in
     events: list[tuple[float, int, str, object]] = []  # (t, order, kind, payload)
     for t, c in zip(tc, counts, strict=True):
         events.append((float(t), 1, "compass", c))
+    if cp.accelerometer:
+        writer.write("/imu/config", ns(0.0), {"chip": "mpu6050", "address": 0x68, "lsb_per_g": ACCEL_LSB_PER_G,
+                                             "range_g": 2.0, "rate_hz": ACCEL_RATE_HZ,
+                                             "orientation": "x=forward,y=left,z=up"})
+        ta = np.arange(0.0, duration_s, 1.0 / ACCEL_RATE_HZ)
+        for t, c in zip(ta, accel_counts(traj, ta, tc, platform["roll_deg"], platform["pitch_deg"], cp.accel_noise_mg,
+                                         np.random.default_rng(seed + 9))):
+            events.append((float(t), 1, "accel", c))
     for t in np.arange(0.0, duration_s, 0.1):
         events.append((float(t), 0, "truth", traj.at(float(t))))
     gps_times = np.arange(1.0, duration_s, 1.0 / gp.rate_hz)
@@ -279,6 +288,8 @@ def _write_event(writer: SessionWriter, ns, world: World, event) -> None:
     t, _, kind, payload = event
     if kind == "compass":
         writer.compass(ns(t), payload, overflow=bool(np.any(payload == -4096)))
+    elif kind == "accel":
+        writer.accel(ns(t), payload)
     elif kind == "nmea":
         writer.nmea(ns(t), payload)
     elif kind == "label":

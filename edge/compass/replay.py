@@ -145,3 +145,27 @@ def replay_recording(
             "recorded_samples": len(recording),
         },
     )
+
+
+def replay_accel(t_s, counts, lsb_per_g: float, rate_hz: float = 100.0, range_g: float = 2.0):
+    """Recorded accelerometer counts (``t_s`` (n,) s, ``counts`` (n, 3) chip axes at ``lsb_per_g``)
+    through the MPU-6050 emulator and its real driver on a virtual clock: the readings the driver
+    hands on (its refusals left out) and its health."""
+    from firmware_bridge.imu import Mpu6050
+    from firmware_bridge.imu.emulator import Mpu6050Emulator, RecordedAccel
+    from firmware_bridge.imu.mpu6050 import G_MPS2
+
+    source = RecordedAccel(t_s, np.asarray(counts, float) / float(lsb_per_g) * G_MPS2)
+    clock = VirtualClock(source.t_start)
+    chip = Mpu6050Emulator(source, clock.now())
+    driver = Mpu6050(EmulatedBus([chip], clock), rate_hz=rate_hz, range_g=range_g, clock=clock, sleep=clock.sleep)
+    driver.start()
+    readings = []
+    end = source.t_end + 1.0
+    while not chip.exhausted and clock.now() <= end:
+        reading = driver.read()
+        if chip.exhausted:
+            break
+        if reading is not None and not reading.overflow:
+            readings.append(reading)
+    return readings, driver.health.to_json()

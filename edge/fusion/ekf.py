@@ -107,6 +107,11 @@ class FilterState:
         return float(self.x[SPEED])
 
     @property
+    def yaw_rate_dps(self) -> float:
+        """Degrees per second, clockwise positive (as the heading)."""
+        return math.degrees(float(self.x[YAW_RATE]))
+
+    @property
     def position_cov(self) -> np.ndarray:
         """The 2x2 east-north covariance (m^2)."""
         return np.array(self.p[:2, :2])

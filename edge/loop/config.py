@@ -30,10 +30,13 @@ from firmware_bridge.compass.hmc5883l import RATES_HZ as HMC_RATES_HZ
 from firmware_bridge.compass.qmc5883l import ADDRESS as QMC_ADDRESS
 from firmware_bridge.compass.qmc5883l import RATES_HZ as QMC_RATES_HZ
 from firmware_bridge.compass.emulator.faults import parse_fault
+from firmware_bridge.imu.mpu6050 import ADDRESS as IMU_ADDRESS
+from firmware_bridge.imu.mpu6050 import rate_divider
 from firmware_bridge.nmea.encode import DEFAULT_SENTENCES, validate_sentence_set
 from firmware_bridge.nmea_out.budget import check_config
 
 from ..compass.learning import tilt_heading_sigma_deg
+from ..compass.mounting import parse_orientation
 from ..fusion.compass_health import CompassHealthConfig
 from ..fusion.ekf import SENSORS, FilterConfig
 from ..fusion.gps_health import HealthConfig
@@ -103,6 +106,23 @@ class CompassConfig:
         return math.hypot(self.sigma_deg, tilt_heading_sigma_deg(self.tilt_sigma_deg, self.inclination_deg))
 
 
+@dataclass
+class ImuConfig:
+    chip: str = ""              # the accelerometer beside the compass, for tilt compensation: "" (none)
+                                # or mpu6050 (MPU-6500/9250/9255 answer alike)
+    bus: str = "1"              # the I2C bus number (/dev/i2c-N), or "emulated" (a level chip at rest)
+    address: int = 0            # 0: the chip's default (0x68; 0x69 with AD0 high)
+    rate_hz: float = 100.0      # the output rate: 1000 / (1 + n) Hz
+    range_g: float = 2.0        # +-2, 4, 8 or 16 g
+    orientation: str = "x=forward,y=left,z=up"   # where the chip's axes point on the robot (as the compass's)
+    tilt_residual_deg: float = 0.5   # one sigma of the roll and pitch it gives (the motion taken off):
+                                # replaces compass.tilt_sigma_deg in a compensated heading's sigma
+
+    @property
+    def fitted(self) -> bool:
+        return bool(self.chip)
+
+
 # each vision stage's latency on the reference machine (2 cores, int8 models; the medians of
 # `edge replay --latency measured` on the urban-canyon drive, seed 42), for modelled replay
 DEFAULT_STAGE_LATENCY_MS = {"decode": 1.0, "detector": 11.0, "edge_cnn": 1.7, "place": 34.0, "geometric": 2.0,
@@ -160,6 +180,7 @@ class LoopConfig:
     camera: CameraConfig = field(default_factory=CameraConfig)
     gps: GpsConfig = field(default_factory=GpsConfig)
     compass: CompassConfig = field(default_factory=CompassConfig)
+    imu: ImuConfig = field(default_factory=ImuConfig)
     vision: VisionConfig = field(default_factory=VisionConfig)
     filter: FilterConfig = field(default_factory=FilterConfig)
     health: HealthConfig = field(default_factory=HealthConfig)            # the GPS monitor
@@ -179,6 +200,7 @@ RANGES = {
     "gps.white_floor_m": (0.0, 20), "gps.min_speed_mps": (0, 10), "gps.speed_sigma_mps": (0.01, 10),
     "gps.course_sigma_deg": (0.1, 90), "gps.plane_far_m": (1000.0, 2.1e7), "gps.max_age_s": (0.0, 10.0),
     "compass.address": (0, 0x77), "compass.rate_hz": (0.75, 200), "compass.declination_deg": (-60, 60),
+    "imu.address": (0, 0x77), "imu.rate_hz": (3.9, 1000), "imu.range_g": (2, 16), "imu.tilt_residual_deg": (0.0, 20),
     "compass.sigma_deg": (0.1, 45), "compass.tilt_sigma_deg": (0.0, 20), "compass.inclination_deg": (-89, 89), "compass.update_hz": (0.5, 50), "compass.emulated_heading_deg": (-360, 360),
     "vision.min_support": (0, 10000), "vision.init_min_support": (0, 10000), "vision.threads": (1, 64),
     "vision.budget_ms": (10, 2000), "vision.max_rate_hz": (0.1, 30), "vision.max_sigma_m": (0.5, 100),
@@ -202,7 +224,8 @@ RANGES = {
     "output.rate_hz": (1, 10), "output.vision_satellites": (0, 99), "output.max_sigma_m": (1, 1000),
 }
 CHOICES = {
-    "vision.precision": ("int8", "fp32"), "compass.chip": ("hmc5883l", "qmc5883l"), "output.talker": ("GP", "GN"),
+    "vision.precision": ("int8", "fp32"), "compass.chip": ("hmc5883l", "qmc5883l"),
+    "imu.chip": ("", "mpu6050"), "imu.range_g": (2.0, 4.0, 8.0, 16.0), "output.talker": ("GP", "GN"),
     "output.vision_quality": (1, 6), "vision.latency": ("modelled", "measured"), "gps.baud": (0, *SERIAL_BAUDS),
 }
 # gps.receiver: the names of the shipped presets (receiver_names()), checked when it is loaded
@@ -369,6 +392,7 @@ def _cross_checks(cfg: LoopConfig, where: str) -> None:
         refuse(f"gps.max_age_s = {cfg.gps.max_age_s:g}: an epoch closed by the quiet line is already 0.2-0.35 s "
                "old; under 0.5 s every fix would be dropped as stale (0 turns the rule off)")
     _compass_checks(cfg.compass, refuse)
+    _imu_checks(cfg.imu, cfg.compass, refuse)
     _output_checks(cfg, refuse)
 
 
@@ -390,6 +414,25 @@ def _compass_checks(c: CompassConfig, refuse) -> None:
             parse_fault(c.emulated_fault)
         except ValueError as exc:
             refuse(f"compass.emulated_fault: {exc}")
+
+
+def _imu_checks(c: ImuConfig, compass: CompassConfig, refuse) -> None:
+    if not c.fitted:
+        return
+    if c.bus != "emulated" and not (c.bus.isascii() and c.bus.isdigit() and len(c.bus) <= 4):
+        refuse(f"imu.bus = {c.bus!r}: an I2C bus number (/dev/i2c-N) or \"emulated\"")
+    try:
+        rate_divider(c.rate_hz)
+    except ValueError:
+        refuse(f"imu.rate_hz = {c.rate_hz:g}: the {c.chip} runs at 1000 / (1 + n) Hz (100, 50, 200, ...)")
+    if c.address and c.address not in (IMU_ADDRESS, IMU_ADDRESS + 1):
+        refuse(f"imu.address = {c.address:#x}: the {c.chip} answers at 0x68 or 0x69 (0: 0x68)")
+    try:
+        parse_orientation(c.orientation)
+    except ValueError as exc:
+        refuse(f"imu.orientation = {c.orientation!r}: {exc}")
+    if c.bus == compass.bus and c.bus != "emulated" and (c.address or IMU_ADDRESS) == (compass.address or CHIP_ADDRESSES[compass.chip]):
+        refuse(f"imu.address and compass.address: both {c.address or IMU_ADDRESS:#x} on bus {c.bus}")
 
 
 def _output_checks(cfg: LoopConfig, refuse) -> None:

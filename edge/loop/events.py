@@ -38,6 +38,15 @@ class CompassEvent:
 
 
 @dataclass(frozen=True)
+class AccelEvent:
+    """One accelerometer sample: specific force (m/s^2) in the robot's axes (x forward, y left,
+    z up; at rest on level ground (0, 0, +9.81)), read at ``t``."""
+
+    t: float
+    mps2: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
 class VisionEvent:
     """A vision result (:class:`~edge.loop.vision.VisionResult`) delivered at ``t``; its
     estimates describe the frame taken at ``result.t_frame``."""

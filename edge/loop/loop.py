@@ -51,8 +51,10 @@ import numpy as np
 
 from ..adapters.compass import CompassAdapter, CompassSample
 from ..angles import circular_mean_deg
-from ..compass.learning import CompassLearning
+from ..compass.heading import magnetic_heading_deg
+from ..compass.learning import CompassLearning, tilt_heading_sigma_deg
 from ..compass.motor import MotorFieldProbe
+from ..compass.tilt import TiltEstimator
 from ..adapters.gps import GpsAdapter, GpsReading, fix_from_gga
 from ..adapters.vision import VisionAdapter
 from ..fusion.compass_health import DATA_FAULTS, CompassHealth
@@ -62,7 +64,7 @@ from ..fusion.measurements import YAW_RATE, Measurement
 from ..geodesy import Datum, Plane
 from ..localization.suite import Prior
 from .config import LoopConfig
-from .events import CompassEvent, FrameEvent, GgaEvent, GpsEpochEvent, VisionEvent
+from .events import AccelEvent, CompassEvent, FrameEvent, GgaEvent, GpsEpochEvent, VisionEvent
 
 CONTRIBUTION_WINDOW_S = 2.0   # a sensor counts as feeding the fix if it updated the filter this recently
 MOTOR_REPORT_DEG = 3.0        # a motor term (learned, or seen at stops) above this at full speed is reported
@@ -238,7 +240,10 @@ class Loop:
         self.config = config = config or LoopConfig()
         self.filter = FusionFilter(config.filter)
         self.gps = GpsAdapter(self.plane, config.gps)
-        self.compass = CompassAdapter(config.compass)
+        # a tilt-compensated heading's sigma: the level chip's and the accelerometer's residual tilt
+        self.compass = CompassAdapter(config.compass, math.hypot(config.compass.sigma_deg, tilt_heading_sigma_deg(
+            config.imu.tilt_residual_deg, config.compass.inclination_deg)))
+        self.tilt = TiltEstimator()               # fed where an accelerometer is fitted (or recorded)
         self.vision = VisionAdapter(config.vision)
         self.gps_health = GpsHealth(config.health)
         self.compass_health = CompassHealth(config.compass_health, 1.0 / config.compass.rate_hz)
@@ -246,6 +251,7 @@ class Loop:
         self.resets = VisionResetPolicy(config.vision.reset_after, config.vision.reset_window_s)
         self.sinks = list(sinks)
         self._dispatch = {GgaEvent: self._on_gga, GpsEpochEvent: self._on_gps, CompassEvent: self._on_compass,
+                          AccelEvent: self._on_accel,
                           VisionEvent: self._on_vision, FrameEvent: self._on_frame}
         self.events: list[HealthEvent] = []
         self.counts: Counter = Counter()
@@ -408,6 +414,7 @@ class Loop:
                 (s.field_ut is not None and not math.isfinite(s.field_ut)):
             self.counts["compass_refused_not_finite"] += 1
             return
+        s = self._tilt_compensated(s)
         self.compass_health.reading(s.t, s.magnetic_deg, s.field_ut)
         if s.field_ut is not None:
             self.compass_health.field(s.t, s.field_ut)
@@ -421,7 +428,9 @@ class Loop:
             self._log_transitions()
             return
         heading = math.degrees(m.z[0])
-        self._speed_mps = self.filter.state_at(s.t).speed_mps
+        state = self.filter.state_at(s.t)
+        self._speed_mps = state.speed_mps
+        self.tilt.motion(s.t, state.speed_mps, state.yaw_rate_dps)
         # the compass is judged against the filter only while another sensor (GPS course,
         # vision) has confirmed the filter's heading lately
         confirmed = any(s.t - self.last_update.get(k, -1e9) <= CONTRIBUTION_WINDOW_S for k in ("gps", "vision"))
@@ -449,6 +458,23 @@ class Loop:
             self.counts["heading_resets"] += 1
             self._compass_refused = 0
 
+    def _on_accel(self, ev: AccelEvent) -> None:
+        before = self.tilt.refused
+        self.tilt.add(ev.t, ev.mps2)
+        if self.tilt.refused > before:
+            self.counts["accel_refused_not_finite"] += 1
+
+    def _tilt_compensated(self, s: CompassSample) -> CompassSample:
+        """The reading's heading in the plane the accelerometer says is level, where a fresh one is
+        fitted (:mod:`edge.compass.tilt`); else as it came (the level assumption, its tilt budget)."""
+        if s.field_robot is None:
+            return s
+        up = self.tilt.up_at(s.t)
+        if up is None:
+            return s
+        self.counts["compass_tilt_compensated"] += 1
+        return replace(s, magnetic_deg=float(magnetic_heading_deg(s.field_robot, up)), tilt_compensated=True)
+
     def _probe_motors(self, s: CompassSample) -> None:
         """The raw reading and the speed to the stop probe (a normal field only); a motor field it
         finds is reported once (with the learned one's report, whichever comes first)."""
@@ -474,7 +500,7 @@ class Loop:
         correction = self.learning.correction_deg(self.compass.true_deg(s.magnetic_deg), speed)
         if correction:
             self.counts["compass_corrected"] += 1
-            return CompassSample(s.t, (s.magnetic_deg - correction) % 360.0, s.field_ut)
+            return replace(s, magnetic_deg=(s.magnetic_deg - correction) % 360.0)
         return s
 
     def _learn(self, r: GpsReading) -> None:

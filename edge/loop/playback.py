@@ -9,6 +9,8 @@ clock (seconds from the session's start):
 - compass: the raw counts through the chip's register-level emulator and the real driver,
   then the recorded calibration, to magnetic headings (the loop's compass adapter adds the
   declination, as on the robot);
+- accelerometer (where the session has one): the raw counts through the MPU-6050's emulator and
+  the real driver, turned into the robot's axes by the recorded orientation;
 - camera: the JPEG frames, undecoded (the vision stage decodes the frames it takes).
 ``merged`` interleaves them in time order.
 """
@@ -27,12 +29,14 @@ from firmware_bridge.nmea.sentences import GGA
 
 from ..adapters.compass import CompassSample
 from ..compass.calibration import CompassCalibration
-from ..compass.replay import replay_recording
+from ..compass.mounting import parse_orientation
+from ..compass.heading import CompassHeading
+from ..compass.replay import replay_accel, replay_recording
 from ..session import format as fmt
-from ..session.channels import compass_recording, fields
+from ..session.channels import accel_recording, compass_recording, fields
 from ..session.reader import SessionReader
 from .config import CHIP_RATES_HZ
-from .events import CompassEvent, FrameEvent, GgaEvent, GpsEpochEvent
+from .events import AccelEvent, CompassEvent, FrameEvent, GgaEvent, GpsEpochEvent
 
 
 def session_start_ns(reader: SessionReader) -> int:
@@ -86,9 +90,28 @@ def compass_events(reader: SessionReader, t0_ns: int) -> Iterator[CompassEvent]:
         return
     raw = np.array([r.gauss for r in rep.readings])
     field_ut = np.linalg.norm(raw if cal is None else cal.apply(raw), axis=1) * 100.0
+    robot = CompassHeading(cal).field_robot(raw)          # for tilt compensation in the loop
     offset = (first.log_time_ns - t0_ns) / 1e9 - float(recording.t_s[0])
-    for r, h, f in zip(rep.readings, rep.heading_mag_deg, field_ut):
-        yield CompassEvent(CompassSample(offset + r.t, float(h), float(f)))
+    for r, h, f, b in zip(rep.readings, rep.heading_mag_deg, field_ut, robot):
+        yield CompassEvent(CompassSample(offset + r.t, float(h), float(f), (float(b[0]), float(b[1]), float(b[2]))))
+
+
+def accel_events(reader: SessionReader, t0_ns: int) -> Iterator[AccelEvent]:
+    """The recorded accelerometer (if any) through its emulator and driver: specific force in the
+    robot's axes (m/s^2)."""
+    recorded = accel_recording(reader)
+    if recorded is None:
+        return
+    t_ns, counts, config = recorded
+    try:
+        mounting = parse_orientation(str(config.get("orientation", "x=forward,y=left,z=up")))
+    except ValueError as exc:
+        raise ValueError(f"{reader.path}: {fmt.TOPIC_ACCEL_CONFIG}: orientation: {exc}") from None
+    t_s = (t_ns - t0_ns) / 1e9
+    readings, _ = replay_accel(t_s, counts, float(config["lsb_per_g"]), range_g=float(config.get("range_g", 2.0)))
+    for r in readings:
+        f = mounting @ r.vector_mps2
+        yield AccelEvent(r.t, (float(f[0]), float(f[1]), float(f[2])))
 
 
 def frame_events(reader: SessionReader, t0_ns: int) -> Iterator[FrameEvent]:
@@ -101,7 +124,7 @@ def frame_events(reader: SessionReader, t0_ns: int) -> Iterator[FrameEvent]:
 def merged(reader: SessionReader, t0_ns: int, camera: bool = True, nmea: NmeaReader | None = None) -> Iterator:
     """Every source's events in time order (a stable merge: same-time events keep source order);
     ``nmea``: the NMEA reader of the GPS stream (for its refusal counts)."""
-    streams = [gps_events(reader, t0_ns, nmea=nmea), compass_events(reader, t0_ns)]
+    streams = [gps_events(reader, t0_ns, nmea=nmea), compass_events(reader, t0_ns), accel_events(reader, t0_ns)]
     if camera:
         streams.append(frame_events(reader, t0_ns))
     return heapq.merge(*streams, key=lambda e: e.t)

@@ -157,7 +157,7 @@ def _outputs(cfg: LoopConfig) -> list[str]:
 
 def start_problems(cfg: LoopConfig) -> list[str]:
     """Every reason start would fail on this machine (empty: it can start)."""
-    return [*_camera(cfg), *_gps(cfg), *_compass(cfg), *_models(cfg), *_map(cfg), *_outputs(cfg)]
+    return [*_camera(cfg), *_gps(cfg), *_compass(cfg), *_imu(cfg), *_models(cfg), *_map(cfg), *_outputs(cfg)]
 
 
 def _probe_vision(cfg: LoopConfig) -> list[str]:
@@ -219,7 +219,32 @@ def _probe_compass(cfg: LoopConfig) -> list[str]:
     return []
 
 
+def _imu(cfg: LoopConfig) -> list[str]:
+    c = cfg.imu
+    if c.fitted and c.bus != "emulated" and not _char_device(f"/dev/i2c-{c.bus}"):
+        return [f"imu.bus {c.bus}: no /dev/i2c-{c.bus}"]
+    return []
+
+
+def _probe_imu(cfg: LoopConfig) -> list[str]:
+    c = cfg.imu
+    if not c.fitted or c.bus == "emulated":
+        return []
+    from smbus2 import SMBus
+
+    from firmware_bridge.imu import make_accel_driver
+
+    try:
+        with SMBus(int(c.bus)) as bus:
+            options = {"rate_hz": c.rate_hz, "range_g": c.range_g, **({"address": c.address} if c.address else {})}
+            if not make_accel_driver(c.chip, bus, **options).identify():
+                return [f"imu.chip {c.chip}: no {c.chip} answers on bus {c.bus}"]
+    except Exception as exc:
+        return [f"imu.bus {c.bus}: {c.chip} does not answer: {exc}"]
+    return []
+
+
 def probe_problems(cfg: LoopConfig) -> list[str]:
     """``edge run --check``'s probes, run once :func:`start_problems` found nothing: what opening
     each part would say (loading the models takes a second or two)."""
-    return [*_probe_camera(cfg), *_probe_compass(cfg), *_probe_tcp(cfg), *_probe_vision(cfg)]
+    return [*_probe_camera(cfg), *_probe_compass(cfg), *_probe_imu(cfg), *_probe_tcp(cfg), *_probe_vision(cfg)]

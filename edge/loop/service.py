@@ -28,7 +28,7 @@ from .outputs import make_sink
 from .runtime import build_runtime
 from .scheduler import LatestFrame
 from .sdnotify import Notifier
-from .sources import CameraSource, CompassSource, GpsSource
+from .sources import AccelSource, CameraSource, CompassSource, GpsSource
 
 log = logging.getLogger(__name__)
 STATUS_EVERY_S = 5.0
@@ -82,6 +82,9 @@ class Service:
                 log.warning("%s: %s", sink.describe(), warning)
         self.compass = CompassSource(cfg.compass, self.queue)
         self.sources = [CameraSource(cfg.camera, self.slot), GpsSource(cfg.gps, self.queue), self.compass]
+        self.accel = AccelSource(cfg.imu, self.queue) if cfg.imu.fitted else None
+        if self.accel is not None:
+            self.sources.append(self.accel)
         self.prior = None
         self.vision_awake = True          # the fusion thread's verdict: off the map, vision sleeps
         self.epochs = 0
@@ -195,5 +198,7 @@ class Service:
                 "gps_fixes_refused": dict(sorted(self.loop.gps.refused.items())),   # claimed, but unusable
                 "gps": self.loop.gps_health.state, "compass": self.loop.compass_health.state,
                 "camera": self.loop.camera.state, "compass_chip": self.compass.health,
+                **({"accelerometer": self.accel.health,
+                    "tilt_compensated": self.loop.counts.get("compass_tilt_compensated", 0)} if self.accel else {}),
                 "nmea": dict(self.rt.emitter.stats.__dict__), "scheduler": self.vision.scheduler.report(),
                 "health_events": [e.to_json() for e in self.loop.events]}

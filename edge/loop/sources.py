@@ -9,7 +9,9 @@
   each GGA as it arrives and each completed epoch go to the loop's queue;
 - :class:`CompassSource`: the HMC5883L/QMC5883L driver on an smbus2 bus (or on the
   register-level emulator, ``bus = "emulated"``), calibrated to magnetic headings (the loop's
-  compass adapter adds the declination).
+  compass adapter adds the declination);
+- :class:`AccelSource`: the MPU-6050 driver (``imu.chip``), where one is fitted beside the
+  compass: specific force in the robot's axes, for the loop's tilt compensation.
 A source that fails keeps retrying and says so in ``error``; the loop goes on without it.
 """
 
@@ -31,8 +33,9 @@ from firmware_bridge.nmea.sentences import GGA
 from ..adapters.compass import CompassSample
 from ..compass.calibration import CompassCalibration
 from ..compass.heading import CompassHeading, magnetic_heading_deg
-from .config import CameraConfig, CompassConfig, GpsConfig
-from .events import CompassEvent, GgaEvent, GpsEpochEvent
+from ..compass.mounting import parse_orientation
+from .config import CameraConfig, CompassConfig, GpsConfig, ImuConfig
+from .events import AccelEvent, CompassEvent, GgaEvent, GpsEpochEvent
 from .scheduler import LatestFrame
 
 log = logging.getLogger(__name__)
@@ -49,6 +52,23 @@ class _Thread:
     def start(self, stop: threading.Event) -> None:
         self._thread = threading.Thread(target=self._guarded, args=(stop,), name=self.name, daemon=True)
         self._thread.start()
+
+    def _read_chip(self, bus, make, stop: threading.Event, deliver) -> None:
+        """An I2C chip's read loop: ``make(bus)`` its driver, started; each good reading to
+        ``deliver`` (counted) until ``stop``; the driver's health kept in ``health``; the bus closed."""
+        try:
+            driver = make(bus)
+            driver.start()
+            while not stop.is_set():
+                reading = driver.read()
+                self.health = driver.health.to_json()
+                if reading is None or reading.overflow:
+                    stop.wait(0.01)
+                    continue
+                deliver(reading)
+                self.count += 1
+        finally:
+            bus.close()
 
     def _guarded(self, stop: threading.Event) -> None:
         while not stop.is_set():
@@ -181,24 +201,48 @@ class CompassSource(_Thread):
         return SMBus(int(self.cfg.bus))
 
     def run(self, stop: threading.Event) -> None:
-        bus = self._bus()
         options = {"rate_hz": self.cfg.rate_hz}
         if self.cfg.address:
             options["address"] = self.cfg.address
-        try:
-            driver = make_driver(self.cfg.chip, bus, **options)
-            driver.start()
-            while not stop.is_set():
-                reading = driver.read()
-                self.health = driver.health.to_json()
-                if reading is None or reading.overflow:
-                    stop.wait(0.01)
-                    continue
-                field = self.heading.field_robot(np.asarray(reading.gauss))     # calibrated once
-                magnetic = float(magnetic_heading_deg(field))
-                field_ut = float(np.linalg.norm(field)) * 100.0
-                self.out.put(CompassEvent(CompassSample(time.monotonic(), magnetic, field_ut)))
-                self.last_magnetic_deg = magnetic
-                self.count += 1
-        finally:
-            bus.close()
+        self._read_chip(self._bus(), lambda bus: make_driver(self.cfg.chip, bus, **options), stop, self._deliver)
+
+    def _deliver(self, reading) -> None:
+        field = self.heading.field_robot(np.asarray(reading.gauss))     # calibrated once
+        magnetic = float(magnetic_heading_deg(field))
+        field_ut = float(np.linalg.norm(field)) * 100.0
+        self.out.put(CompassEvent(CompassSample(time.monotonic(), magnetic, field_ut,
+                                                (float(field[0]), float(field[1]), float(field[2])))))
+        self.last_magnetic_deg = magnetic
+
+
+class AccelSource(_Thread):
+    name = "accelerometer"
+
+    def __init__(self, cfg: ImuConfig, out: queue.Queue):
+        super().__init__()
+        self.cfg, self.out = cfg, out
+        self.mounting = parse_orientation(cfg.orientation)
+        self.health: dict = {}
+
+    def _bus(self):
+        if self.cfg.bus == "emulated":                    # a level chip at rest (tests, bench runs)
+            from firmware_bridge.compass.emulator import EmulatedBus
+            from firmware_bridge.imu.emulator import Mpu6050Emulator, StillAccel
+
+            up = self.mounting.T @ np.array([0.0, 0.0, 1.0])     # the robot's up in the chip's axes
+            return EmulatedBus([Mpu6050Emulator(StillAccel(up), time.monotonic())], time.monotonic)
+        from smbus2 import SMBus
+
+        return SMBus(int(self.cfg.bus))
+
+    def run(self, stop: threading.Event) -> None:
+        from firmware_bridge.imu import make_accel_driver
+
+        options = {"rate_hz": self.cfg.rate_hz, "range_g": self.cfg.range_g}
+        if self.cfg.address:
+            options["address"] = self.cfg.address
+        self._read_chip(self._bus(), lambda bus: make_accel_driver(self.cfg.chip, bus, **options), stop, self._deliver)
+
+    def _deliver(self, reading) -> None:
+        f = self.mounting @ reading.vector_mps2
+        self.out.put(AccelEvent(time.monotonic(), (float(f[0]), float(f[1]), float(f[2]))))

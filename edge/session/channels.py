@@ -52,6 +52,26 @@ def compass_recording(reader: SessionReader) -> tuple[CountsRecording, dict]:
     return CountsRecording(np.array(t), np.array(counts, int), float(config.get("lsb_per_gauss", 1090.0))), config
 
 
+def accel_recording(reader: SessionReader) -> tuple[np.ndarray, np.ndarray, dict] | None:
+    """The accelerometer's raw counts: log times (ns), counts (n, 3) and its configuration record;
+    None where the session has no accelerometer."""
+    config: dict = {}
+    t, counts = [], []
+    for m in reader.messages([fmt.TOPIC_ACCEL, fmt.TOPIC_ACCEL_CONFIG]):
+        if m.topic == fmt.TOPIC_ACCEL_CONFIG:
+            config = fields(reader, m)
+        else:
+            d = fields(reader, m, ("x", "y", "z"), int)
+            t.append(m.log_time_ns)
+            counts.append((d["x"], d["y"], d["z"]))
+    if not counts:
+        return None
+    lsb = config.get("lsb_per_g")
+    if isinstance(lsb, bool) or not isinstance(lsb, (int, float)) or not lsb > 0:
+        raise ValueError(f"{reader.path}: {fmt.TOPIC_ACCEL_CONFIG}: 'lsb_per_g' is {lsb!r}")
+    return np.array(t, np.int64), np.array(counts, int), config
+
+
 def nmea_chunks(reader: SessionReader) -> list[tuple[float, bytes]]:
     """(seconds since the first NMEA byte, bytes) as they arrived."""
     out, start = [], None

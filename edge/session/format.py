@@ -10,6 +10,8 @@ bytes stay raw, on channels of their own with JSON messages (and JSON schemas):
   /gps/fix         foxglove.LocationFix: the receiver's fixes, for the map (imports)
   /compass/raw     {"x", "y", "z", "overflow"}: the chip's raw signed counts, chip axes
   /compass/config  {"chip", "address", "lsb_per_gauss", "rate_hz", "registers", "calibration"}
+  /imu/accel       {"x", "y", "z"}: the accelerometer's raw signed counts, chip axes (where one is fitted)
+  /imu/config      {"chip", "address", "lsb_per_g", "range_g", "rate_hz", "orientation"}
   /truth/state     {"east_m", "north_m", "up_m", "heading_true_deg", "heading_mag_deg",
                     "speed_mps", "yaw_rate_dps", "area"}: ENU metres around the datum
   /labels/degradation  {"sensor", "kind", "start_s", "end_s", ...}: one per labelled span
@@ -33,6 +35,8 @@ TOPIC_CALIBRATION = "/camera/calibration"
 TOPIC_NMEA = "/gps/nmea"
 TOPIC_COMPASS = "/compass/raw"
 TOPIC_COMPASS_CONFIG = "/compass/config"
+TOPIC_ACCEL = "/imu/accel"
+TOPIC_ACCEL_CONFIG = "/imu/config"
 TOPIC_TRUTH_FIX = "/truth/fix"
 TOPIC_GPS_FIX = "/gps/fix"
 TOPIC_TRUTH_STATE = "/truth/state"
@@ -73,6 +77,9 @@ JSON_SCHEMAS = {
         "x": {"type": "integer"}, "y": {"type": "integer"}, "z": {"type": "integer"},
         "overflow": {"type": "boolean"}}}),
     TOPIC_COMPASS_CONFIG: ("edge.CompassConfig", {"type": "object"}),
+    TOPIC_ACCEL: ("edge.AccelCounts", {"type": "object", "properties": {
+        "x": {"type": "integer"}, "y": {"type": "integer"}, "z": {"type": "integer"}}}),
+    TOPIC_ACCEL_CONFIG: ("edge.AccelConfig", {"type": "object"}),
     TOPIC_TRUTH_STATE: ("edge.TruthState", {"type": "object", "properties": {
         k: _NUMBER for k in ("east_m", "north_m", "up_m", "heading_true_deg", "heading_mag_deg", "speed_mps",
                              "yaw_rate_dps")}}),

@@ -116,6 +116,10 @@ class SessionWriter:
         x, y, z = (int(c) for c in counts)
         self.write(fmt.TOPIC_COMPASS, t_ns, {"x": x, "y": y, "z": z, "overflow": bool(overflow)})
 
+    def accel(self, t_ns: int, counts) -> None:
+        x, y, z = (int(c) for c in counts)
+        self.write(fmt.TOPIC_ACCEL, t_ns, {"x": x, "y": y, "z": z})
+
     def location(self, t_ns: int, lat: float, lon: float, alt: float, heading_true_deg: float | None = None,
                  sigma_m: float | None = None, topic: str = fmt.TOPIC_TRUTH_FIX, frame_id: str = "robot",
                  cov_en=None) -> None:
