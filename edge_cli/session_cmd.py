@@ -33,8 +33,9 @@ def register_simulate(sub) -> None:
                    help="another receiver: a shipped profile (bu353s4, ublox-m8, phone-grade) or a TOML file's [gps] "
                         "(docs/profiles.md)")
     p.add_argument("--compass-profile", metavar="NAME|FILE.toml",
-                   help="another compass and platform: a shipped profile (compass-mast, compass-deck) or a TOML "
-                        "file's [compass]: noise, tilt, motor field, hard-iron drift, rate")
+                   help="another compass and platform: a shipped profile (compass-mast, compass-deck, "
+                        "compass-deck-imu) or a TOML file's [compass]: noise, tilt, motor field, hard-iron drift, "
+                        "rate, an accelerometer")
     p.add_argument("--no-camera", action="store_true", help="leave the camera out (sensor studies: GPS and compass only)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_simulate_session)
