@@ -90,10 +90,11 @@ def open_compass(spec: str):
 
 def record(out: str | Path, camera: str | None = None, gps_port: str | None = None, baud: int | None = None,
            compass: str | None = None, duration_s: float | None = None, stop: threading.Event | None = None,
-           progress=print, keep_size: bool = False, intrinsics=None) -> RecordStats:
+           progress=print, keep_size: bool = False, intrinsics=None, arm=None) -> RecordStats:
     """``intrinsics``: the camera's :class:`~edge.intrinsics.CameraIntrinsics` (``edge calibrate
     camera``), stored as the session's camera calibration for the frames as written (320x240
-    unless ``keep_size``), so that mapping and localization use them."""
+    unless ``keep_size``), so that mapping and localization use them; ``arm``: the camera's
+    :class:`~edge.lever_arm.LeverArm` from the GPS antenna, stored as ``camera_mount``."""
     if not (camera or gps_port or compass):
         raise ValueError("give at least one source: --camera, --gps or --compass")
     stop = stop or threading.Event()
@@ -107,6 +108,8 @@ def record(out: str | Path, camera: str | None = None, gps_port: str | None = No
     driver = open_compass(compass) if compass else None
     metadata = {"generator": "edge record", "start_utc": time.strftime("%Y-%m-%dT%H:%M:%S+00:00", time.gmtime()),
                 "sources": {"camera": camera, "gps": gps_port, "baud": baud, "compass": compass}}
+    if arm is not None:
+        metadata["camera_mount"] = arm.to_json()
     stored = None
     if intrinsics is not None:
         stored = intrinsics if keep_size else intrinsics.for_pipeline()

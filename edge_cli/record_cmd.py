@@ -17,6 +17,10 @@ def register(groups) -> None:
     p.add_argument("--keep-size", action="store_true", help="keep camera frames at their size (default 320x240)")
     p.add_argument("--intrinsics", metavar="FILE.json", help="the camera's intrinsics (edge calibrate camera), "
                    "stored in the session for the frames as written")
+    p.add_argument("--camera-forward-m", type=float, default=0.0, metavar="M",
+                   help="where the camera sits from the GPS antenna: metres ahead (stored in the session; "
+                        "vision localizes the camera, edge reports the antenna)")
+    p.add_argument("--camera-left-m", type=float, default=0.0, metavar="M", help="... and metres to the left")
     p.set_defaults(func=cmd_record)
 
     imp = groups.add_parser("import", help="bring outside data into the project's formats")
@@ -61,11 +65,16 @@ def cmd_record(args) -> int:
 
     from edge.intrinsics import CameraIntrinsics
 
+    from edge.lever_arm import LeverArm
+
     intrinsics = CameraIntrinsics.load(args.intrinsics) if args.intrinsics else None
+    for name, value in (("--camera-forward-m", args.camera_forward_m), ("--camera-left-m", args.camera_left_m)):
+        if not (abs(value) <= 10.0):
+            raise ValueError(f"{name} {value}: metres, -10..10")
     stop = stop_on_signals()
     eprint(f"edge record -> {args.out}; Ctrl-C to stop")
     stats = record(args.out, args.camera, args.gps, args.baud, args.compass, args.duration, stop, eprint,
-                   args.keep_size, intrinsics)
+                   args.keep_size, intrinsics, LeverArm(args.camera_forward_m, args.camera_left_m))
     eprint(f"edge record: {stats.frames} frames, {stats.nmea_bytes} NMEA bytes, {stats.compass_samples} compass "
            f"samples -> {args.out}")
     for err in dict.fromkeys(stats.errors):

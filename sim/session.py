@@ -24,6 +24,7 @@ import numpy as np
 
 from edge.compass.calibration import fit_calibration
 from edge.geodesy import local_to_geodetic
+from edge.lever_arm import SIMULATOR_FORWARD_M, LeverArm
 from edge.session.writer import SessionWriter
 from firmware_bridge.compass.hmc5883l import RATES_HZ as HMC_RATES_HZ
 from firmware_bridge.nmea.encode import encode_epoch
@@ -182,6 +183,7 @@ def generate_session(out: str | Path, scenario: str, duration_s: float, seed: in
         "scenario": scenario, "seed": seed, "duration_s": duration_s, "start_utc": start_utc.isoformat(),
         "area": area.name, "datum": world.landmark_map()["datum"], "world_seed": WORLD_SEED,
         "camera": intr.to_json(), "camera_hz": camera_hz, "camera_height_m": mount_h,
+        "camera_mount": LeverArm(SIMULATOR_FORWARD_M, 0.0).to_json(),
         "gps": {"receiver": gp.receiver, "grade": gps_grade, "baud": gp.baud, "rate_hz": gp.rate_hz,
                 "sentences": list(sentences), "profile": gp.to_json()},
         "compass": {"chip": "hmc5883l", "lsb_per_gauss": HMC_LSB_PER_GAUSS, "rate_hz": cp.rate_hz,
@@ -245,7 +247,8 @@ def generate_session(out: str | Path, scenario: str, duration_s: float, seed: in
     for k, t in enumerate(frame_t):
         s = traj.at(float(t))
         h = math.radians(s["heading_deg"])
-        pose = CameraPose(s["east"] + 0.3 * math.sin(h), s["north"] + 0.3 * math.cos(h), mount_h, s["heading_deg"],
+        pose = CameraPose(s["east"] + SIMULATOR_FORWARD_M * math.sin(h), s["north"] + SIMULATOR_FORWARD_M * math.cos(h),
+                          mount_h, s["heading_deg"],
                           float(0.6 * math.sin(2.1 * t) + frame_rng.normal(0, 0.3)),
                           float(0.4 * math.sin(1.3 * t + 1) + frame_rng.normal(0, 0.2)))
         blur = abs(s["yaw_rate_dps"]) * 0.02 * intr.fx / 57.3 + s["speed_mps"] * 0.5

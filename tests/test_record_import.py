@@ -16,6 +16,7 @@ from conftest import skip_or_fail
 
 from edge_tools.importers.dataset import import_dataset
 from edge_tools.importers.gopro import import_gopro
+from edge.lever_arm import LeverArm, session_lever_arm
 from edge.record import record
 from edge.session.channels import compass_recording, nmea_chunks
 from edge.session.reader import SessionReader
@@ -144,7 +145,8 @@ def test_record_from_a_video_file_a_pty_gps_and_the_emulated_compass(tmp_path, s
     save_counts_csv(tmp_path / "compass.csv", CountsRecording(t, counts, 1090.0))
     try:
         stats = record(tmp_path / "rec.mcap", camera=str(video), gps_port=str(tmp_path / "gps"),
-                       compass=f"emulated:hmc5883l:{tmp_path / 'compass.csv'}", duration_s=3.0, progress=None)
+                       compass=f"emulated:hmc5883l:{tmp_path / 'compass.csv'}", duration_s=3.0, progress=None,
+                       arm=LeverArm(0.25, -0.05))
     finally:
         feeding.set()
         feeder.join(5)
@@ -158,6 +160,7 @@ def test_record_from_a_video_file_a_pty_gps_and_the_emulated_compass(tmp_path, s
     recording, config = compass_recording(SessionReader(tmp_path / "rec.mcap"))
     assert config["chip"] == "hmc5883l"
     assert set(np.unique(recording.counts[:, 2])) == {-400}
+    assert session_lever_arm(SessionReader(tmp_path / "rec.mcap").metadata) == LeverArm(0.25, -0.05)
 
 
 @pytest.fixture

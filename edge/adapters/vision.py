@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..fusion.measurements import Measurement, Model
+from ..lever_arm import LeverArm
 
 
 @dataclass(frozen=True)
@@ -34,9 +35,11 @@ def is_verified(estimate) -> bool:
 
 
 class VisionAdapter:
-    def __init__(self, cfg):
-        """``cfg``: the loop's :class:`~edge.loop.config.VisionConfig`."""
+    def __init__(self, cfg, arm: LeverArm | None = None):
+        """``cfg``: the loop's :class:`~edge.loop.config.VisionConfig`; ``arm``: where the camera
+        sits (vision localizes the camera; the measurement is the robot's reference point)."""
         self.cfg = cfg
+        self.arm = arm or LeverArm()
 
     def fix(self, estimate, t_frame: float, t_arrival: float, filter_sigma_m: float | None) -> VisionFix:
         v = self.cfg
@@ -51,6 +54,10 @@ class VisionAdapter:
                 return VisionFix(None, False, "unverified, not needed")
             sigma = max(sigma, v.unverified_sigma_floor_m)
         sigma_h = max(estimate.sigma_heading_deg * v.sigma_scale, 0.1)
-        m = Measurement("vision", Model.POSE, (estimate.east_m, estimate.north_m, math.radians(estimate.heading_deg)),
-                        np.diag([sigma ** 2, sigma ** 2, math.radians(sigma_h) ** 2]), t_frame, t_arrival)
+        cov = np.diag([sigma ** 2, sigma ** 2, math.radians(sigma_h) ** 2])
+        e, n = estimate.east_m, estimate.north_m
+        if not self.arm.zero:
+            e, n = self.arm.robot_from_camera(e, n, estimate.heading_deg)
+            cov = self.arm.robot_covariance(cov, estimate.heading_deg)
+        m = Measurement("vision", Model.POSE, (e, n, math.radians(estimate.heading_deg)), cov, t_frame, t_arrival)
         return VisionFix(m, verified)

@@ -57,6 +57,8 @@ class CameraConfig:
     rate_hz: float = 10.0       # frames per second asked of the device; a file plays at this rate
     loop_file: bool = False     # a video file starts over at its end (bench and tests)
     stale_s: float = 2.0        # no frame for this long: the loop's camera state is stale
+    forward_m: float = 0.0      # where the camera sits from the point edge reports (the GPS antenna):
+    left_m: float = 0.0         # metres ahead and to the left (edge/lever_arm.py); a session's own wins
 
 
 @dataclass
@@ -195,7 +197,7 @@ class LoopConfig:
 # the loader enforces, docs/loop.md lists and the fuzzer (edge_tools/faults/config.py) checks
 # loaded configurations against. ``vision.latency_ms.*``: each entry of that table.
 RANGES = {
-    "camera.rate_hz": (1, 60), "camera.stale_s": (0.1, 60),
+    "camera.rate_hz": (1, 60), "camera.stale_s": (0.1, 60), "camera.forward_m": (-10, 10), "camera.left_m": (-10, 10),
     "gps.latency_s": (0.0, 2.0), "gps.uere_m": (0.5, 50), "gps.white_fraction": (0.05, 1.0),
     "gps.white_floor_m": (0.0, 20), "gps.min_speed_mps": (0, 10), "gps.speed_sigma_mps": (0.01, 10),
     "gps.course_sigma_deg": (0.1, 90), "gps.plane_far_m": (1000.0, 2.1e7), "gps.max_age_s": (0.0, 10.0),

@@ -62,6 +62,7 @@ from ..fusion.ekf import FusionFilter
 from ..fusion.gps_health import GpsHealth, Transition
 from ..fusion.measurements import YAW_RATE, Measurement
 from ..geodesy import Datum, Plane
+from ..lever_arm import LeverArm
 from ..localization.suite import Prior
 from .config import LoopConfig
 from .events import AccelEvent, CompassEvent, FrameEvent, GgaEvent, GpsEpochEvent, VisionEvent
@@ -244,7 +245,8 @@ class Loop:
         self.compass = CompassAdapter(config.compass, math.hypot(config.compass.sigma_deg, tilt_heading_sigma_deg(
             config.imu.tilt_residual_deg, config.compass.inclination_deg)))
         self.tilt = TiltEstimator()               # fed where an accelerometer is fitted (or recorded)
-        self.vision = VisionAdapter(config.vision)
+        self.arm = LeverArm(config.camera.forward_m, config.camera.left_m)     # the camera's, from the reference
+        self.vision = VisionAdapter(config.vision, self.arm)
         self.gps_health = GpsHealth(config.health)
         self.compass_health = CompassHealth(config.compass_health, 1.0 / config.compass.rate_hz)
         self.camera = CameraWatch(config.camera.stale_s, bool(config.camera.source))
@@ -649,15 +651,16 @@ class Loop:
         return s
 
     def prior(self, t: float) -> Prior | None:
-        """The filter's estimate for vision (the place shortlist, the landmark association) while
-        it knows where it is within ``PRIOR_MAX_SIGMA_M``; its sigma never below
-        ``vision.prior_sigma_floor_m``, so that the shortlist does not follow the filter's drift."""
+        """The filter's estimate for vision (the place shortlist, the landmark association), moved
+        out to the camera by its lever arm, in the map's plane, while it knows where it is within
+        ``PRIOR_MAX_SIGMA_M``; its sigma never below ``vision.prior_sigma_floor_m``, so that the
+        shortlist does not follow the filter's drift."""
         if not self.initialised:
             return None
         f = self.filter.state_at(t)
         if f.position_sigma_m > PRIOR_MAX_SIGMA_M:
             return None
-        e, n = self.plane.to_home(f.east_m, f.north_m)           # vision works in the map's plane
+        e, n = self.plane.to_home(*self.arm.camera_from_robot(f.east_m, f.north_m, f.heading_deg))
         return Prior(float(e), float(n), max(f.position_sigma_m, self.config.vision.prior_sigma_floor_m),
                      f.heading_deg, max(f.heading_sigma_deg, 2.0))
 

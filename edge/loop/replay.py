@@ -12,6 +12,7 @@ machine allows, with the same results.
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 import math
 import sys
@@ -22,6 +23,7 @@ from pathlib import Path
 from firmware_bridge.nmea.reader import NmeaReader
 
 from ..geodesy import Datum
+from ..lever_arm import LeverArm, session_lever_arm
 from ..session.reader import SessionReader
 from .config import LoopConfig
 from .events import FrameEvent, VisionEvent
@@ -71,11 +73,13 @@ class Trace:
 
 class _TraceSink:
     """The loop's sink protocol (gps, vision, fused) onto a :class:`Trace`; vision estimates (in
-    the map's plane) are put in the loop's, where the two differ."""
+    the map's plane) are put in the loop's, where the two differ, and moved back by the camera's
+    lever arm to the robot's reference point (what the truth and the fused fix are of)."""
 
     def __init__(self, trace: Trace):
         self.trace = trace
         self.plane = None                  # the loop's, once built
+        self.arm = LeverArm()
 
     def gps(self, reading) -> None:
         self.trace.gps_reading(reading)
@@ -83,6 +87,7 @@ class _TraceSink:
     def vision(self, result: VisionResult) -> None:
         for method, est in result.estimates.items():
             e, n = (est.east_m, est.north_m) if self.plane is None else self.plane.from_home(est.east_m, est.north_m)
+            e, n = self.arm.robot_from_camera(e, n, est.heading_deg)
             self.trace.vision.setdefault(method, []).append(
                 TrackPoint(result.t_frame, float(e), float(n), est.heading_deg,
                            est.sigma_m if est.sigma_m is not None else math.nan))
@@ -213,13 +218,17 @@ def replay_session(path: str | Path, cfg: LoopConfig | None = None, models_dir: 
         raise ValueError(f"the vision stage measures latency {vision.latency}, the replay asks for {latency}")
     reader = SessionReader(path)
     meta = reader.metadata
+    arm = session_lever_arm(meta)           # where the recording's camera sat: the session knows best
+    if arm is not None:
+        cfg = dataclasses.replace(cfg, camera=dataclasses.replace(cfg.camera, forward_m=arm.forward_m,
+                                                                  left_m=arm.left_m))
     t0_ns = session_start_ns(reader)
     duration = float(meta.get("duration_s") or reader.info()["duration_s"])
     trace = Trace(duration_s=duration)
     rt = build_runtime(cfg, ns_of=lambda t: t0_ns + int(round(t * 1e9)), mcap=None if out_mcap is None else str(out_mcap),
                        metadata={"source_session": str(path), "generator": "edge replay"}, vision=vision,
                        models_dir=models_dir, latency=latency, sinks=(sink := _TraceSink(trace),))
-    sink.plane = rt.loop.plane
+    sink.plane, sink.arm = rt.loop.plane, rt.loop.arm
     driver = ReplayDriver(rt, trace)
     wall0 = time.perf_counter()
     next_progress = PROGRESS_EVERY_S

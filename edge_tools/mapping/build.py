@@ -108,6 +108,7 @@ def build_map(sessions, out, models_dir="models", *, intrinsics: CameraIntrinsic
             t, jpeg = s.frames[i]
             bgr = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
             e, n, h = (float(v) for v in tr.at(t))
+            e, n = s.arm.camera_from_robot(e, n, h)       # the keyframe is the camera's pose
             k = len(poses)
             poses.append((e, n, h))
             names.append(f"s{si}-{t:08.2f}")

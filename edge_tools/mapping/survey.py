@@ -23,6 +23,7 @@ from edge.angles import true_from_magnetic_deg, wrap_180
 from edge.fusion.noise import gps_sigma_m
 from edge.geodesy import Datum, geodetic_to_local
 from edge.intrinsics import CameraIntrinsics
+from edge.lever_arm import LeverArm, session_lever_arm
 from edge.loop.events import CompassEvent, FrameEvent, GpsEpochEvent
 from edge.loop.playback import merged, session_start_ns
 from edge.session import format as fmt
@@ -48,6 +49,7 @@ class Survey:
     compass_true_deg: np.ndarray
     frames: list[tuple[float, bytes]] = field(repr=False, default_factory=list)
     duration_s: float = 0.0
+    arm: LeverArm = field(default_factory=LeverArm)   # where the camera sat from the GPS antenna
 
 
 def session_intrinsics(reader: SessionReader, given: CameraIntrinsics | None) -> CameraIntrinsics:
@@ -103,7 +105,7 @@ def read_survey(path, datum: Datum | None = None, intrinsics: CameraIntrinsics |
     c = np.array(compass, float).reshape(-1, 2)
     return Survey(str(path), datum, cam, float(decl or 0.0), g[:, 0], np.column_stack([e, n]), g[:, 3],
                   c[:, 0], np.asarray(true_from_magnetic_deg(c[:, 1], decl or 0.0), float) if len(c) else c[:, 1],
-                  frames, float(max(frames[-1][0], g[-1, 0])))
+                  frames, float(max(frames[-1][0], g[-1, 0])), session_lever_arm(reader.metadata) or LeverArm())
 
 
 def _kernel_fit(t_query, t, y, w, window_s):
