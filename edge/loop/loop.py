@@ -68,6 +68,8 @@ from .config import LoopConfig
 from .events import AccelEvent, CompassEvent, FrameEvent, GgaEvent, GpsEpochEvent, VisionEvent
 
 CONTRIBUTION_WINDOW_S = 2.0   # a sensor counts as feeding the fix if it updated the filter this recently
+COMPASS_REFUSALS_TO_RESET = 3   # a trusted compass refused this often in a row, nothing else measuring the heading:
+                                # the filter lost it (a turn it overshot), not the compass
 MOTOR_REPORT_DEG = 3.0        # a motor term (learned, or seen at stops) above this at full speed is reported
 COMPASS_RECENT_S = 1.0        # a compass heading this recent may set the heading of a first fix
 PRIOR_MAX_SIGMA_M = 10.0      # the filter offers vision its position while at least this certain
@@ -339,6 +341,7 @@ class Loop:
             res = self._update(reading.motion)
             if res.accepted and reading.moving:
                 self.heading_known = True
+                self.last_update["gps_course"] = reading.t_valid     # a course: it confirms the heading
 
     def _position(self, r: GpsReading) -> bool:
         """The monitor's verdict on a reading and its position into the filter where GPS is
@@ -433,9 +436,10 @@ class Loop:
         state = self.filter.state_at(s.t)
         self._speed_mps = state.speed_mps
         self.tilt.motion(s.t, state.speed_mps, state.yaw_rate_dps)
-        # the compass is judged against the filter only while another sensor (GPS course,
-        # vision) has confirmed the filter's heading lately
-        confirmed = any(s.t - self.last_update.get(k, -1e9) <= CONTRIBUTION_WINDOW_S for k in ("gps", "vision"))
+        # the compass is judged against the filter only while another sensor that measures the
+        # heading (GPS course while moving, vision) has confirmed the filter's lately; a GPS
+        # position does not (a filter turning away from the compass keeps taking positions)
+        confirmed = any(s.t - self.last_update.get(k, -1e9) <= CONTRIBUTION_WINDOW_S for k in ("gps_course", "vision"))
         if self.heading_known and confirmed and \
                 self.filter.state_at(s.t).heading_sigma_deg < 3.0 * c.heading_sigma_deg:
             self.compass_health.gate(s.t, not self.filter.test(m).accepted)
@@ -454,8 +458,8 @@ class Loop:
         # a normal field, nothing else confirming the filter's heading, and the compass refused
         # again and again: the filter lost the heading (a fast turn it did not follow)
         self._compass_refused += 1
-        if self._compass_refused >= 5 and not confirmed:
-            self.filter.reset_heading(s.t, heading, c.heading_sigma_deg, "compass refused 5 times, unconfirmed",
+        if self._compass_refused >= COMPASS_REFUSALS_TO_RESET and not confirmed:
+            self.filter.reset_heading(s.t, heading, c.heading_sigma_deg, f"compass refused {COMPASS_REFUSALS_TO_RESET} times, unconfirmed",
                                       from_compass=True)
             self.counts["heading_resets"] += 1
             self._compass_refused = 0
