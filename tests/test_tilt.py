@@ -19,6 +19,7 @@ from edge.loop.config import LoopConfig
 from edge.loop.events import AccelEvent, CompassEvent
 from edge.loop.loop import Loop
 from sim.compass_model import tilt_matrix
+from tests.test_loop_core import DATUM
 
 INCLINATION = math.radians(49.0)
 
@@ -81,7 +82,7 @@ def test_the_loop_compensates_readings_while_the_accelerometer_speaks_and_says_s
     """A robot standing rolled 8 deg: the level reading errs by several degrees; with the
     accelerometer's samples the loop's reading is the true heading, and its sigma is the
     compensated one; once the samples stop, readings are left as they came."""
-    loop = Loop(LoopConfig())
+    loop = Loop(DATUM, LoopConfig())
     roll, pitch, heading = 8.0, -3.0, 20.0
     field = tilted(field_level(heading), roll, pitch)
     level = float(magnetic_heading_deg(field))
