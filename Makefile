@@ -20,7 +20,7 @@ $(STAMP): pyproject.toml
 $(DEMO): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[sim,tools]'
+	$(PY) -m pip install --quiet -e '.[sim,tools,mapping]'
 	touch $(DEMO)
 
 test: $(STAMP)

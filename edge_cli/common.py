@@ -21,6 +21,7 @@ EXTRA_MODULES = {
     "tools": ("matplotlib", "PIL"),
     "sim": ("matplotlib",),
     "train": ("torch", "onnx", "matplotlib", "PIL"),
+    "mapping": ("pycolmap",),
 }
 
 

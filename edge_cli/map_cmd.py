@@ -21,6 +21,10 @@ def register(groups) -> None:
     p.add_argument("--spacing-m", type=float, default=1.0, help="a keyframe every this much travel (default 1 m)")
     p.add_argument("--radius-m", type=float, default=15.0, help="footprint radius about each keyframe (default 15 m)")
     p.add_argument("--camera-height-m", type=float, default=1.25, help="the camera's height above the ground")
+    p.add_argument("--no-structure", action="store_true",
+                   help="skip structure from motion (COLMAP; the mapping extra): no 3D points, so no `structure` "
+                        "localization against the map")
+    p.add_argument("--seed", type=int, default=0, help="the reconstruction's random seed (default 0)")
     p.add_argument("--name", help="the map's name (default: the folder's)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=cmd_build)
@@ -37,10 +41,14 @@ def cmd_build(args) -> int:
 
     with needs_extra("edge map build (its report)", "tools"):
         import matplotlib  # noqa: F401
+    if not args.no_structure:
+        with needs_extra("edge map build's structure from motion (or --no-structure)", "mapping"):
+            import pycolmap  # noqa: F401
     intr = CameraIntrinsics.load(args.intrinsics) if args.intrinsics else None
     result = build_map(args.sessions, args.out, args.models, intrinsics=intr, declination_deg=args.declination,
                        spacing_m=args.spacing_m, radius_m=args.radius_m, camera_height_m=args.camera_height_m,
                        name=args.name, command="edge " + " ".join(sys.argv[1:]),
+                       structure=not args.no_structure, seed=args.seed,
                        progress=eprint if not args.json else (lambda *_: None))
     files = write_report(result, args.out)
     rep = report_json(result)
@@ -53,6 +61,11 @@ def cmd_build(args) -> int:
               f"{rep['footprint_area_m2']:.0f} m^2, {rep['bytes'] / 1e6:.1f} MB in {rep['seconds']:.0f} s; survey GPS "
               f"about its track {g['mean']:.2f} m mean ({rep['gps_refused']} of {rep['gps_fixes']} fixes refused); "
               f"report {files[1]}")
+        sfm = rep.get("structure")
+        if sfm:
+            print(f"structure: {sfm['points']} 3D points, {sfm['keyframes_registered']} of {rep['keyframes']} keyframes "
+                  f"reconstructed in {sfm['models']} model(s), reprojection {sfm['reprojection_error_px']:.2f} px, "
+                  f"centres {sfm['centre_to_geotag_m']['mean'] or 0:.2f} m from their geotags (mean)")
     return 0
 
 

@@ -65,6 +65,7 @@ def render(sessions: Path, seed: int, grade: str, workers: int) -> Path:
 def georegistration(map_dir: Path, surveys: list[Path]) -> dict:
     """Keyframe positions and landmarks against the simulator's truth (m)."""
     from edge.geodesy import Datum, geodetic_to_local, local_to_geodetic
+    from edge.lever_arm import LeverArm, session_lever_arm
     from edge.loop.playback import session_start_ns
     from edge.map.folder import MapFolder
     from edge.session.channels import truth
@@ -72,17 +73,26 @@ def georegistration(map_dir: Path, surveys: list[Path]) -> dict:
 
     m = MapFolder.load(map_dir)
     kf = np.load(map_dir / "keyframes.npz")
-    errs = []
+    centres = kf["centres"] if "centres" in kf.files else None
+    errs, serrs = [], []
     for si, path in enumerate(surveys):
         reader = SessionReader(path)
+        arm = session_lever_arm(reader.metadata) or LeverArm()
         tr = truth(reader)
         lat, lon = local_to_geodetic(tr["east_m"], tr["north_m"], Datum(**reader.metadata["datum"]))
         e, n = geodetic_to_local(lat, lon, m.datum)
         t = (tr["t_ns"] - session_start_ns(reader)) / 1e9
-        for pose, name in zip(kf["poses"], kf["names"], strict=True):
+        heading = np.degrees(np.unwrap(np.radians(tr["heading_true_deg"])))
+        for k, (pose, name) in enumerate(zip(kf["poses"], kf["names"], strict=True)):
             s, tt = str(name).split("-")
-            if int(s[1:]) == si:
-                errs.append(float(np.hypot(pose[0] - np.interp(float(tt), t, e), pose[1] - np.interp(float(tt), t, n))))
+            if int(s[1:]) != si:
+                continue
+            # the keyframe is the camera's pose: the truth moved out by the lever arm
+            ce, cn = arm.camera_from_robot(float(np.interp(float(tt), t, e)), float(np.interp(float(tt), t, n)),
+                                           float(np.interp(float(tt), t, heading)))
+            errs.append(float(np.hypot(pose[0] - ce, pose[1] - cn)))
+            if centres is not None and not np.isnan(centres[k, 0]):
+                serrs.append(float(np.hypot(centres[k, 0] - ce, centres[k, 1] - cn)))
     world = json.loads((ROOT / "models" / "landmarks-sim.json").read_text())
     wd = Datum(**world["datum"])
     lm = json.loads(m.file("landmarks").read_text())["landmarks"]
@@ -94,7 +104,10 @@ def georegistration(map_dir: Path, surveys: list[Path]) -> dict:
         lerr.append(min(d) if d else float("nan"))
     e = np.array(errs)
     le = np.array(lerr)
+    se = np.array(serrs)
     return {"keyframes": len(e), "keyframe_error_m": {"mean": float(e.mean()), "p95": float(np.percentile(e, 95))},
+            "reconstructed_keyframes": len(se),
+            "reconstructed_error_m": {"mean": float(se.mean()), "p95": float(np.percentile(se, 95))} if len(se) else None,
             "landmarks": len(le), "landmark_error_m": {"mean": float(np.nanmean(le)) if len(le) else None,
                                                        "median": float(np.nanmedian(le)) if len(le) else None},
             "true_landmarks": len(world["landmarks"])}
@@ -110,18 +123,20 @@ def _f(x, d=2):
 
 def table(results: dict) -> list[str]:
     lines = ["| map | keyframes: error vs truth mean / p95 (m) | landmarks (true: 23): mapped, median error (m) | "
-             "repeat drive | vision (landmarks) mean / p95 (m) | vision (place) mean (m) | wrong-place fixes fused | "
+             "repeat drive | vision (structure) mean / p95 (m) | vision (landmarks) mean / p95 (m) | vision (place) mean (m) | wrong-place fixes fused | "
              "fused mean / max (m) | fused while GPS degraded (m) | GPS mean (m) | vision rate (Hz) |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for name, e in results.items():
         k, t = e["truth"]["keyframe_error_m"], e["truth"]
         for rn, rep in e["repeat"].items():
             v = rep["vision"].get("landmarks", {}).get("position_error_m", {})
+            sv = rep["vision"].get("structure", {}).get("position_error_m", {})
             pl = rep["vision"].get("place", {}).get("position_error_m", {})
             f, g = rep["fused"]["position_error_m"], rep["gps"]["position_error_m"]
             dd = rep.get("fused_during_gps_degradation", {}).get("position_error_m", {})
             lines.append(f"| {name} | {_f(k['mean'])} / {_f(k['p95'])} | {t['landmarks']}, "
-                         f"{_f(t['landmark_error_m']['median'])} | {rn} | {_f(v.get('mean'))} / {_f(v.get('p95'))} | "
+                         f"{_f(t['landmark_error_m']['median'])} | {rn} | {_f(sv.get('mean'))} / {_f(sv.get('p95'))} | "
+                         f"{_f(v.get('mean'))} / {_f(v.get('p95'))} | "
                          f"{_f(pl.get('mean'))} | {rep['vision_fused']['wrong_place']} of {rep['vision_fused']['n']} | "
                          f"{_f(f['mean'])} / {_f(f['max'], 1)} | {_f(dd.get('mean'))} | {_f(g['mean'])} | "
                          f"{_f(rep['frames']['vision_rate_hz'], 1)} |")
@@ -166,12 +181,14 @@ def write_page(rec: dict, path: Path) -> None:
     for name, e in rec["maps"].items():
         for rn, r in e["repeat"].items():
             labels.append(f"{name}\n{rn}")
-            vis.append(r["vision"].get("landmarks", {}).get("position_error_m", {}).get("mean") or 0.0)
+            fused_method = r.get("fused_vision_method", "landmarks").split(" > ")[0]
+            vis.append(r["vision"].get(fused_method, r["vision"].get("landmarks", {})).get("position_error_m", {})
+                       .get("mean") or 0.0)
             fused.append(r["fused"]["position_error_m"]["mean"] or 0.0)
             gps.append(r["gps"]["position_error_m"]["mean"] or 0.0)
     x = np.arange(len(labels))
     ax.bar(x - 0.27, gps, 0.27, label="GPS alone", color="tab:red")
-    ax.bar(x, vis, 0.27, label="vision alone (landmarks: the fused method)", color="tab:green")
+    ax.bar(x, vis, 0.27, label="vision alone (the fused method: structure where the map holds it)", color="tab:green")
     ax.bar(x + 0.27, fused, 0.27, label="fused", color="tab:blue")
     ax.axhline(TARGETS["vision_mean_m"], color="k", ls=":", lw=1, label="vision target 2.5 m")
     ax.set_xticks(x, labels, fontsize=7)
@@ -245,7 +262,8 @@ def main() -> int:
             rep = json.loads(r.stdout)
             entry["repeat"][rep_name] = {k: rep[k] for k in ("fused", "gps", "vision", "vision_fused", "map", "frames",
                                                               "degradation", "nis", "latency_measured_ms",
-                                                              "realtime_factor", "fused_during_gps_degradation")}
+                                                              "realtime_factor", "fused_during_gps_degradation",
+                                                              "fused_vision_method")}
         results[name] = entry
     print("\n".join(table(results)))
     if args.record:

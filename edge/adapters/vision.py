@@ -30,8 +30,9 @@ class VisionFix:
 
 
 def is_verified(estimate) -> bool:
-    """Whether mapped landmarks fixed this estimate (its source names the geometric solve)."""
-    return "geometric" in estimate.source or estimate.source == "landmarks"
+    """Whether the map's geometry fixed this estimate: mapped landmarks (its source names the
+    geometric solve) or the map's 3D points (``structure``)."""
+    return "geometric" in estimate.source or estimate.source in ("landmarks", "structure")
 
 
 class VisionAdapter:

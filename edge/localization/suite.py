@@ -15,6 +15,10 @@ Methods (keys):
   it consistent with the prior, else the prior stands. From a single image, no GPS, no
   compass;
 - ``edge_compass``: the same with the compass reading as the heading measurement;
+- ``structure``: the camera's pose from the image's features matched to a built map's 3D points
+  (PnP with RANSAC, :mod:`.structure`); the keyframes whose points are candidates are those
+  near the caller's prior, else those this frame's place match found; the pose is the matches'
+  alone. Only with a map that holds structure (``edge map build``, COLMAP);
 - ``landmarks``: the pose the detected landmarks alone fix, the association (which mapped
   landmark each detection is) chosen with a prior (the caller's filter prior, else the place
   fix) and vetoed where the landmarks alone put the pose outside that
@@ -55,12 +59,13 @@ from ..geodesy import Datum, geodetic_to_local, local_to_geodetic
 from .combine import CombineSettings, Pose, landmarks_alone, with_prior
 from .geometric import GeometricConfig, Observation, load_landmark_map, locate
 from .place import PlaceDatabase, PlaceRecognizer
+from .structure import StructureConfig, StructureLocalizer, StructureMap
 from ..map.folder import MapFolder
 from ..map.footprint import DEFAULT_RADIUS_M, Footprint
 from .regressors import EdgeCNN, PaperFFNN, WholeImageRegressor
 
 PAPER_METHODS = ("frcnn_ffnn", "cnn", "alexnet")
-EDGE_METHODS = ("edge_cnn", "place", "geometric", "edge", "edge_compass", "landmarks")
+EDGE_METHODS = ("edge_cnn", "place", "geometric", "edge", "edge_compass", "landmarks", "structure")
 ALL_METHODS = PAPER_METHODS + EDGE_METHODS
 PLACE_BOUND = ("frcnn_ffnn", "cnn", "alexnet", "edge_cnn")   # trained on the suite's street: its coordinates
 
@@ -167,6 +172,13 @@ class LocalizationSuite:
         # on a map of another place, the models that regress the suite's street say nothing
         self.place_bound_left_out = sorted(wanted & set(PLACE_BOUND)) if self.map is not None else []
         wanted -= set(self.place_bound_left_out)
+        # structure needs a map that holds it; asked for by name without one, an error
+        has_structure = self.map is not None and "structure" in self.map.manifest["files"]
+        if "structure" in wanted and not has_structure:
+            if methods is not None and "structure" in methods and self.map is not None:
+                raise ValueError(f"{self.map.root}: the map holds no structure (rebuild it with edge map build "
+                                 "and the mapping extra: pip install 'edge[mapping]')")
+            wanted.discard("structure")
         self.methods = [m for m in ALL_METHODS if m in wanted]
         needs_detector = wanted & {"frcnn_ffnn", "geometric", "edge", "edge_compass", "landmarks"}
         self.detector = Detector(member("detector"), threads=threads) if needs_detector else None
@@ -190,10 +202,18 @@ class LocalizationSuite:
                 entry_for(db_file)
             entry_for(map_file)                      # the surveyed map is checked like a model
         db = None
-        if wanted & {"place", "edge", "edge_compass", "landmarks"}:
+        if wanted & {"place", "edge", "edge_compass", "landmarks", "structure"}:   # structure: candidates without a prior
             db = PlaceDatabase.load(db_file)
             self.place = PlaceRecognizer(db, **place_cfg.get("recognizer", {}))
         self.landmarks = load_landmark_map(map_file)
+        self.structure = None
+        if "structure" in wanted:
+            st = cfg.get("structure", {})
+            self.structure = StructureLocalizer(StructureMap.load(self.map.file("structure")), self.map.camera,
+                                                StructureConfig(**st.get("localizer", {})))
+            self.structure_candidates = int(st.get("candidates", 20))
+            self.structure_floor = (float(st.get("min_sigma_m", 0.3)), float(st.get("min_sigma_heading_deg", 0.5)))
+            self.keyframe_poses = db.poses
         if self.map is not None:
             self.footprint = self.map.footprint
         else:                                    # the suite's street: where its survey images were taken
@@ -263,11 +283,18 @@ class LocalizationSuite:
             with _timed(spent, "edge_cnn"):
                 cnn = self._edge_cnn(image_bgr, out.estimates)
         place = None
-        if self.place is not None and "place" not in skip:
+        self._place_matches = []
+        # with structure and a prior, the place match is needed only by the methods that use it
+        place_needed = bool(set(self.methods) & {"place", "edge", "edge_compass", "landmarks"}) or prior is None
+        if self.place is not None and "place" not in skip and place_needed:
             with _timed(spent, "place"):
                 place = self._place(image_bgr, exclude_survey_image, prior, cnn, out.estimates)
-        with _timed(spent, "geometric"):
-            self._geometric(obs, place, cnn, prior, compass_deg, out.estimates)
+        if self.structure is not None:
+            with _timed(spent, "structure"):
+                self._structure(image_bgr, prior, out.estimates)
+        if self.detector is not None or "geometric" in self.methods:
+            with _timed(spent, "geometric"):
+                self._geometric(obs, place, cnn, prior, compass_deg, out.estimates)
         return out
 
     # -- the stages ------------------------------------------------------------------------
@@ -298,11 +325,39 @@ class LocalizationSuite:
             fix = self.place.query(image_bgr, exclude=exclude, prior=hint)
         if fix is None:
             return None
+        self._place_matches = fix.matches
         pose = Pose(fix.east_m, fix.north_m, fix.heading_deg, fix.sigma_m * self.k_place_pos,
                     fix.sigma_heading_deg * self.k_place_heading, fix.support)
         if "place" in self.methods:
             est["place"] = self._estimate("place", pose, "place", fix.support)
         return pose
+
+    def structure_keyframes(self, prior: Prior | None, place_matches=()) -> np.ndarray:
+        """The keyframes whose 3D points are this frame's candidates: near the prior (within 3
+        sigma + 10 m, facing within 60 degrees where the prior's heading is known to 30), the
+        nearest first; without a prior, the keyframes a place match verified and their
+        neighbours in the survey."""
+        poses = self.keyframe_poses
+        if prior is not None:
+            d = np.hypot(poses[:, 0] - prior.east_m, poses[:, 1] - prior.north_m)
+            ok = d <= 3.0 * prior.sigma_m + 10.0
+            if prior.heading_sigma_deg < 30.0:
+                ok &= np.abs((poses[:, 2] - prior.heading_deg + 180.0) % 360.0 - 180.0) < 60.0
+            idx = np.flatnonzero(ok)
+            return idx[np.argsort(d[idx], kind="stable")][: self.structure_candidates]
+        near = {j for m in place_matches for j in range(m.index - 3, m.index + 4) if 0 <= j < len(poses)}
+        return np.array(sorted(near), np.int64)
+
+    def _structure(self, image_bgr, prior: Prior | None, est: dict) -> None:
+        keyframes = self.structure_keyframes(prior, self._place_matches if prior is None else ())
+        if len(keyframes) == 0:
+            return
+        f = self.structure.locate(image_bgr, keyframes)
+        if f is None:
+            return
+        floor_m, floor_h = self.structure_floor
+        pose = Pose(f.east_m, f.north_m, f.heading_deg, max(f.sigma_m, floor_m), max(f.sigma_heading_deg, floor_h))
+        est["structure"] = self._estimate("structure", pose, "structure", f.inliers)
 
     def _geometric(self, obs: list[Observation], place: Pose | None, cnn: Pose | None, prior: Prior | None,
                    compass_deg: float | None, est: dict) -> None:

@@ -128,7 +128,7 @@ class ImuConfig:
 # each vision stage's latency on the reference machine (2 cores, int8 models; the medians of
 # `edge replay --latency measured` on the urban-canyon drive, seed 42), for modelled replay
 DEFAULT_STAGE_LATENCY_MS = {"decode": 1.0, "detector": 11.0, "edge_cnn": 1.7, "place": 34.0, "geometric": 2.0,
-                            "paper": 60.0}
+                            "paper": 60.0, "structure": 40.0}
 
 
 @dataclass
@@ -140,9 +140,12 @@ class VisionConfig:
     init_min_support: int = 40  # ... and this many to place a filter that nothing else placed
     precision: str = "int8"
     threads: int = 2
-    methods: list[str] = field(default_factory=lambda: ["edge_cnn", "place", "edge", "landmarks"])
+    methods: list[str] = field(default_factory=lambda: ["edge_cnn", "place", "edge", "landmarks", "structure"])
+                                # (structure runs only with a map that holds it; left out otherwise)
     fuse: str = "landmarks"     # the method whose estimate enters the filter (landmarks: the pose the
                                 # mapped landmarks alone fix; the filter only picks the association)
+    prefer_structure: bool = True   # with a map that holds structure (edge map build), fuse its PnP
+                                # pose first; fuse and fuse_fallback where it gives none
     fuse_fallback: list[str] = field(default_factory=list)   # where it gives none: the first of these
                                 # that does (e.g. edge: landmarks with the place fix as prior, both vision's
                                 # own; off: along a street its place fixes run 10-30 m off and reset the filter)
@@ -233,7 +236,15 @@ CHOICES = {
 # gps.receiver: the names of the shipped presets (receiver_names()), checked when it is loaded
 CHIP_RATES_HZ = {"hmc5883l": HMC_RATES_HZ, "qmc5883l": QMC_RATES_HZ}
 CHIP_ADDRESSES = {"hmc5883l": HMC_ADDRESS, "qmc5883l": QMC_ADDRESS}
-FUSABLE = ("landmarks", "edge", "place", "geometric", "edge_cnn")   # methods that state their uncertainty
+FUSABLE = ("landmarks", "edge", "place", "geometric", "edge_cnn", "structure")
+
+
+def fuse_order(v: VisionConfig) -> tuple[str, ...]:
+    """The methods whose estimate may enter the filter, first preferred (one fix a frame):
+    structure (where ``prefer_structure``; only a map that holds it gives one), then ``fuse``,
+    then ``fuse_fallback``."""
+    order = (v.fuse, *v.fuse_fallback)
+    return ("structure", *(m for m in order if m != "structure")) if v.prefer_structure else order   # methods that state their uncertainty
 
 
 def range_of(name: str) -> tuple[float, float] | None:

@@ -48,6 +48,8 @@ class VisionStage:
                                        threads=cfg.threads, methods=tuple(dict.fromkeys(cfg.methods)),
                                        map_dir=map_dir or cfg.map or None)
         stages = ["detector", "place", "geometric"]
+        if self.suite.structure is not None:
+            stages.append("structure")
         if self.suite.edge_cnn is not None:
             stages.append("edge_cnn")
         if any(m in self.suite.methods for m in ("frcnn_ffnn", "cnn", "alexnet")):

@@ -7,9 +7,11 @@ database from them (ORB, :class:`edge.localization.place.PlaceDatabase`); detect
 them and triangulate (:mod:`.landmarks`); the footprint is the keyframes' positions with
 ``radius_m``. The map's datum is the first session's first good fix unless given.
 
-Structure from motion (pycolmap) is not used yet: the keyframes are geotagged by the smoothed
-GPS and the compass alone, so the map's georegistration is the survey GPS's (a consumer receiver's
-wandering bias stays in the map); see the README's status.
+Structure (``structure=True``, the default; needs the mapping extra, pycolmap): the keyframes are
+reconstructed by COLMAP with their geotags as pose priors (:mod:`.sfm`), and the 3D points with the
+robot's own SIFT descriptors become ``structure.npz``, what ``structure`` localizes against (2D-3D
+matches, PnP). The georegistration is still the survey GPS's: a consumer receiver's slow bias,
+averaged over the drives, stays in the map (``stats.georegistration_sigma_m``).
 """
 
 from __future__ import annotations
@@ -34,7 +36,10 @@ from edge.localization.suite import find_suite
 from edge.map.folder import MapFolder, write_manifest
 from edge.map.footprint import DEFAULT_RADIUS_M, Footprint
 
+from edge.localization.structure import StructureMap
+
 from .landmarks import Ray, triangulate
+from .sfm import Keyframe, pycolmap_version, reconstruct
 from .survey import Survey, Trajectory, read_survey, smooth
 
 SHARP_MIN = 15.0                 # variance of the Laplacian below this: a blurred frame, no keyframe
@@ -72,8 +77,15 @@ def _git_commit() -> str | None:
 def build_map(sessions, out, models_dir="models", *, intrinsics: CameraIntrinsics | None = None,
               declination_deg: float | None = None, datum: Datum | None = None, spacing_m: float = 1.0,
               turn_deg: float = 10.0, radius_m: float = DEFAULT_RADIUS_M, camera_height_m: float = 1.25,
-              features: int = 400, name: str | None = None, command: str = "", progress=print) -> dict:
+              features: int = 400, name: str | None = None, command: str = "", structure: bool = True,
+              seed: int = 0, progress=print) -> dict:
     started = time.monotonic()
+    if structure:
+        try:
+            import pycolmap  # noqa: F401
+        except ImportError:
+            raise ValueError("structure from motion needs pycolmap: pip install 'edge[mapping]' "
+                             "(or build without it: --no-structure)") from None
     out = Path(out)
     if out.exists() and any(out.iterdir()):
         raise ValueError(f"{out}: exists and is not empty (a map is written to a new folder)")
@@ -131,6 +143,32 @@ def build_map(sessions, out, models_dir="models", *, intrinsics: CameraIntrinsic
     progress("place database...")
     cam_dict = {"fx": cam.fx, "fy": cam.fy, "cx": cam.cx, "cy": cam.cy, "width": cam.width, "height": cam.height}
     db = PlaceDatabase.build(images, np.array(poses), cam_dict, features)
+    sfm_stats, sfm_files = None, {}
+    if structure:
+        progress(f"structure from motion over {len(poses)} keyframes (COLMAP)...")
+        stated = float(np.median(np.concatenate([s.gps_sigma_m for s in surveys])))
+        kfs = [Keyframe(nm, g, e, n, camera_height_m, h, max(stated / 2.0, 0.05))
+               for (nm, g), (e, n, h) in zip(images, poses, strict=True)]
+        st = reconstruct(kfs, cam_dict, seed=seed, progress=progress)
+        smap = StructureMap.from_lists(st.xyz, st.descriptors, st.seen_by, st.centres[:, 2])
+        out.mkdir(parents=True, exist_ok=True)
+        if len(smap):
+            smap.save(out / "structure.npz")
+            sfm_files = {"structure": "structure.npz"}
+        else:                                   # every model refused: the map localizes without structure
+            progress("  structure: no model placed consistently with its geotags; the map holds no structure")
+        r = st.georeg_residual_m
+        sfm_stats = {"engine": f"COLMAP (pycolmap {pycolmap_version()}), incremental, GPS pose priors",
+                     "keyframes_registered": int(st.registered.sum()), "models": st.models,
+                     "models_refused": st.models_refused,
+                     "points": len(smap), "mean_track": float(st.track.mean()) if len(st.track) else 0.0,
+                     "reprojection_error_px": st.mean_reprojection_px,
+                     "points_per_keyframe": float(np.mean([len(x) for x in st.seen_by])) if st.seen_by else 0.0,
+                     "centre_to_geotag_m": {"mean": float(r.mean()) if len(r) else None,
+                                            "p95": float(np.percentile(r, 95)) if len(r) else None},
+                     "log": st.log}
+        progress(f"  structure: {len(smap)} points, {int(st.registered.sum())} of {len(poses)} keyframes in "
+                 f"{st.models} model(s), reprojection {st.mean_reprojection_px:.2f} px")
     progress(f"triangulating {len(rays)} detections...")
     landmarks, lm_stats = triangulate(rays, camera_height_m)
     footprint = Footprint(np.array(poses)[:, :2], radius_m)
@@ -143,8 +181,9 @@ def build_map(sessions, out, models_dir="models", *, intrinsics: CameraIntrinsic
         "source": "triangulated from the detector's boxes across keyframes (edge map build)",
         "landmarks": landmarks}, indent=1) + "\n")
     (out / "footprint.json").write_text(json.dumps(footprint.to_json()) + "\n")
+    extra = {"centres": st.centres, "reconstructed_heading_deg": st.headings_deg} if structure else {}
     np.savez_compressed(out / "keyframes.npz", poses=np.array(poses), names=np.array(names),
-                        points=np.diff(db.starts))
+                        points=np.diff(db.starts), **extra)
     georeg = np.concatenate([tr.residual_m[tr.inlier] for tr in trajectories])
     # the map's own error: the survey receiver's slow bias (a Gauss-Markov process of time
     # constant BIAS_TAU_S), averaged over the time driven T, keeps a variance of sigma^2 2 tau / T;
@@ -165,17 +204,18 @@ def build_map(sessions, out, models_dir="models", *, intrinsics: CameraIntrinsic
                                 "min": int(np.min(np.diff(db.starts)))},
         "landmarks": lm_stats, "footprint_area_m2": footprint.area_m2(),
         "footprint_radius_m": radius_m, "spacing_m": spacing_m,
+        "structure": sfm_stats,
         "seconds": round(time.monotonic() - started, 1),
     }
     built = {"command": command, "sessions": [str(p) for p in sessions], "commit": _git_commit(),
              "machine": f"{platform.node()} ({platform.machine()}, {platform.python_version()})",
              "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
              "detector": suite["models"]["detector"].format(precision="int8"),
-             "sfm": "none: keyframes geotagged by the smoothed GPS and the compass"}
+             "sfm": sfm_stats["engine"] if sfm_stats else "none: keyframes geotagged by the smoothed GPS and the compass"}
     write_manifest(out, name=name or out.name, datum=datum, declination_deg=surveys[0].declination_deg,
                    camera={**cam_dict, "distortion": list(cam.distortion)},
                    files={"place_db": "place-db.npz", "landmarks": "landmarks.json", "footprint": "footprint.json",
-                          "keyframes": "keyframes.npz"}, built=built, stats=stats)
+                          "keyframes": "keyframes.npz", **sfm_files}, built=built, stats=stats)
     stats["bytes"] = sum(f.stat().st_size for f in out.iterdir() if f.is_file())
     MapFolder.load(out)                      # what was written is a map
     return {"map": str(out), "datum": datum.__dict__, **stats, "trajectories": trajectories, "surveys": surveys,

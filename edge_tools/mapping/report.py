@@ -1,5 +1,6 @@
 """The map's report: a picture of the map (keyframes, landmarks and footprint in the map's ENU
-plane), points per keyframe, the survey GPS about its smoothed track (georegistration residuals)
+plane, with the structure's 3D points and reconstructed keyframe centres where the map holds
+them), points per keyframe, the survey GPS about its smoothed track (georegistration residuals)
 and the landmarks' reprojection residuals."""
 
 from __future__ import annotations
@@ -39,18 +40,39 @@ def write_report(result: dict, out_dir) -> list[Path]:
         ax.plot(tr.en[:, 0], tr.en[:, 1], "-", lw=0.8, color="tab:orange")
     ax.quiver(poses[:, 0], poses[:, 1], np.sin(np.radians(poses[:, 2])), np.cos(np.radians(poses[:, 2])),
               scale=40, width=0.002, color="tab:blue")
+    sfm = rep.get("structure")
+    if (out_dir / "structure.npz").is_file():
+        with np.load(out_dir / "structure.npz") as z:
+            xyz = z["xyz"]
+        ax.plot(xyz[:, 0], xyz[:, 1], ",", color="0.4", alpha=0.5, zorder=0)
+        if "centres" in kf.files:
+            c = kf["centres"]
+            ax.plot(c[:, 0], c[:, 1], ".", ms=2, color="tab:purple")
     for lm in result["landmark_rows"]:
         ax.plot(lm["east_m"], lm["north_m"], "^" if lm["facing_deg"] is not None else "s", color="tab:green", ms=7)
         ax.annotate(lm["cls"], (lm["east_m"], lm["north_m"]), fontsize=6, xytext=(3, 3), textcoords="offset points")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
-    ax.set_title(f"{len(poses)} keyframes (arrows), {len(result['landmark_rows'])} landmarks (green), GPS (red; "
-                 f"x refused), footprint {rep['footprint_area_m2']:.0f} m^2 (blue)", fontsize=8)
+    title = (f"{len(poses)} keyframes (arrows), {len(result['landmark_rows'])} landmarks (green), GPS (red; "
+             f"x refused), footprint {rep['footprint_area_m2']:.0f} m^2 (blue)")
+    if sfm:
+        c2g = sfm["centre_to_geotag_m"]
+        title += (f"\nstructure: {sfm['points']} 3D points (grey), {sfm['keyframes_registered']} keyframes reconstructed "
+                  f"in {sfm['models']} model(s) (purple), {c2g['mean'] or 0:.2f} m from their geotags (mean), "
+                  f"reprojection {sfm['reprojection_error_px']:.2f} px")
+    ax.set_title(title, fontsize=8)
     a2 = fig.add_subplot(3, 2, 2)
-    a2.hist(points, bins=30, color="tab:blue")
-    a2.set_xlabel("ORB points per keyframe")
-    a2.set_title(f"points per keyframe: mean {np.mean(points):.0f}", fontsize=9)
+    a2.hist(points, bins=30, color="tab:blue", alpha=0.7, label="ORB (place database)")
+    title2 = f"points per keyframe: ORB mean {np.mean(points):.0f}"
+    if (out_dir / "structure.npz").is_file():
+        with np.load(out_dir / "structure.npz") as z:
+            per = np.diff(z["starts"])
+        a2.hist(per, bins=30, color="tab:purple", alpha=0.7, label="3D points seen (structure)")
+        title2 += f", 3D points seen mean {np.mean(per):.0f}"
+        a2.legend(fontsize=7)
+    a2.set_xlabel("points per keyframe")
+    a2.set_title(title2, fontsize=9)
     a3 = fig.add_subplot(3, 2, 4)
     for s, tr in zip(result["surveys"], result["trajectories"], strict=True):
         a3.plot(s.gps_t, tr.residual_m, ".", ms=3)

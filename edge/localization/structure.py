@@ -1,0 +1,232 @@
+"""Localization against a map's structure: a query image's SIFT features matched to the map's 3D
+points (2D-3D), the camera's pose solved by PnP with RANSAC and refined, its covariance from the
+reprojection residuals.
+
+The map's points are what ``edge map build`` reconstructed from the survey keyframes (COLMAP,
+:mod:`edge_tools.mapping.sfm`), stored with the robot's own descriptors. Which points are
+candidates is chosen by keyframes (those near a prior: the filter's position, or the keyframes a
+place match found); the pose itself is computed from the matches alone, never from the prior.
+
+Frames: ENU metres of the map's datum (up from the datum's height); headings degrees clockwise
+from true north; the camera x right, y down, z forward; pixel coordinates continuous (the
+top-left pixel's centre at 0.5, 0.5).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+DESCRIPTOR_BYTES = 128
+# OpenCV's default (0.04) finds about 200 features in a 320 x 240 street view; 0.015 about 450
+CONTRAST_THRESHOLD = 0.015
+
+
+class SiftFeatures:
+    """OpenCV SIFT with COLMAP's descriptor convention (L1-root normalised, times 512, as bytes),
+    so the map builder's and the robot's descriptors are the same."""
+
+    def __init__(self, features: int = 1000, contrast: float = CONTRAST_THRESHOLD):
+        self.sift = cv2.SIFT_create(nfeatures=features, contrastThreshold=contrast)
+
+    def detect(self, grey: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Points (n, 2) px (continuous), descriptors (n, 128) uint8, scales (n,) px, orientations
+        (n,) rad of a grey (or BGR) image."""
+        if grey.ndim == 3:
+            grey = cv2.cvtColor(grey, cv2.COLOR_BGR2GRAY)
+        kps, desc = self.sift.detectAndCompute(grey, None)
+        if desc is None or not kps:
+            z = np.zeros(0, np.float32)
+            return np.zeros((0, 2), np.float32), np.zeros((0, DESCRIPTOR_BYTES), np.uint8), z, z
+        pts = np.array([k.pt for k in kps], np.float32) + 0.5
+        d = desc.astype(np.float32)
+        d /= np.maximum(d.sum(axis=1, keepdims=True), 1e-9)
+        d = np.clip(np.round(512.0 * np.sqrt(d)), 0, 255).astype(np.uint8)
+        scale = np.array([k.size / 2.0 for k in kps], np.float32)
+        angle = np.radians(np.array([k.angle for k in kps], np.float32))
+        return pts, d, scale, angle
+
+
+def camera_heading_deg(cam_from_world: np.ndarray) -> float:
+    """The heading (deg clockwise from north) of a camera's optical axis, from its rotation
+    (3x3, world ENU to camera)."""
+    z = np.asarray(cam_from_world)[2]          # the optical axis in the world
+    return float(math.degrees(math.atan2(z[0], z[1])) % 360.0)
+
+
+def tilt_deg(cam_from_world: np.ndarray) -> tuple[float, float]:
+    """(pitch, roll) of the camera in degrees: the optical axis above the horizon, and the image's
+    x axis above the horizon (0, 0 for a level camera)."""
+    r = np.asarray(cam_from_world)
+    return (float(math.degrees(math.asin(np.clip(r[2, 2], -1, 1)))),
+            float(math.degrees(math.asin(np.clip(-r[0, 2], -1, 1)))))
+
+
+@dataclass
+class StructureMap:
+    """The 3D points of a map and which keyframes see them."""
+
+    xyz: np.ndarray               # (p, 3) ENU m
+    descriptors: np.ndarray       # (p, 128) uint8
+    starts: np.ndarray            # (k + 1,) CSR into ``seen``
+    seen: np.ndarray              # point indices, keyframe by keyframe
+    keyframe_up_m: np.ndarray     # (k,) the reconstructed camera heights (nan: not registered)
+
+    def save(self, path) -> Path:
+        path = Path(path)
+        np.savez_compressed(path, xyz=self.xyz.astype(np.float32), descriptors=self.descriptors,
+                            starts=self.starts, seen=self.seen, keyframe_up_m=self.keyframe_up_m)
+        return path
+
+    @classmethod
+    def load(cls, path) -> StructureMap:
+        with np.load(path, allow_pickle=False) as z:
+            return cls(z["xyz"].astype(np.float64), z["descriptors"], z["starts"], z["seen"],
+                       z["keyframe_up_m"].astype(np.float64))
+
+    @classmethod
+    def from_lists(cls, xyz, descriptors, seen_by: list[np.ndarray], keyframe_up_m) -> StructureMap:
+        starts = np.concatenate([[0], np.cumsum([len(s) for s in seen_by])]).astype(np.int64)
+        seen = np.concatenate(seen_by).astype(np.int32) if seen_by else np.zeros(0, np.int32)
+        return cls(np.asarray(xyz, np.float64), np.asarray(descriptors, np.uint8), starts, seen,
+                   np.asarray(keyframe_up_m, np.float64))
+
+    def points_of(self, keyframes) -> np.ndarray:
+        if len(keyframes) == 0:
+            return np.zeros(0, np.int64)
+        return np.unique(np.concatenate([self.seen[self.starts[k]:self.starts[k + 1]] for k in keyframes]))
+
+    def __len__(self) -> int:
+        return len(self.xyz)
+
+
+@dataclass(frozen=True)
+class StructureFix:
+    east_m: float                # the camera's centre
+    north_m: float
+    up_m: float
+    heading_deg: float           # of its optical axis, true
+    covariance: np.ndarray       # (3, 3): east m, north m, heading deg
+    inliers: int
+    matches: int
+    pitch_deg: float
+    roll_deg: float
+    rms_px: float
+
+    @property
+    def sigma_m(self) -> float:
+        return float(math.sqrt(max(self.covariance[0, 0], self.covariance[1, 1])))
+
+    @property
+    def sigma_heading_deg(self) -> float:
+        return float(math.sqrt(self.covariance[2, 2]))
+
+
+@dataclass(frozen=True)
+class StructureConfig:
+    ratio: float = 0.8               # Lowe's ratio test
+    min_inliers: int = 20            # PnP inliers a fix needs
+    min_inlier_ratio: float = 0.25   # of the ratio-tested matches
+    reprojection_px: float = 3.0     # RANSAC inlier threshold
+    max_tilt_deg: float = 20.0       # a pose pitched or rolled further is not the robot's
+    max_height_error_m: float = 1.0  # against the keyframes' camera height
+    pixel_sigma_floor: float = 0.7   # px: the residual sigma is at least this
+    features: int = 1000
+
+
+def _pose_outputs(rvec: np.ndarray, tvec: np.ndarray) -> np.ndarray:
+    r, _ = cv2.Rodrigues(rvec)
+    c = -r.T @ tvec.reshape(3)
+    return np.array([c[0], c[1], camera_heading_deg(r)])
+
+
+class StructureLocalizer:
+    def __init__(self, structure: StructureMap, camera: dict, cfg: StructureConfig | None = None):
+        self.map = structure
+        self.cfg = cfg or StructureConfig()
+        self.k = np.array([[camera["fx"], 0, camera["cx"]], [0, camera["fy"], camera["cy"]], [0, 0, 1]], np.float64)
+        self.width = int(camera["width"])
+        self.sift = SiftFeatures(self.cfg.features)
+        self.matcher = cv2.BFMatcher(cv2.NORM_L2)
+        self._desc = structure.descriptors.astype(np.float32)
+
+    def locate(self, image: np.ndarray, keyframes) -> StructureFix | None:
+        """The camera's pose from the points the given keyframes see; None where the matches do
+        not fix it (too few, inconsistent, or a pose no robot's camera takes)."""
+        c = self.cfg
+        if image.shape[1] != self.width:
+            h = round(image.shape[0] * self.width / image.shape[1])
+            image = cv2.resize(image, (self.width, h), interpolation=cv2.INTER_AREA)
+        if len(self.map.points_of(np.asarray(keyframes, np.int64))) < c.min_inliers:
+            return None
+        pts, desc, _, _ = self.sift.detect(image)
+        return self.solve(pts, desc, keyframes)
+
+    def solve(self, pts: np.ndarray, desc: np.ndarray, keyframes) -> StructureFix | None:
+        """The pose from features (points (n, 2) px, continuous; descriptors (n, 128) uint8)."""
+        c = self.cfg
+        cand = self.map.points_of(np.asarray(keyframes, np.int64))
+        if len(cand) < c.min_inliers or len(desc) < c.min_inliers:
+            return None
+        pairs = self.matcher.knnMatch(desc.astype(np.float32), self._desc[cand], k=2)
+        good = [(m[0].queryIdx, m[0].trainIdx) for m in pairs if len(m) == 2 and m[0].distance < c.ratio * m[1].distance]
+        if len(good) < c.min_inliers:
+            return None
+        q = np.array([g[0] for g in good])
+        obj = self.map.xyz[cand[np.array([g[1] for g in good])]]
+        img = pts[q].astype(np.float64)
+        ok, rvec, tvec, inl = cv2.solvePnPRansac(obj, img, self.k, None, iterationsCount=300,
+                                                 reprojectionError=c.reprojection_px, confidence=0.999,
+                                                 flags=cv2.SOLVEPNP_AP3P)
+        if not ok or inl is None or len(inl) < c.min_inliers or len(inl) < c.min_inlier_ratio * len(good):
+            return None
+        inl = inl.ravel()
+        # RANSAC's inliers are those of a minimal sample's pose; refined, the inliers are chosen
+        # again by the refined pose (else the residuals are truncated and the covariance too small)
+        for _ in range(2):
+            rvec, tvec = cv2.solvePnPRefineLM(obj[inl], img[inl], self.k, None, rvec, tvec)
+            proj, _ = cv2.projectPoints(obj, rvec, tvec, self.k, None)
+            again = np.flatnonzero(np.linalg.norm(proj.reshape(-1, 2) - img, axis=1) < c.reprojection_px)
+            if len(again) < c.min_inliers:
+                return None
+            inl = again
+        rvec, tvec = cv2.solvePnPRefineLM(obj[inl], img[inl], self.k, None, rvec, tvec)
+        proj, jac = cv2.projectPoints(obj[inl], rvec, tvec, self.k, None)
+        res = (proj.reshape(-1, 2) - img[inl]).ravel()
+        n = len(inl)
+        rms = float(math.sqrt(np.mean(res ** 2)))
+        if rms > c.reprojection_px:
+            return None
+        r, _ = cv2.Rodrigues(rvec)
+        pitch, roll = tilt_deg(r)
+        centre = -r.T @ tvec.reshape(3)
+        kf_up = self.map.keyframe_up_m[np.asarray(keyframes, np.int64)]
+        kf_up = kf_up[~np.isnan(kf_up)]
+        if abs(pitch) > c.max_tilt_deg or abs(roll) > c.max_tilt_deg or \
+                (len(kf_up) and abs(centre[2] - float(np.median(kf_up))) > c.max_height_error_m):
+            return None
+        # the pose's covariance: Gauss-Newton's (J^T J)^-1 of the reprojection residuals (their
+        # own sigma, floored), carried to (east, north, heading) by the outputs' Jacobian
+        s2 = max(float(res @ res) / max(2 * n - 6, 1), c.pixel_sigma_floor ** 2)
+        j = jac[:, :6]
+        try:
+            cov_p = s2 * np.linalg.inv(j.T @ j)
+        except np.linalg.LinAlgError:
+            return None
+        p0 = np.concatenate([rvec.ravel(), tvec.ravel()])
+        g = np.zeros((3, 6))
+        for i in range(6):
+            d = np.zeros(6)
+            d[i] = 1e-6
+            hi = _pose_outputs(p0[:3] + d[:3], p0[3:] + d[3:])
+            lo = _pose_outputs(p0[:3] - d[:3], p0[3:] - d[3:])
+            diff = hi - lo
+            diff[2] = (diff[2] + 180.0) % 360.0 - 180.0
+            g[:, i] = diff / 2e-6
+        cov = g @ cov_p @ g.T
+        return StructureFix(float(centre[0]), float(centre[1]), float(centre[2]), camera_heading_deg(r),
+                            0.5 * (cov + cov.T), n, len(good), pitch, roll, rms)

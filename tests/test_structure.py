@@ -1,0 +1,135 @@
+"""Localization against a map's 3D points (edge.localization.structure): the PnP pose, its
+covariance against the scatter of repeated solves, the refusals, and the map file."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from edge.localization.structure import (SiftFeatures, StructureConfig, StructureLocalizer, StructureMap,
+                                         camera_heading_deg, tilt_deg)
+
+CAMERA = {"fx": 228.5, "fy": 228.5, "cx": 160.0, "cy": 120.0, "width": 320, "height": 240}
+K = np.array([[228.5, 0, 160.0], [0, 228.5, 120.0], [0, 0, 1]])
+
+
+def cam_from_world(heading_deg: float, pitch_deg: float = 0.0) -> np.ndarray:
+    """World ENU to the camera (x right, y down, z forward) of a camera facing ``heading_deg``."""
+    h, p = math.radians(heading_deg), math.radians(pitch_deg)
+    fwd = np.array([math.sin(h) * math.cos(p), math.cos(h) * math.cos(p), math.sin(p)])
+    right = np.array([math.cos(h), -math.sin(h), 0.0])
+    down = np.cross(fwd, right)
+    return np.vstack([right, down, fwd])
+
+
+def street(rng, n=300):
+    """Points on two facades either side of a street running north, 1-30 m ahead."""
+    side = rng.choice([-6.0, 6.0], n)
+    return np.column_stack([side + rng.normal(0, 0.2, n), rng.uniform(1, 40, n), rng.uniform(0, 6, n)])
+
+
+def project(xyz, r, c):
+    cam = (xyz - c) @ r.T
+    front = cam[:, 2] > 0.5
+    uv = cam[:, :2] / cam[:, 2:3] * K[0, 0] + K[:2, 2]
+    inside = front & (uv[:, 0] > 0) & (uv[:, 0] < 320) & (uv[:, 1] > 0) & (uv[:, 1] < 240)
+    return uv, inside
+
+
+def structure_map(xyz, rng):
+    desc = rng.integers(0, 256, (len(xyz), 128)).astype(np.uint8)
+    return StructureMap.from_lists(xyz, desc, [np.arange(len(xyz))], [1.25]), desc
+
+
+def test_heading_and_tilt_of_a_rotation():
+    assert camera_heading_deg(cam_from_world(0.0)) == pytest.approx(0.0, abs=1e-9)
+    assert camera_heading_deg(cam_from_world(90.0)) == pytest.approx(90.0)
+    assert camera_heading_deg(cam_from_world(250.0)) == pytest.approx(250.0)
+    pitch, roll = tilt_deg(cam_from_world(30.0, 5.0))
+    assert pitch == pytest.approx(5.0) and roll == pytest.approx(0.0, abs=1e-9)
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.floats(0, 360), st.floats(-20, 20), st.floats(-20, 20))
+def test_the_pose_is_recovered(heading, east, north):
+    rng = np.random.default_rng(1)
+    xyz = street(rng) + [east, north, 0.0]
+    # the camera 1.25 m up at (east, north - 5), turned toward the facades' points by heading
+    r = cam_from_world(heading)
+    c = np.array([east, north - 5.0, 1.25])
+    xyz = c + (xyz - c) @ np.array([[math.cos(math.radians(-heading)), -math.sin(math.radians(-heading)), 0],
+                                    [math.sin(math.radians(-heading)), math.cos(math.radians(-heading)), 0],
+                                    [0, 0, 1]]).T
+    uv, inside = project(xyz, r, c)
+    smap, desc = structure_map(xyz[inside], rng)
+    loc = StructureLocalizer(smap, CAMERA)
+    fix = loc.solve(uv[inside].astype(np.float32) + rng.normal(0, 0.5, (inside.sum(), 2)).astype(np.float32),
+                    desc, [0])
+    assert fix is not None
+    assert math.hypot(fix.east_m - c[0], fix.north_m - c[1]) < 0.3
+    assert abs((fix.heading_deg - heading + 180) % 360 - 180) < 0.5
+    assert fix.up_m == pytest.approx(1.25, abs=0.3)
+
+
+def test_the_covariance_matches_the_scatter():
+    """Over repeated pixel noise, (error)^T C^-1 (error) averages about 3 (east, north, heading)."""
+    rng = np.random.default_rng(7)
+    xyz = street(rng, 200)
+    r, c = cam_from_world(0.0), np.array([0.0, -5.0, 1.25])
+    uv, inside = project(xyz, r, c)
+    smap, desc = structure_map(xyz[inside], rng)
+    loc = StructureLocalizer(smap, CAMERA, StructureConfig(pixel_sigma_floor=0.0))
+    nis = []
+    for _ in range(60):
+        fix = loc.solve((uv[inside] + rng.normal(0, 1.0, (inside.sum(), 2))).astype(np.float32), desc, [0])
+        assert fix is not None
+        err = np.array([fix.east_m - c[0], fix.north_m - c[1], (fix.heading_deg + 180) % 360 - 180])
+        nis.append(float(err @ np.linalg.solve(fix.covariance, err)))
+    assert 2.0 < np.mean(nis) < 4.5
+
+
+def test_refusals():
+    rng = np.random.default_rng(3)
+    xyz = street(rng, 200)
+    r, c = cam_from_world(0.0), np.array([0.0, -5.0, 1.25])
+    uv, inside = project(xyz, r, c)
+    smap, desc = structure_map(xyz[inside], rng)
+    loc = StructureLocalizer(smap, CAMERA)
+    pts = uv[inside].astype(np.float32)
+    assert loc.solve(pts[:10], desc[:10], [0]) is None                   # too few features
+    shuffled = rng.permutation(len(pts))
+    assert loc.solve(pts[shuffled], desc, [0]) is None                   # matches with no geometry
+    assert loc.solve(pts, desc, []) is None                              # no candidate keyframes
+    # a camera 3 m up is no robot's: the keyframes' height says 1.25 m
+    high = np.array([0.0, -5.0, 4.25])
+    uv2, in2 = project(xyz, r, high)
+    both = inside & in2
+    smap2, desc2 = structure_map(xyz[both], rng)
+    assert StructureLocalizer(smap2, CAMERA).solve(uv2[both].astype(np.float32), desc2, [0]) is None
+
+
+def test_the_map_file_round_trips(tmp_path):
+    rng = np.random.default_rng(0)
+    xyz = rng.normal(size=(30, 3))
+    desc = rng.integers(0, 256, (30, 128)).astype(np.uint8)
+    m = StructureMap.from_lists(xyz, desc, [np.array([0, 1, 2]), np.array([], np.int32), np.array([2, 5])],
+                                [1.2, np.nan, 1.3])
+    back = StructureMap.load(m.save(tmp_path / "structure.npz"))
+    assert np.allclose(back.xyz, xyz, atol=1e-5) and (back.descriptors == desc).all()
+    assert list(back.points_of([0, 2])) == [0, 1, 2, 5] and len(back.points_of([1])) == 0
+    assert np.isnan(back.keyframe_up_m[1])
+
+
+def test_sift_descriptors_follow_colmaps_convention():
+    """L1-root normalised, times 512: unit length as floats / 512."""
+    rng = np.random.default_rng(0)
+    img = (rng.random((240, 320)) * 255).astype(np.uint8)
+    img = np.kron(img[::8, ::8], np.ones((8, 8), np.uint8))
+    pts, desc, scale, angle = SiftFeatures(500).detect(img)
+    assert len(desc) > 50 and desc.dtype == np.uint8 and pts.shape == (len(desc), 2)
+    norms = np.linalg.norm(desc.astype(float) / 512.0, axis=1)
+    assert np.all(np.abs(norms - 1.0) < 0.05)
