@@ -65,6 +65,17 @@ def select_keyframes(s: Survey, tr: Trajectory, spacing_m: float, turn_deg: floa
     return chosen
 
 
+def passes_per_place(en: np.ndarray, session: list[int], radius_m: float = 10.0) -> float:
+    """The median, over keyframes, of how many survey sessions have a keyframe within ``radius_m``
+    of it (1: each place driven once)."""
+    session = np.asarray(session)
+    counts = []
+    for p in en:
+        near = np.hypot(en[:, 0] - p[0], en[:, 1] - p[1]) <= radius_m
+        counts.append(len(np.unique(session[near])))
+    return float(np.median(counts)) if counts else 1.0
+
+
 def _git_commit() -> str | None:
     try:
         r = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
@@ -158,7 +169,7 @@ def build_map(sessions, out, models_dir="models", *, intrinsics: CameraIntrinsic
         else:                                   # every model refused: the map localizes without structure
             progress("  structure: no model placed consistently with its geotags; the map holds no structure")
         r = st.georeg_residual_m
-        sfm_stats = {"engine": f"COLMAP (pycolmap {pycolmap_version()}), incremental, GPS pose priors",
+        sfm_stats = {"engine": f"COLMAP (pycolmap {pycolmap_version()}), incremental; each model placed on the geotags and compass",
                      "keyframes_registered": int(st.registered.sum()), "models": st.models,
                      "models_refused": st.models_refused,
                      "points": len(smap), "mean_track": float(st.track.mean()) if len(st.track) else 0.0,
@@ -186,11 +197,13 @@ def build_map(sessions, out, models_dir="models", *, intrinsics: CameraIntrinsic
                         points=np.diff(db.starts), **extra)
     georeg = np.concatenate([tr.residual_m[tr.inlier] for tr in trajectories])
     # the map's own error: the survey receiver's slow bias (a Gauss-Markov process of time
-    # constant BIAS_TAU_S), averaged over the time driven T, keeps a variance of sigma^2 2 tau / T;
-    # it is in every keyframe and every landmark
+    # constant BIAS_TAU_S, the stated sigma per axis). A place is geotagged by the passes that
+    # saw it, each at one moment: its bias then, not the drive's average (a single pass keeps the
+    # whole sigma; this was sigma * sqrt(2 tau / T) before, which a one-survey map's 5.3 m
+    # keyframe error showed too small). Independent passes average: sigma / sqrt(passes)
     stated = float(np.median(np.concatenate([s.gps_sigma_m for s in surveys])))
-    driven = sum(float(s.gps_t[-1] - s.gps_t[0]) for s in surveys)
-    map_sigma = stated * math.sqrt(min(1.0, 2.0 * BIAS_TAU_S / max(driven, 1.0)))
+    passes = passes_per_place(np.array(poses)[:, :2], [int(nm.split("-")[0][1:]) for nm in names])
+    map_sigma = stated / math.sqrt(passes)
     stats = {
         "sessions": len(sessions), "keyframes": len(poses),
         "gps_fixes": int(sum(len(s.gps_t) for s in surveys)),
@@ -199,7 +212,7 @@ def build_map(sessions, out, models_dir="models", *, intrinsics: CameraIntrinsic
                                        "note": "the survey GPS's fixes about the smoothed track: its scatter; "
                                                "the receiver's slow bias is not in it (no SfM yet)"},
         "compass_bias_deg": [tr.compass_bias_deg for tr in trajectories],
-        "georegistration_sigma_m": round(map_sigma, 3),
+        "georegistration_sigma_m": round(map_sigma, 3), "passes_per_place": passes,
         "points_per_keyframe": {"mean": float(np.mean(np.diff(db.starts))),
                                 "min": int(np.min(np.diff(db.starts)))},
         "landmarks": lm_stats, "footprint_area_m2": footprint.area_m2(),
