@@ -92,5 +92,8 @@ def cmd_info(args) -> int:
               f"{s.get('keyframes')} keyframes, {(s.get('landmarks') or {}).get('landmarks')} landmarks, footprint "
               f"{s.get('footprint_area_m2', 0):.0f} m^2; built {(info['built'] or {}).get('date')} from "
               f"{len((info['built'] or {}).get('sessions', []))} session(s); files checked")
+        sfm = s.get("structure")
+        print(f"structure: {sfm['points']} 3D points from {sfm['keyframes_registered']} keyframes ({sfm['engine']})"
+              if sfm and "structure" in info["files"] else "structure: none (localization by place and landmarks)")
         print(json.dumps(info["files"], indent=1))
     return 0

@@ -322,6 +322,7 @@ def _map_summary(run: ReplayRun) -> dict:
     c = run.loop.counts
     return {"name": suite.map.name if suite.map is not None else f"{suite.file.name} (the models' own street)",
             "models_left_out": suite.place_bound_left_out,
+            "structure": "used" if suite.structure is not None else f"left out: {suite.structure_left_out}",
             "vision_fixes": c.get("vision_fixes", 0),
             "refused_off_map": c.get("vision_refused_off_map", 0),
             "refused_weak_evidence": c.get("vision_refused_weak_evidence", 0),

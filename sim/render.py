@@ -113,6 +113,8 @@ class Frame:
     jpeg: bytes
     boxes: list[Box]
     landmark_ids: np.ndarray = field(repr=False)  # (H, W) int16: landmark id; -1 sky or ground; -2 other objects
+    range_m: np.ndarray | None = field(default=None, repr=False)  # (H, W) float32: distance along each pixel
+    # centre's ray to what it sees (inf: sky); for tests that need the scene's geometry
 
 
 class Renderer:
@@ -199,7 +201,7 @@ class Renderer:
         decoded = cv2.imdecode(jpeg, cv2.IMREAD_COLOR)[..., ::-1]
         ids = ident.reshape(H, W)
         boxes = self._boxes(pose, ids, coverage)
-        return Frame(decoded.copy(), jpeg.tobytes(), boxes, ids.astype(np.int16))
+        return Frame(decoded.copy(), jpeg.tobytes(), boxes, ids.astype(np.int16), zbuf.reshape(H, W))
 
     # -- passes ----------------------------------------------------------------------
 

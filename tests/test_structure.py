@@ -133,3 +133,36 @@ def test_sift_descriptors_follow_colmaps_convention():
     assert len(desc) > 50 and desc.dtype == np.uint8 and pts.shape == (len(desc), 2)
     norms = np.linalg.norm(desc.astype(float) / 512.0, axis=1)
     assert np.all(np.abs(norms - 1.0) < 0.05)
+
+
+def test_a_model_is_placed_by_its_cameras_axes_and_geotags():
+    """A model in its own frame (turned, tilted, scaled, shifted) comes back onto the geotags:
+    its rotation from the cameras' axes and the compass, its scale and shift from the centres;
+    a straight drive (whose roll about the street the centres cannot tell) included."""
+    from edge_tools.mapping.sfm import Keyframe, align_to_geotags
+
+    rng = np.random.default_rng(5)
+    for path in ("straight", "corner"):
+        s = np.arange(40.0)
+        if path == "straight":
+            e, n, h = s * math.sin(math.radians(70)), s * math.cos(math.radians(70)), np.full(40, 70.0)
+        else:
+            e = np.where(s < 20, 0.0, s - 20)
+            n = np.where(s < 20, s, 20.0)
+            h = np.where(s < 20, 0.0, 90.0)
+        world = np.column_stack([e, n, np.full(40, 1.25)])
+        r_world = np.array([cam_from_world(x) for x in h])           # cam_from_world in the map's frame
+        # the model's frame: world = 2.5 * Q @ model + t
+        q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        if np.linalg.det(q) < 0:
+            q[:, 0] *= -1
+        scale, t = 2.5, np.array([30.0, -12.0, 4.0])
+        model = ((world - t) / scale) @ q                               # q^T (world - t) / scale
+        r_model = np.array([r @ q for r in r_world])                   # cam_from_model
+        kfs = [Keyframe(f"k{i}", np.zeros((2, 2), np.uint8), float(a), float(b), 1.25, float(c), 1.0)
+               for i, (a, b, c) in enumerate(zip(e + rng.normal(0, 0.5, 40), n + rng.normal(0, 0.5, 40), h))]
+        fit = align_to_geotags(r_model, model, kfs)
+        placed = fit.apply(model)
+        assert np.median(np.hypot(*(placed[:, :2] - world[:, :2]).T)) < 0.5, path
+        assert fit.scale == pytest.approx(scale, rel=0.05)
+        assert all(abs((fit.heading_deg(r) - x + 180) % 360 - 180) < 0.5 for r, x in zip(r_model, h))

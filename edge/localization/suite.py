@@ -172,12 +172,12 @@ class LocalizationSuite:
         # on a map of another place, the models that regress the suite's street say nothing
         self.place_bound_left_out = sorted(wanted & set(PLACE_BOUND)) if self.map is not None else []
         wanted -= set(self.place_bound_left_out)
-        # structure needs a map that holds it; asked for by name without one, an error
+        # structure needs a map that holds it (the default methods name it): left out otherwise, and said
         has_structure = self.map is not None and "structure" in self.map.manifest["files"]
+        self.structure_left_out = None
         if "structure" in wanted and not has_structure:
-            if methods is not None and "structure" in methods and self.map is not None:
-                raise ValueError(f"{self.map.root}: the map holds no structure (rebuild it with edge map build "
-                                 "and the mapping extra: pip install 'edge[mapping]')")
+            self.structure_left_out = ("no map" if self.map is None else
+                                       "the map holds no structure (edge map build with the mapping extra)")
             wanted.discard("structure")
         self.methods = [m for m in ALL_METHODS if m in wanted]
         needs_detector = wanted & {"frcnn_ffnn", "geometric", "edge", "edge_compass", "landmarks"}
@@ -214,6 +214,10 @@ class LocalizationSuite:
             self.structure_candidates = int(st.get("candidates", 20))
             self.structure_floor = (float(st.get("min_sigma_m", 0.3)), float(st.get("min_sigma_heading_deg", 0.5)))
             self.keyframe_poses = db.poses
+            self.keyframe_has_points = np.diff(self.structure.map.starts) > 0   # reconstructed and kept
+            if len(self.structure.map.starts) - 1 != len(db.poses):
+                raise ValueError(f"{self.map.root}: the structure's keyframes ({len(self.structure.map.starts) - 1}) "
+                                 f"are not the place database's ({len(db.poses)}): rebuild the map")
         if self.map is not None:
             self.footprint = self.map.footprint
         else:                                    # the suite's street: where its survey images were taken
@@ -334,13 +338,13 @@ class LocalizationSuite:
 
     def structure_keyframes(self, prior: Prior | None, place_matches=()) -> np.ndarray:
         """The keyframes whose 3D points are this frame's candidates: near the prior (within 3
-        sigma + 10 m, facing within 60 degrees where the prior's heading is known to 30), the
-        nearest first; without a prior, the keyframes a place match verified and their
+        sigma + 10 m, facing within 60 degrees where the prior's heading is known to 30, and
+        holding points: reconstructed in a model that was kept), the nearest first; without a prior, the keyframes a place match verified and their
         neighbours in the survey."""
         poses = self.keyframe_poses
         if prior is not None:
             d = np.hypot(poses[:, 0] - prior.east_m, poses[:, 1] - prior.north_m)
-            ok = d <= 3.0 * prior.sigma_m + 10.0
+            ok = (d <= 3.0 * prior.sigma_m + 10.0) & self.keyframe_has_points
             if prior.heading_sigma_deg < 30.0:
                 ok &= np.abs((poses[:, 2] - prior.heading_deg + 180.0) % 360.0 - 180.0) < 60.0
             idx = np.flatnonzero(ok)

@@ -1,0 +1,114 @@
+"""The `structure` method end to end on rendered images: a map folder whose 3D points are the
+simulator's own geometry (each keyframe's SIFT features at the depth the renderer saw, so the
+map is exact and what is tested is the localization, not the reconstruction), loaded by the
+localization suite, and frames between the keyframes localized against it: with the filter's
+prior, without one (the place match chooses the keyframes), and refused in a place the map does
+not hold."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from edge.localization.place import PlaceDatabase
+from edge.localization.structure import SiftFeatures, StructureMap
+from edge.localization.suite import LocalizationSuite, Prior, find_suite
+from edge.map.folder import write_manifest
+from edge.map.footprint import Footprint
+from edge.geodesy import Datum
+from sim.camera import CameraPose, Intrinsics
+from sim.render import Conditions, Renderer
+from sim.world import build_world
+
+ROOT = Path(__file__).resolve().parents[1]
+HEIGHT_M = 1.25
+
+
+@pytest.fixture(scope="module")
+def street(tmp_path_factory):
+    world = build_world(0)
+    renderer = Renderer(world)
+    intr = Intrinsics()
+    area = world.areas[0]
+    heading = area.heading_of(+1)
+    sift = SiftFeatures()
+    images, poses, xyz, desc, seen = [], [], [], [], []
+    for i, u in enumerate(np.arange(-24.0, 12.0, 1.0)):
+        e, n = area.to_enu(u, -1.0)
+        pose = CameraPose(float(e), float(n), HEIGHT_M, heading)
+        frame = renderer.render(pose, Conditions(), rng=np.random.default_rng(i))
+        grey = cv2.cvtColor(frame.image, cv2.COLOR_RGB2GRAY)
+        pts, d, _, _ = sift.detect(grey)
+        col, row = pts[:, 0].astype(int).clip(0, intr.width - 1), pts[:, 1].astype(int).clip(0, intr.height - 1)
+        rng_m = frame.range_m[row, col]
+        keep = np.isfinite(rng_m) & (rng_m < 60.0)
+        ray = np.column_stack([(pts[keep, 0] - intr.cx) / intr.fx, (pts[keep, 1] - intr.cy) / intr.fy,
+                               np.ones(keep.sum())])
+        ray /= np.linalg.norm(ray, axis=1, keepdims=True)
+        world_pts = pose.position + (ray @ pose.rotation().T) * rng_m[keep, None]
+        seen.append(np.arange(len(xyz), len(xyz) + len(world_pts)))
+        xyz.extend(world_pts)
+        desc.extend(d[keep])
+        images.append((f"s0-{i:08.2f}", grey))
+        poses.append((float(e), float(n), heading))
+    out = tmp_path_factory.mktemp("structure") / "street"
+    out.mkdir()
+    cam = {"fx": intr.fx, "fy": intr.fy, "cx": intr.cx, "cy": intr.cy, "width": intr.width, "height": intr.height}
+    PlaceDatabase.build(images, np.array(poses), cam).save(out / "place-db.npz")
+    StructureMap.from_lists(np.array(xyz), np.array(desc), seen, np.full(len(poses), HEIGHT_M)).save(
+        out / "structure.npz")
+    (out / "landmarks.json").write_text(json.dumps({"landmarks": []}))
+    (out / "footprint.json").write_text(json.dumps(Footprint(np.array(poses)[:, :2], 15.0).to_json()))
+    suite_cfg = json.loads(find_suite(ROOT / "models").read_text())
+    write_manifest(out, name="street", datum=Datum(**suite_cfg["datum"]), declination_deg=0.0, camera=cam,
+                   files={"place_db": "place-db.npz", "landmarks": "landmarks.json", "footprint": "footprint.json",
+                          "structure": "structure.npz"}, built={"command": "tests/test_structure_map.py"}, stats={})
+    suite = LocalizationSuite(find_suite(ROOT / "models"), map_dir=out, methods=("structure",))
+    return suite, renderer, area, heading
+
+
+def _query(renderer, area, u, v, heading, seed=99):
+    e, n = area.to_enu(u, v)
+    pose = CameraPose(float(e), float(n), HEIGHT_M, heading, pitch_deg=1.0, roll_deg=-0.5)
+    cond = Conditions(sun_azimuth_deg=120.0, exposure=0.9, noise_sigma=3.0)
+    frame = renderer.render(pose, cond, rng=np.random.default_rng(seed))
+    return cv2.cvtColor(frame.image, cv2.COLOR_RGB2BGR), float(e), float(n)
+
+
+def test_a_frame_between_keyframes_is_localized_with_the_filters_prior(street):
+    suite, renderer, area, heading = street
+    assert suite.structure is not None and suite.methods == ["structure"]
+    for u, v, dh in ((-10.5, -0.4, 3.0), (2.3, -1.8, -4.0)):
+        img, e, n = _query(renderer, area, u, v, heading + dh)
+        prior = Prior(e + 3.0, n - 2.0, 4.0, heading, 10.0)      # the filter a few metres off
+        timings = {}
+        est = suite.localize(img, prior=prior, timings=timings).estimates["structure"]
+        assert math.hypot(est.east_m - e, est.north_m - n) < 0.3
+        assert abs((est.heading_deg - (heading + dh) + 180) % 360 - 180) < 1.0
+        assert est.source == "structure" and est.support >= 20 and 0.3 <= est.sigma_m < 1.0
+        assert "place" not in timings                            # the prior chose the keyframes
+
+
+def test_without_a_prior_the_place_match_chooses_the_keyframes(street):
+    suite, renderer, area, heading = street
+    img, e, n = _query(renderer, area, -6.5, -1.0, heading)
+    timings = {}
+    est = suite.localize(img, timings=timings).estimates.get("structure")
+    assert "place" in timings
+    assert est is not None and math.hypot(est.east_m - e, est.north_m - n) < 0.3
+
+
+def test_a_place_the_map_does_not_hold_gives_no_fix(street):
+    suite, renderer, area, heading = street
+    other = renderer.world.areas[1]
+    img, e, n = _query(renderer, other, 0.0, -1.0, other.heading_of(+1))
+    # the filter wrongly in the mapped street: the keyframes there do not match this view
+    wrong = Prior(*area.to_enu(-6.0, -1.0).tolist(), 3.0, heading, 10.0)
+    assert "structure" not in suite.localize(img, prior=wrong).estimates
+    # the filter right, off the map: no keyframe near, nothing tried
+    assert "structure" not in suite.localize(img, prior=Prior(e, n, 3.0, other.heading_of(+1), 10.0)).estimates
