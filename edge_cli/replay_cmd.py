@@ -18,6 +18,9 @@ def register(groups) -> None:
     pace.add_argument("--speed", type=float, help="pace against the wall clock (1 = real time)")
     pace.add_argument("--fast", action="store_true", help="as fast as the machine allows (the default)")
     p.add_argument("--methods", help="vision methods to run, comma-separated (default: the configuration's)")
+    p.add_argument("--fuse", metavar="METHOD[,FALLBACK...]",
+                   help="the vision method fused, then the fallbacks where it gives none (default: the configuration's "
+                        "vision.fuse and vision.fuse_fallback; e.g. structure,landmarks against a map with structure)")
     p.add_argument("--out", metavar="OUT.mcap", help="write the output session (fused fix, detections, health)")
     p.add_argument("--report", metavar="DIR", help="write replay.json and the plots here")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
@@ -31,7 +34,7 @@ def register(groups) -> None:
 
 
 def cmd_replay(args) -> int:
-    from edge.loop.config import default_config, load_config
+    from edge.loop.config import default_config, load_config, recheck
     from edge.loop.replay import replay_session
     from edge_tools.replay_report import build_report, comparison_table, save_report, write_plots
 
@@ -50,8 +53,13 @@ def cmd_replay(args) -> int:
         cfg.vision.map = args.map
     if args.methods:
         cfg.vision.methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-        if cfg.vision.fuse not in cfg.vision.methods:
-            cfg.vision.methods.append(cfg.vision.fuse)
+    if args.fuse:
+        order = [m.strip() for m in args.fuse.split(",") if m.strip()]
+        cfg.vision.fuse, cfg.vision.fuse_fallback = order[0], order[1:]
+        recheck(cfg, "--fuse")
+    for m in (cfg.vision.fuse, *cfg.vision.fuse_fallback):
+        if m not in cfg.vision.methods:
+            cfg.vision.methods.append(m)
     if not args.quiet:
         eprint(f"edge replay: {args.session}, {'as fast as possible' if args.speed is None else f'{args.speed:g}x'}")
     run = replay_session(args.session, cfg, args.models, speed=args.speed, out_mcap=args.out,

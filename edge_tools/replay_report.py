@@ -24,7 +24,6 @@ from pathlib import Path
 import numpy as np
 
 from edge.geodesy import Datum, geodetic_to_local, local_to_geodetic
-from edge.loop.config import fuse_order
 from edge.loop.playback import session_start_ns
 from edge.loop.replay import ReplayRun
 from edge.session.channels import MissingChannel, labels, truth
@@ -261,8 +260,7 @@ def build_report(run: ReplayRun) -> dict:
                                          "seconds": float(inside.sum() / run.config.output.rate_hz)},
         "gps": gps,
         "vision": {m: _track(tr, points) for m, points in sorted(run.trace.vision.items())},
-        "fused_vision_method": (" > ".join(fuse_order(run.config.vision)) if run.vision is not None
-                                and getattr(run.vision.suite, "structure", None) is not None else run.config.vision.fuse),
+        "fused_vision_method": " > ".join((run.config.vision.fuse, *run.config.vision.fuse_fallback)),
         "nis": run.loop.nis_report(),
         "degradation": degradation(run, spans),
         "time_in_state_s": time_in_states(run),

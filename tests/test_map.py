@@ -104,10 +104,14 @@ def test_a_replay_against_the_map_localizes_in_it(survey):
     # the map is the survey GPS's, bias and all: vision in it is about as good as that GPS was
     assert rep["vision"]["place"]["position_error_m"]["mean"] < 8.0
     assert rep["vision_fused"]["wrong_place"] == 0
-    # where the map holds structure, its PnP pose is the fix fused, and it is in the map's frame
+    # structure fused where asked: its PnP pose where the map holds structure, else said and landmarks
+    rc, out = run_cli(["replay", str(session), "--map", str(work / "street"), "--models", str(ROOT / "models"),
+                       "--json", "--quiet", "--methods", "structure,place,landmarks", "--fuse", "structure,landmarks"])
+    rep = json.loads(out)
+    assert rc == 0 and rep["fused_vision_method"] == "structure > landmarks"
     if "structure" in MapFolder.load(work / "street").manifest["files"]:
-        assert rep["fused_vision_method"].startswith("structure")
+        assert rep["map"]["structure"] == "used"
         if "structure" in rep["vision"]:
             assert rep["vision"]["structure"]["position_error_m"]["mean"] < 8.0
     else:
-        assert rep["fused_vision_method"] == "landmarks" and rep["map"]["structure"].startswith("left out")
+        assert rep["map"]["structure"].startswith("left out") and "structure" not in rep["vision"]

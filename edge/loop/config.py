@@ -140,12 +140,9 @@ class VisionConfig:
     init_min_support: int = 40  # ... and this many to place a filter that nothing else placed
     precision: str = "int8"
     threads: int = 2
-    methods: list[str] = field(default_factory=lambda: ["edge_cnn", "place", "edge", "landmarks", "structure"])
-                                # (structure runs only with a map that holds it; left out otherwise)
+    methods: list[str] = field(default_factory=lambda: ["edge_cnn", "place", "edge", "landmarks"])
     fuse: str = "landmarks"     # the method whose estimate enters the filter (landmarks: the pose the
                                 # mapped landmarks alone fix; the filter only picks the association)
-    prefer_structure: bool = True   # with a map that holds structure (edge map build), fuse its PnP
-                                # pose first; fuse and fuse_fallback where it gives none
     fuse_fallback: list[str] = field(default_factory=list)   # where it gives none: the first of these
                                 # that does (e.g. edge: landmarks with the place fix as prior, both vision's
                                 # own; off: along a street its place fixes run 10-30 m off and reset the filter)
@@ -237,14 +234,7 @@ CHOICES = {
 CHIP_RATES_HZ = {"hmc5883l": HMC_RATES_HZ, "qmc5883l": QMC_RATES_HZ}
 CHIP_ADDRESSES = {"hmc5883l": HMC_ADDRESS, "qmc5883l": QMC_ADDRESS}
 FUSABLE = ("landmarks", "edge", "place", "geometric", "edge_cnn", "structure")
-
-
-def fuse_order(v: VisionConfig) -> tuple[str, ...]:
-    """The methods whose estimate may enter the filter, first preferred (one fix a frame):
-    structure (where ``prefer_structure``; only a map that holds it gives one), then ``fuse``,
-    then ``fuse_fallback``."""
-    order = (v.fuse, *v.fuse_fallback)
-    return ("structure", *(m for m in order if m != "structure")) if v.prefer_structure else order   # methods that state their uncertainty
+   # methods that state their uncertainty
 
 
 def range_of(name: str) -> tuple[float, float] | None:
@@ -358,6 +348,11 @@ def _apply(cfg: LoopConfig, raw: dict, where: str) -> None:
             except ConfigError as exc:
                 raise ConfigError(f"{where}: {exc}") from None
     return cfg
+
+
+def recheck(cfg: LoopConfig, where: str) -> None:
+    """The cross-checks again, after a command line changed a loaded configuration."""
+    _cross_checks(cfg, where)
 
 
 def _cross_checks(cfg: LoopConfig, where: str) -> None:

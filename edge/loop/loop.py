@@ -64,7 +64,7 @@ from ..fusion.measurements import YAW_RATE, Measurement
 from ..geodesy import Datum, Plane
 from ..lever_arm import LeverArm
 from ..localization.suite import Prior
-from .config import LoopConfig, fuse_order
+from .config import LoopConfig
 from .events import AccelEvent, CompassEvent, FrameEvent, GgaEvent, GpsEpochEvent, VisionEvent
 
 CONTRIBUTION_WINDOW_S = 2.0   # a sensor counts as feeding the fix if it updated the filter this recently
@@ -540,7 +540,7 @@ class Loop:
         for sink in self.sinks:
             sink.vision(result)
         v = self.config.vision
-        estimate = next((result.estimates[m] for m in fuse_order(v) if m in result.estimates), None)
+        estimate = next((result.estimates[m] for m in (v.fuse, *v.fuse_fallback) if m in result.estimates), None)
         if estimate is None:
             return
         self.counts["vision_fixes"] += 1
