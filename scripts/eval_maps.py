@@ -124,8 +124,9 @@ def _f(x, d=2):
 def table(results: dict) -> list[str]:
     lines = ["| map | keyframes: error vs truth mean / p95 (m) | landmarks (true: 23): mapped, median error (m) | "
              "repeat drive | vision (structure) mean / p95 (m) | vision (landmarks) mean / p95 (m) | vision (place) mean (m) | wrong-place fixes fused | "
-             "fused mean / max (m) | fused while GPS degraded (m) | GPS mean (m) | vision rate (Hz) |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "fused mean / max (m) | fused while GPS degraded (m) | fused mean / max, landmarks fused instead (m) | "
+             "GPS mean (m) | vision rate (Hz) |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for name, e in results.items():
         k, t = e["truth"]["keyframe_error_m"], e["truth"]
         for rn, rep in e["repeat"].items():
@@ -134,11 +135,13 @@ def table(results: dict) -> list[str]:
             pl = rep["vision"].get("place", {}).get("position_error_m", {})
             f, g = rep["fused"]["position_error_m"], rep["gps"]["position_error_m"]
             dd = rep.get("fused_during_gps_degradation", {}).get("position_error_m", {})
+            ab = (e.get("repeat_landmarks") or {}).get(rn, {}).get("fused", {}).get("position_error_m", {})
             lines.append(f"| {name} | {_f(k['mean'])} / {_f(k['p95'])} | {t['landmarks']}, "
                          f"{_f(t['landmark_error_m']['median'])} | {rn} | {_f(sv.get('mean'))} / {_f(sv.get('p95'))} | "
                          f"{_f(v.get('mean'))} / {_f(v.get('p95'))} | "
                          f"{_f(pl.get('mean'))} | {rep['vision_fused']['wrong_place']} of {rep['vision_fused']['n']} | "
-                         f"{_f(f['mean'])} / {_f(f['max'], 1)} | {_f(dd.get('mean'))} | {_f(g['mean'])} | "
+                         f"{_f(f['mean'])} / {_f(f['max'], 1)} | {_f(dd.get('mean'))} | "
+                         f"{_f(ab.get('mean'))} / {_f(ab.get('max'), 1)} | {_f(g['mean'])} | "
                          f"{_f(rep['frames']['vision_rate_hz'], 1)} |")
     return lines
 
@@ -160,11 +163,17 @@ def write_page(rec: dict, path: Path) -> None:
                if any(m not in rec["maps"] for m in MAPS) else []),
              *table(rec["maps"]), "",
              "Map builds (2 cores, " + ("with other work running" if rec.get("loaded") else "quiet") + "):", "",
-             "| map | surveys | keyframes | landmarks | size (MB) | build time (s) | georegistration sigma (m) |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
+             "| map | surveys | keyframes | landmarks | structure: 3D points, keyframes kept (models kept of all) | "
+             "reconstructed keyframes vs truth, mean / p95 (m) | size (MB) | build time (s) | georegistration sigma (m) |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for name, e in rec["maps"].items():
         b = e["build"]
+        sf = b.get("structure") or {}
+        rk = e["truth"].get("reconstructed_error_m") or {}
         lines.append(f"| {name} | {len(e['surveys'])} | {b['keyframes']} | {b['landmarks']['landmarks']} | "
+                     f"{sf.get('points', '-')}, {sf.get('keyframes_registered', '-')} "
+                     f"({(sf.get('models') or 0) - (sf.get('models_refused') or 0)} of {sf.get('models', '-')}) | "
+                     f"{_f(rk.get('mean'))} / {_f(rk.get('p95'))} | "
                      f"{b['bytes'] / 1e6:.1f} | {b['seconds']} | {b.get('georegistration_sigma_m', '-')} |")
     lines += ["", "Provenance per map:", ""]
     for name, e in rec["maps"].items():
@@ -210,6 +219,9 @@ def main() -> int:
     ap.add_argument("--replay-args", default="", help="more arguments for edge replay (e.g. '--methods "
                     "place,landmarks': the fused method and its place match only)")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--replay-workers", type=int, default=2, help="replays run side by side (default 2)")
+    ap.add_argument("--ab", action="store_true",
+                    help="replay each repeat drive a second time with landmarks fused (no structure): the A/B")
     ap.add_argument("--record", default=str(ROOT / "docs" / "results" / "maps.json"))
     ap.add_argument("--page", default=str(ROOT / "docs" / "results" / "maps.md"))
     ap.add_argument("--page-only", action="store_true", help="the page and plot from the record")
@@ -253,17 +265,27 @@ def main() -> int:
         build = json.loads(r.stdout)
         entry = {"surveys": [p.name for p in surveys], "build": build, "truth": georegistration(map_dir, surveys),
                  "repeat": {}, "provenance": {k: where[k] for k in ("commit", "dirty", "command", "date_utc", "machine")}}
-        for rep_name in [x for x in args.repeat.split(",") if x]:
-            print(f"  replaying {rep_name} against {name}...", file=sys.stderr, flush=True)
+        jobs = [(rep_name, key, extra) for rep_name in [x for x in args.repeat.split(",") if x]
+                for key, extra in (("repeat", shlex.split(args.replay_args)),
+                                   *((("repeat_landmarks", ["--methods", "place,landmarks", "--fuse", "landmarks"]),)
+                                     if args.ab else ()))]
+
+        def replay(job, map_dir=map_dir, name=name):
+            rep_name, key, extra = job
+            print(f"  replaying {rep_name} against {name} ({key})...", file=sys.stderr, flush=True)
             r = edge("replay", (sessions / f"{rep_name}.mcap").resolve(), "--map", map_dir, "--json", "--quiet",
-                     "--report", out / f"{name}-{rep_name}", *shlex.split(args.replay_args))
+                     "--report", out / f"{name}-{rep_name}-{key}", *extra)
             if r.returncode:
                 raise SystemExit(r.stderr)
-            rep = json.loads(r.stdout)
-            entry["repeat"][rep_name] = {k: rep[k] for k in ("fused", "gps", "vision", "vision_fused", "map", "frames",
-                                                              "degradation", "nis", "latency_measured_ms",
-                                                              "realtime_factor", "fused_during_gps_degradation",
-                                                              "fused_vision_method")}
+            return job, json.loads(r.stdout)
+
+        from concurrent.futures import ThreadPoolExecutor
+        with ThreadPoolExecutor(max(1, args.replay_workers)) as pool:
+            for (rep_name, key, _), rep in pool.map(replay, jobs):
+                entry.setdefault(key, {})[rep_name] = {
+                    k: rep[k] for k in ("fused", "gps", "vision", "vision_fused", "map", "frames", "degradation", "nis",
+                                        "latency_measured_ms", "realtime_factor", "fused_during_gps_degradation",
+                                        "fused_vision_method")}
         results[name] = entry
     print("\n".join(table(results)))
     if args.record:
