@@ -217,14 +217,16 @@ def demo_map(out: Path, session: Path, seed: int, models: str) -> dict:
     result = build_map([path], map_dir, models, progress=print, command="edge demo")
     files = write_report(result, map_dir)
     built = report_json(result)
-    print(f"  map {map_dir}: {built['keyframes']} keyframes, {built['landmarks']['landmarks']} landmarks; "
-          f"report {files[1]}")
+    sfm = built.get("structure") or {}
+    print(f"  map {map_dir}: {built['keyframes']} keyframes, {built['landmarks']['landmarks']} landmarks, "
+          f"{sfm.get('points', 0)} 3D points (structure from motion); report {files[1]}")
     _heading("the urban-canyon session replayed against that map (edge replay --map)")
     cfg = LoopConfig()
     cfg.vision.map = str(map_dir)
-    # the fused method and its place match only: on a triangulated map the `edge` diagnostic's
-    # association search can take seconds a frame (duplicated landmarks; see docs/maps.md)
-    cfg.vision.methods = ["place", "landmarks"]
+    # the fused method, its place match and the PnP pose against the map's 3D points (shown, not
+    # fused: on a one-survey map it carries the survey GPS's bias, docs/maps.md); not the `edge`
+    # diagnostic, whose association search on a triangulated map can take seconds a frame
+    cfg.vision.methods = ["place", "landmarks", "structure"]
     run = replay_session(session, cfg, models_dir=models)
     report = build_report(run)
     replay_dir = out / "against-map"

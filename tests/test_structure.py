@@ -45,6 +45,17 @@ def structure_map(xyz, rng):
     return StructureMap.from_lists(xyz, desc, [np.arange(len(xyz))], [1.25]), desc
 
 
+def north_view(seed: int, n: int = 200):
+    """A camera 5 m south of the origin looking north at a street's facades: its rotation and
+    centre, the points it sees in the image, and the map of them."""
+    rng = np.random.default_rng(seed)
+    xyz = street(rng, n)
+    r, c = cam_from_world(0.0), np.array([0.0, -5.0, 1.25])
+    uv, inside = project(xyz, r, c)
+    smap, desc = structure_map(xyz[inside], rng)
+    return rng, xyz, r, c, uv[inside], smap, desc
+
+
 def test_heading_and_tilt_of_a_rotation():
     assert camera_heading_deg(cam_from_world(0.0)) == pytest.approx(0.0, abs=1e-9)
     assert camera_heading_deg(cam_from_world(90.0)) == pytest.approx(90.0)
@@ -77,15 +88,11 @@ def test_the_pose_is_recovered(heading, east, north):
 
 def test_the_covariance_matches_the_scatter():
     """Over repeated pixel noise, (error)^T C^-1 (error) averages about 3 (east, north, heading)."""
-    rng = np.random.default_rng(7)
-    xyz = street(rng, 200)
-    r, c = cam_from_world(0.0), np.array([0.0, -5.0, 1.25])
-    uv, inside = project(xyz, r, c)
-    smap, desc = structure_map(xyz[inside], rng)
+    rng, _, _, c, uv, smap, desc = north_view(7)
     loc = StructureLocalizer(smap, CAMERA, StructureConfig(pixel_sigma_floor=0.0))
     nis = []
     for _ in range(60):
-        fix = loc.solve((uv[inside] + rng.normal(0, 1.0, (inside.sum(), 2))).astype(np.float32), desc, [0])
+        fix = loc.solve((uv + rng.normal(0, 1.0, uv.shape)).astype(np.float32), desc, [0])
         assert fix is not None
         err = np.array([fix.east_m - c[0], fix.north_m - c[1], (fix.heading_deg + 180) % 360 - 180])
         nis.append(float(err @ np.linalg.solve(fix.covariance, err)))
@@ -93,13 +100,9 @@ def test_the_covariance_matches_the_scatter():
 
 
 def test_refusals():
-    rng = np.random.default_rng(3)
-    xyz = street(rng, 200)
-    r, c = cam_from_world(0.0), np.array([0.0, -5.0, 1.25])
-    uv, inside = project(xyz, r, c)
-    smap, desc = structure_map(xyz[inside], rng)
+    rng, xyz, r, _, uv, smap, desc = north_view(3)
     loc = StructureLocalizer(smap, CAMERA)
-    pts = uv[inside].astype(np.float32)
+    pts = uv.astype(np.float32)
     assert loc.solve(pts[:10], desc[:10], [0]) is None                   # too few features
     shuffled = rng.permutation(len(pts))
     assert loc.solve(pts[shuffled], desc, [0]) is None                   # matches with no geometry
@@ -107,7 +110,7 @@ def test_refusals():
     # a camera 3 m up is no robot's: the keyframes' height says 1.25 m
     high = np.array([0.0, -5.0, 4.25])
     uv2, in2 = project(xyz, r, high)
-    both = inside & in2
+    both = project(xyz, r, np.array([0.0, -5.0, 1.25]))[1] & in2
     smap2, desc2 = structure_map(xyz[both], rng)
     assert StructureLocalizer(smap2, CAMERA).solve(uv2[both].astype(np.float32), desc2, [0]) is None
 

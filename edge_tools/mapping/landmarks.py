@@ -18,6 +18,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from edge.angles import wrap_180
 
@@ -100,8 +101,10 @@ def triangulate(rays: list[Ray], camera_height_m: float, next_id: int = 0) -> tu
             if len(crossings) < MIN_RAYS - 1:
                 break
             c = np.array(crossings)
-            near = ((c[:, None, :] - c[None, :, :]) ** 2).sum(axis=2) <= CLUSTER_M ** 2
-            best = c[int(near.sum(axis=1).argmax())]
+            # the crossing with most others within CLUSTER_M (a k-d tree: several surveys give tens
+            # of thousands of crossings, whose all-pairs distances would not fit in memory)
+            near = cKDTree(c).query_ball_point(c, CLUSTER_M, return_length=True)
+            best = c[int(np.argmax(near))]
             x = best
             members = idx
             for _ in range(3):                     # refine: the rays that pass the place, then their crossing
