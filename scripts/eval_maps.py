@@ -234,7 +234,7 @@ def main() -> int:
         return 0
     if args.combine:
         recs = [json.loads(Path(p).read_text()) for p in args.combine]
-        out_rec = {**recs[-1], "maps": {}}
+        out_rec = {**recs[-1], "maps": {}, **({"loaded": True} if args.loaded else {})}
         for r in recs:
             for name, entry in r["maps"].items():
                 entry.setdefault("provenance", {k: r[k] for k in ("commit", "dirty", "command", "date_utc", "machine")})
