@@ -44,7 +44,8 @@ def test_the_map_is_a_checked_folder_with_a_report(survey):
     assert sfm["engine"].startswith("COLMAP") and sfm["models"] >= 1
     assert ("structure" in m.manifest["files"]) == (sfm["points"] > 0) == (sfm["models_refused"] < sfm["models"])
     for line in sfm["log"]:
-        assert "refused" in line or float(line.split("centres ")[1].split(" m")[0]) <= 3.0 * 2.9
+        off, limit = (float(line.split(key)[1].split(" m")[0]) for key in ("centres ", "limit "))
+        assert (off > limit) == ("refused" in line)
     assert report["keyframes"] >= 20 and report["gps_fixes"] >= 25
     assert m.manifest["built"]["sessions"] and m.manifest["built"]["commit"]
     assert (work / "street" / "report.png").stat().st_size > 20_000

@@ -21,6 +21,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ..angles import wrap_180
+
 DESCRIPTOR_BYTES = 128
 # OpenCV's default (0.04) finds about 200 features in a 320 x 240 street view; 0.015 about 450
 CONTRAST_THRESHOLD = 0.015
@@ -161,15 +163,20 @@ class StructureLocalizer:
         if image.shape[1] != self.width:
             h = round(image.shape[0] * self.width / image.shape[1])
             image = cv2.resize(image, (self.width, h), interpolation=cv2.INTER_AREA)
-        if len(self.map.points_of(np.asarray(keyframes, np.int64))) < c.min_inliers:
+        keyframes = np.asarray(keyframes, np.int64)
+        cand = self.map.points_of(keyframes)
+        if len(cand) < c.min_inliers:              # no features computed for keyframes that hold too few points
             return None
         pts, desc, _, _ = self.sift.detect(image)
-        return self.solve(pts, desc, keyframes)
+        return self._solve(pts, desc, keyframes, cand)
 
     def solve(self, pts: np.ndarray, desc: np.ndarray, keyframes) -> StructureFix | None:
         """The pose from features (points (n, 2) px, continuous; descriptors (n, 128) uint8)."""
+        keyframes = np.asarray(keyframes, np.int64)
+        return self._solve(pts, desc, keyframes, self.map.points_of(keyframes))
+
+    def _solve(self, pts: np.ndarray, desc: np.ndarray, keyframes: np.ndarray, cand: np.ndarray) -> StructureFix | None:
         c = self.cfg
-        cand = self.map.points_of(np.asarray(keyframes, np.int64))
         if len(cand) < c.min_inliers or len(desc) < c.min_inliers:
             return None
         pairs = self.matcher.knnMatch(desc.astype(np.float32), self._desc[cand], k=2)
@@ -204,7 +211,7 @@ class StructureLocalizer:
         r, _ = cv2.Rodrigues(rvec)
         pitch, roll = tilt_deg(r)
         centre = -r.T @ tvec.reshape(3)
-        kf_up = self.map.keyframe_up_m[np.asarray(keyframes, np.int64)]
+        kf_up = self.map.keyframe_up_m[keyframes]
         kf_up = kf_up[~np.isnan(kf_up)]
         if abs(pitch) > c.max_tilt_deg or abs(roll) > c.max_tilt_deg or \
                 (len(kf_up) and abs(centre[2] - float(np.median(kf_up))) > c.max_height_error_m):
@@ -225,7 +232,7 @@ class StructureLocalizer:
             hi = _pose_outputs(p0[:3] + d[:3], p0[3:] + d[3:])
             lo = _pose_outputs(p0[:3] - d[:3], p0[3:] - d[3:])
             diff = hi - lo
-            diff[2] = (diff[2] + 180.0) % 360.0 - 180.0
+            diff[2] = wrap_180(diff[2])
             g[:, i] = diff / 2e-6
         cov = g @ cov_p @ g.T
         return StructureFix(float(centre[0]), float(centre[1]), float(centre[2]), camera_heading_deg(r),

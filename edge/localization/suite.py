@@ -51,7 +51,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..angles import magnetic_from_true_deg, true_from_magnetic_deg
+from ..angles import magnetic_from_true_deg, true_from_magnetic_deg, wrap_180
 from ..detection.manifest import entry_for
 from ..detection.runtime import Detections, Detector
 from ..detection.selection import top_two_per_class
@@ -172,7 +172,7 @@ class LocalizationSuite:
         # on a map of another place, the models that regress the suite's street say nothing
         self.place_bound_left_out = sorted(wanted & set(PLACE_BOUND)) if self.map is not None else []
         wanted -= set(self.place_bound_left_out)
-        # structure needs a map that holds it (the default methods name it): left out otherwise, and said
+        # structure needs a map that holds it: left out otherwise (the reason kept for the report)
         has_structure = self.map is not None and "structure" in self.map.manifest["files"]
         self.structure_left_out = None
         if "structure" in wanted and not has_structure:
@@ -286,16 +286,15 @@ class LocalizationSuite:
         if self.edge_cnn is not None and "edge_cnn" not in skip:
             with _timed(spent, "edge_cnn"):
                 cnn = self._edge_cnn(image_bgr, out.estimates)
-        place = None
-        self._place_matches = []
+        place, place_matches = None, []
         # with structure and a prior, the place match is needed only by the methods that use it
         place_needed = bool(set(self.methods) & {"place", "edge", "edge_compass", "landmarks"}) or prior is None
         if self.place is not None and "place" not in skip and place_needed:
             with _timed(spent, "place"):
-                place = self._place(image_bgr, exclude_survey_image, prior, cnn, out.estimates)
+                place, place_matches = self._place(image_bgr, exclude_survey_image, prior, cnn, out.estimates)
         if self.structure is not None:
             with _timed(spent, "structure"):
-                self._structure(image_bgr, prior, out.estimates)
+                self._structure(image_bgr, prior, place_matches, out.estimates)
         if self.detector is not None or "geometric" in self.methods:
             with _timed(spent, "geometric"):
                 self._geometric(obs, place, cnn, prior, compass_deg, out.estimates)
@@ -320,7 +319,9 @@ class LocalizationSuite:
             est["edge_cnn"] = self._estimate("edge_cnn", pose, "edge_cnn")
         return pose
 
-    def _place(self, image_bgr, exclude: str | None, prior: Prior | None, cnn: Pose | None, est: dict) -> Pose | None:
+    def _place(self, image_bgr, exclude: str | None, prior: Prior | None, cnn: Pose | None,
+               est: dict) -> tuple[Pose | None, list]:
+        """The place fix as a pose, and the verified matches behind it (structure's candidates)."""
         fix = None
         if prior is not None:                    # the filter's position shortlists, weighs nothing
             fix = self.place.query(image_bgr, exclude=exclude, shortlist=prior.position)
@@ -328,32 +329,31 @@ class LocalizationSuite:
             hint = None if cnn is None else (cnn.east_m, cnn.north_m, cnn.sigma_m)
             fix = self.place.query(image_bgr, exclude=exclude, prior=hint)
         if fix is None:
-            return None
-        self._place_matches = fix.matches
+            return None, []
         pose = Pose(fix.east_m, fix.north_m, fix.heading_deg, fix.sigma_m * self.k_place_pos,
                     fix.sigma_heading_deg * self.k_place_heading, fix.support)
         if "place" in self.methods:
             est["place"] = self._estimate("place", pose, "place", fix.support)
-        return pose
+        return pose, fix.matches
 
     def structure_keyframes(self, prior: Prior | None, place_matches=()) -> np.ndarray:
         """The keyframes whose 3D points are this frame's candidates: near the prior (within 3
         sigma + 10 m, facing within 60 degrees where the prior's heading is known to 30, and
-        holding points: reconstructed in a model that was kept), the nearest first; without a prior, the keyframes a place match verified and their
-        neighbours in the survey."""
+        holding points: reconstructed in a model that was kept), the nearest first; without a
+        prior, the keyframes a place match verified and their neighbours in the survey."""
         poses = self.keyframe_poses
         if prior is not None:
             d = np.hypot(poses[:, 0] - prior.east_m, poses[:, 1] - prior.north_m)
             ok = (d <= 3.0 * prior.sigma_m + 10.0) & self.keyframe_has_points
             if prior.heading_sigma_deg < 30.0:
-                ok &= np.abs((poses[:, 2] - prior.heading_deg + 180.0) % 360.0 - 180.0) < 60.0
+                ok &= np.abs(wrap_180(poses[:, 2] - prior.heading_deg)) < 60.0
             idx = np.flatnonzero(ok)
             return idx[np.argsort(d[idx], kind="stable")][: self.structure_candidates]
         near = {j for m in place_matches for j in range(m.index - 3, m.index + 4) if 0 <= j < len(poses)}
         return np.array(sorted(near), np.int64)
 
-    def _structure(self, image_bgr, prior: Prior | None, est: dict) -> None:
-        keyframes = self.structure_keyframes(prior, self._place_matches if prior is None else ())
+    def _structure(self, image_bgr, prior: Prior | None, place_matches: list, est: dict) -> None:
+        keyframes = self.structure_keyframes(prior, place_matches if prior is None else ())
         if len(keyframes) == 0:
             return
         f = self.structure.locate(image_bgr, keyframes)

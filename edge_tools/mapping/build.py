@@ -43,7 +43,6 @@ from .sfm import Keyframe, pycolmap_version, reconstruct
 from .survey import Survey, Trajectory, read_survey, smooth
 
 SHARP_MIN = 15.0                 # variance of the Laplacian below this: a blurred frame, no keyframe
-BIAS_TAU_S = 60.0                # a receiver's bias wanders on about this time scale (a consumer GPS's)
 
 
 def select_keyframes(s: Survey, tr: Trajectory, spacing_m: float, turn_deg: float) -> list[int]:
@@ -196,8 +195,7 @@ def build_map(sessions, out, models_dir="models", *, intrinsics: CameraIntrinsic
     np.savez_compressed(out / "keyframes.npz", poses=np.array(poses), names=np.array(names),
                         points=np.diff(db.starts), **extra)
     georeg = np.concatenate([tr.residual_m[tr.inlier] for tr in trajectories])
-    # the map's own error: the survey receiver's slow bias (a Gauss-Markov process of time
-    # constant BIAS_TAU_S, the stated sigma per axis). A place is geotagged by the passes that
+    # the map's own error: the survey receiver's slow bias (the stated sigma per axis). A place is geotagged by the passes that
     # saw it, each at one moment: its bias then, not the drive's average (a single pass keeps the
     # whole sigma; this was sigma * sqrt(2 tau / T) before, which a one-survey map's 5.3 m
     # keyframe error showed too small). Independent passes average: sigma / sqrt(passes)

@@ -57,7 +57,6 @@ class Keyframe:
 class Structure:
     xyz: np.ndarray              # (p, 3) ENU metres
     descriptors: np.ndarray      # (p, 128) uint8: each point's descriptor (its observations' medoid)
-    error_px: np.ndarray         # (p,) mean reprojection error
     track: np.ndarray            # (p,) observations
     seen_by: list[np.ndarray]    # per keyframe: indices of the points it observes
     registered: np.ndarray       # (k,) bool: keyframes the reconstruction placed
@@ -79,11 +78,6 @@ class Alignment:
     rotation: np.ndarray
     scale: float
     shift: np.ndarray
-
-    @property
-    def turn_deg(self) -> float:
-        """The rotation's angle (deg)."""
-        return float(math.degrees(math.acos(np.clip((np.trace(self.rotation) - 1.0) / 2.0, -1.0, 1.0))))
 
     def apply(self, xyz: np.ndarray) -> np.ndarray:
         return self.scale * (np.asarray(xyz) @ self.rotation.T) + self.shift
@@ -218,7 +212,7 @@ def _export(pycolmap, models, keyframes, db_path, progress) -> Structure:
     k = len(keyframes)
     centres = np.full((k, 3), np.nan)
     headings = np.full(k, np.nan)
-    xyz, desc, err, track, seen = [], [], [], [], [[] for _ in range(k)]
+    xyz, desc, track, seen = [], [], [], [[] for _ in range(k)]
     db = pycolmap.Database.open(db_path)
     descriptors = {}
     reproj = []
@@ -238,14 +232,13 @@ def _export(pycolmap, models, keyframes, db_path, progress) -> Structure:
                 f"{rec.compute_mean_reprojection_error():.2f} px; placed on the geotags and compass: scale "
                 f"{fit.scale:.3f}, centres {np.median(resid):.2f} m from their geotags (median)")
         limit = max(MIN_PLACEMENT_LIMIT_M, 2.0 * float(np.median([keyframes[i].sigma_m for i in rows])))
-        if np.median(resid) > limit:            # the model bends or stretches where the drive did not
-            line += f": refused (over {limit:.1f} m)"
-            progress(line)
-            log.append(line.strip())
-            refused += 1
-            continue
+        bent = np.median(resid) > limit          # the model bends or stretches where the drive did not
+        line += f": refused (limit {limit:.1f} m)" if bent else f" (limit {limit:.1f} m)"
         progress(line)
         log.append(line.strip())
+        if bent:
+            refused += 1
+            continue
         reproj.append(rec.compute_mean_reprojection_error())
         centres[rows] = placed
         headings[rows] = [fit.heading_deg(r) for r in rots]
@@ -262,7 +255,6 @@ def _export(pycolmap, models, keyframes, db_path, progress) -> Structure:
             j = len(xyz)
             xyz.append(fit.apply(np.asarray(p.xyz)[None])[0])
             desc.append(medoid.astype(np.uint8))
-            err.append(p.error)
             track.append(len(els))
             for iid, _ in els:
                 seen[kf_of[iid]].append(j)
@@ -271,6 +263,6 @@ def _export(pycolmap, models, keyframes, db_path, progress) -> Structure:
     geo = np.array([[kf.east_m, kf.north_m] for kf in keyframes])
     resid = np.hypot(*(centres[reg, :2] - geo[reg]).T) if reg.any() else np.zeros(0)   # kept models only
     return Structure(np.asarray(xyz, np.float64).reshape(-1, 3), np.asarray(desc, np.uint8).reshape(-1, 128),
-                     np.asarray(err, np.float32), np.asarray(track, np.int32),
+                     np.asarray(track, np.int32),
                      [np.unique(np.asarray(s, np.int32)) for s in seen], reg, centres, headings, resid, len(models), refused,
                      float(np.mean(reproj)) if reproj else math.nan, log)
