@@ -134,6 +134,7 @@ SLOW_MODULES = {
     "test_loop_core", "test_nmea_output", "test_nmea_recordings", "test_place_recognition", "test_record_import",
     "test_replay", "test_results_pages", "test_service", "test_session", "test_sim_dataset", "test_sim_world",
     "test_autopilot_contract", "test_fault_injection", "test_session_faults", "test_dataset_merge", "test_tilt_replay",
+    "test_structure_map",
 }
 
 

@@ -43,6 +43,7 @@ def observe(pose: CameraPose, noise_px: float = 0.0, rng=None, log_height_noise:
     return obs
 
 
+@pytest.mark.slow                                  # 25 robust solves over every data association: ~7 s
 @settings(max_examples=25, deadline=None, derandomize=True)
 @given(st.floats(-25, 25), st.floats(-12, 12), st.floats(0, 360))
 def test_exact_views_give_the_pose_back(e, n, heading):
@@ -85,6 +86,7 @@ def test_bearings_alone_from_ground_markings_do_not_fix_a_pose():
     assert locate(two, MAP, CFG) is None          # 2 bearings, 3 unknowns
 
 
+@pytest.mark.slow                                  # 150 noisy poses: ~5 s
 def test_noisy_views_are_within_their_stated_uncertainty():
     """With detection noise as the configuration states it (bearing 0.8 deg, log size 0.15),
     the covariance is honest."""

@@ -52,11 +52,27 @@ def test_every_class_is_present_and_the_areas_differ(world):
             math.hypot(lm.east_m, lm.north_m), rel=0.01, abs=0.5)
 
 
+def _same_up_to_roundoff(a, b, tol: float = 1e-12) -> bool:
+    """Equal structure and values, floats within ``tol`` (1e-12 deg is 0.1 um; libm and SIMD
+    paths differ between machines in the last bit of a latitude or longitude)."""
+    if isinstance(a, dict):
+        return isinstance(b, dict) and a.keys() == b.keys() and all(_same_up_to_roundoff(a[k], b[k], tol) for k in a)
+    if isinstance(a, list):
+        return isinstance(b, list) and len(a) == len(b) and all(_same_up_to_roundoff(x, y, tol) for x, y in zip(a, b))
+    if isinstance(a, float) and isinstance(b, (int, float)) and not isinstance(b, bool):
+        return math.isclose(a, b, rel_tol=0.0, abs_tol=tol)
+    return type(a) is type(b) and a == b
+
+
 def test_the_world_and_its_map_are_deterministic(world):
     again = build_world(0)
-    assert again.landmark_map() == world.landmark_map()
+    assert again.landmark_map() == world.landmark_map()          # the same machine: bit for bit
     shipped = json.loads((ROOT / "sim" / "data" / "landmarks-seed0.json").read_text())
-    assert shipped == json.loads(json.dumps(world.landmark_map()))  # regenerate: edge simulate map
+    built = json.loads(json.dumps(world.landmark_map()))
+    assert _same_up_to_roundoff(shipped, built)                   # regenerate: edge simulate map
+    moved = json.loads(json.dumps(built))
+    moved["landmarks"][0]["lat_deg"] += 1e-9                      # 0.1 mm: a real change is seen
+    assert not _same_up_to_roundoff(shipped, moved)
 
 
 def test_camera_intrinsics_file_matches_the_c920_model():
