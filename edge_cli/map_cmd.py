@@ -20,7 +20,8 @@ def register(groups) -> None:
                    "do not state it")
     p.add_argument("--spacing-m", type=float, default=1.0, help="a keyframe every this much travel (default 1 m)")
     p.add_argument("--radius-m", type=float, default=15.0, help="footprint radius about each keyframe (default 15 m)")
-    p.add_argument("--camera-height-m", type=float, default=1.25, help="the camera's height above the ground")
+    p.add_argument("--camera-height-m", type=float, default=None,
+                   help="the camera's height above the ground (m; default: each session's own, else 1.25)")
     p.add_argument("--no-structure", action="store_true",
                    help="skip structure from motion (COLMAP; the mapping extra): no 3D points, so no `structure` "
                         "localization against the map")

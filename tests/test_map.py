@@ -45,7 +45,13 @@ def test_the_map_is_a_checked_folder_with_a_report(survey):
     assert ("structure" in m.manifest["files"]) == (sfm["points"] > 0) == (sfm["models_refused"] < sfm["models"])
     for line in sfm["log"]:
         off, limit = (float(line.split(key)[1].split(" m")[0]) for key in ("centres ", "limit "))
-        assert (off > limit) == ("refused" in line)
+        n = int(line.split(": ")[1].split(" keyframes")[0])
+        bend = int(line.split("; ")[2].split(" keyframes")[0]) if "left out (a bend)" in line else 0
+        assert (off > limit or n - bend < 10) == ("refused" in line)
+    ties = sfm["ties"]                      # the models tied to each other: how far each moved, what it keeps
+    assert ties["links"] >= 0 and ties["shift_m"]["max"] >= ties["shift_m"]["median"] >= 0.0
+    if sfm["points"]:
+        assert 0.0 < ties["placement_sigma_m"]["median"] <= ties["placement_sigma_m"]["p95"]
     assert report["keyframes"] >= 20 and report["gps_fixes"] >= 25
     assert m.manifest["built"]["sessions"] and m.manifest["built"]["commit"]
     assert (work / "street" / "report.png").stat().st_size > 20_000

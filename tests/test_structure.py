@@ -169,3 +169,50 @@ def test_a_model_is_placed_by_its_cameras_axes_and_geotags():
         assert np.median(np.hypot(*(placed[:, :2] - world[:, :2]).T)) < 0.5, path
         assert fit.scale == pytest.approx(scale, rel=0.05)
         assert all(abs((fit.heading_deg(r) - x + 180) % 360 - 180) < 0.5 for r, x in zip(r_model, h))
+
+
+def test_a_model_that_bends_at_a_turn_is_placed_by_its_straight_part_and_its_tail_left_out():
+    """COLMAP's model of a street can curl where the drive turned: its tail's cameras 20 degrees
+    off the compass. Fitted whole, the straight part would be rotated a few degrees (every point
+    of it metres off at its far end); the placement fits the agreeing majority and drops the tail."""
+    from edge_tools.mapping.sfm import Keyframe, _place_straight_part, align_to_geotags, heading_residuals_deg
+
+    rng = np.random.default_rng(8)
+    s = np.arange(40.0)
+    h = np.where(s < 32, 90.0, 120.0)                               # a turn for the last 8
+    e, n = s, np.where(s < 32, 0.0, -(s - 31) * 0.6)
+    world = np.column_stack([e, n, np.full(40, 1.25)])
+    r_world = [cam_from_world(x) for x in h]
+    bend = [cam_from_world(x - 20.0 if i >= 32 else x) for i, x in enumerate(h)]   # the model curls
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    if np.linalg.det(q) < 0:
+        q[:, 0] *= -1
+    model = (world / 1.7) @ q
+    r_model = np.array([r @ q for r in bend])
+    kfs = [Keyframe(f"k{i}", np.zeros((2, 2), np.uint8), float(a), float(b), 1.25, float(c), 1.0)
+           for i, (a, b, c) in enumerate(zip(e, n, h))]
+    whole = align_to_geotags(r_model, model, kfs)
+    assert np.median(np.abs(heading_residuals_deg(whole, r_model, kfs)[:32])) > 2.0   # the bend rotates the rest
+    fit, keep, limit = _place_straight_part(r_model, model, kfs)
+    assert keep[:32].all() and not keep[32:].any() and limit == pytest.approx(3.0)
+    assert np.max(np.abs(heading_residuals_deg(fit, r_model[:32], kfs[:32]))) < 0.1
+    # a model that does not bend is left whole
+    straight = np.array([r @ q for r in r_world])
+    fit, keep, _ = _place_straight_part(straight, model, kfs)
+    assert keep.all()
+
+
+def test_a_models_scale_comes_from_the_ground_its_cameras_ride_over():
+    """The geotags' wandering bias makes a short model's scale several per cent off; the ground
+    the cameras see, their height below them, does not."""
+    from edge_tools.mapping.sfm import scale_from_ground
+
+    rng = np.random.default_rng(3)
+    true_scale = 2.7                                              # metres per model unit
+    cams = np.column_stack([np.arange(40.0), np.zeros(40), np.full(40, 1.3)])
+    ground = np.column_stack([rng.uniform(0, 45, 600), rng.uniform(-3, 3, 600), rng.normal(0.0, 0.03, 600)])
+    walls = np.column_stack([rng.uniform(0, 45, 900), np.full(900, 6.0), rng.uniform(0.3, 5.0, 900)])
+    pts = np.vstack([ground, walls])
+    got = scale_from_ground(cams / true_scale, pts / true_scale, np.full(40, 1.3), true_scale * 1.08)
+    assert got == pytest.approx(true_scale, rel=0.01)
+    assert scale_from_ground(cams / true_scale, walls / true_scale, np.full(40, 1.3), true_scale) is None

@@ -30,7 +30,8 @@ HEIGHT_M = 1.25
 
 
 @pytest.fixture(scope="module")
-def street(tmp_path_factory):
+def street_views():
+    """Keyframes 1 m apart along a sidewalk, each with its SIFT features at their true depth."""
     world = build_world(0)
     renderer = Renderer(world)
     intr = Intrinsics()
@@ -56,6 +57,12 @@ def street(tmp_path_factory):
         desc.extend(d[keep])
         images.append((f"s0-{i:08.2f}", grey))
         poses.append((float(e), float(n), heading))
+    return world, renderer, intr, area, heading, images, poses, xyz, desc, seen
+
+
+@pytest.fixture(scope="module")
+def street(street_views, tmp_path_factory):
+    world, renderer, intr, area, heading, images, poses, xyz, desc, seen = street_views
     out = tmp_path_factory.mktemp("structure") / "street"
     out.mkdir()
     cam = {"fx": intr.fx, "fy": intr.fy, "cx": intr.cx, "cy": intr.cy, "width": intr.width, "height": intr.height}
@@ -112,3 +119,32 @@ def test_a_place_the_map_does_not_hold_gives_no_fix(street):
     assert "structure" not in suite.localize(img, prior=wrong).estimates
     # the filter right, off the map: no keyframe near, nothing tried
     assert "structure" not in suite.localize(img, prior=Prior(e, n, 3.0, other.heading_of(+1), 10.0)).estimates
+
+
+def test_two_models_a_survey_bias_apart_are_tied_back(street_views):
+    """The street split in two models, the second placed 2 m east and 1 m south of the first (a
+    survey receiver's bias over its few seconds): its keyframes localized against the first's
+    points measure that, and the tie moves the loose model back."""
+    from edge_tools.mapping.tie import PlacedModel, find_links, solve_shifts
+
+    _, _, intr, _, _, images, poses, xyz, desc, seen = street_views
+    xyz, desc = np.asarray(xyz), np.asarray(desc)
+    cam = {"fx": intr.fx, "fy": intr.fy, "cx": intr.cx, "cy": intr.cy, "width": intr.width, "height": intr.height}
+    bias = np.array([2.0, -1.0, 0.0])
+    models = []
+    for rows, shift, sigma in ((np.arange(0, 18), np.zeros(3), 0.5), (np.arange(18, 36), bias, 3.5)):
+        own = np.unique(np.concatenate([seen[r] for r in rows]))
+        local = {int(p): j for j, p in enumerate(own)}
+        centres = np.array([[poses[r][0], poses[r][1], HEIGHT_M] for r in rows]) + shift
+        models.append(PlacedModel(rows, centres, np.array([poses[r][2] for r in rows]), xyz[own] + shift, desc[own],
+                                  np.full(len(own), 3, np.int32),
+                                  [np.array([local[int(p)] for p in seen[r]]) for r in rows], sigma))
+    links = find_links(models, [g for _, g in images], cam, per_model=8, progress=None)
+    by_pair = {(ln.a, ln.b): ln for ln in links}
+    assert set(by_pair) == {(0, 1), (1, 0)}
+    assert np.asarray(by_pair[(0, 1)].offset) == pytest.approx(bias[:2], abs=0.3)   # 0's views in 1's points
+    assert np.asarray(by_pair[(1, 0)].offset) == pytest.approx(-bias[:2], abs=0.3)
+    assert all(ln.n >= 3 for ln in links)
+    shifts, post = solve_shifts(np.array([m.sigma_m for m in models]), links)
+    assert shifts[1] == pytest.approx(-bias[:2], abs=0.4) and np.hypot(*shifts[0]) < 0.2
+    assert post[1] < 1.0

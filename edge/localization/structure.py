@@ -77,25 +77,41 @@ class StructureMap:
     starts: np.ndarray            # (k + 1,) CSR into ``seen``
     seen: np.ndarray              # point indices, keyframe by keyframe
     keyframe_up_m: np.ndarray     # (k,) the reconstructed camera heights (nan: not registered)
+    # (k,) one-sigma per axis (m) of where the map placed each keyframe's model (the survey
+    # receiver's bias it keeps); None: not stated (a map built before it was), the map's own sigma
+    keyframe_sigma_m: np.ndarray | None = None
 
     def save(self, path) -> Path:
         path = Path(path)
+        extra = {} if self.keyframe_sigma_m is None else {"keyframe_sigma_m": self.keyframe_sigma_m}
         np.savez_compressed(path, xyz=self.xyz.astype(np.float32), descriptors=self.descriptors,
-                            starts=self.starts, seen=self.seen, keyframe_up_m=self.keyframe_up_m)
+                            starts=self.starts, seen=self.seen, keyframe_up_m=self.keyframe_up_m, **extra)
         return path
 
     @classmethod
     def load(cls, path) -> StructureMap:
         with np.load(path, allow_pickle=False) as z:
             return cls(z["xyz"].astype(np.float64), z["descriptors"], z["starts"], z["seen"],
-                       z["keyframe_up_m"].astype(np.float64))
+                       z["keyframe_up_m"].astype(np.float64),
+                       z["keyframe_sigma_m"].astype(np.float64) if "keyframe_sigma_m" in z.files else None)
 
     @classmethod
-    def from_lists(cls, xyz, descriptors, seen_by: list[np.ndarray], keyframe_up_m) -> StructureMap:
+    def from_lists(cls, xyz, descriptors, seen_by: list[np.ndarray], keyframe_up_m,
+                   keyframe_sigma_m=None) -> StructureMap:
         starts = np.concatenate([[0], np.cumsum([len(s) for s in seen_by])]).astype(np.int64)
         seen = np.concatenate(seen_by).astype(np.int32) if seen_by else np.zeros(0, np.int32)
         return cls(np.asarray(xyz, np.float64), np.asarray(descriptors, np.uint8), starts, seen,
-                   np.asarray(keyframe_up_m, np.float64))
+                   np.asarray(keyframe_up_m, np.float64),
+                   None if keyframe_sigma_m is None else np.asarray(keyframe_sigma_m, np.float64))
+
+    def placement_sigma_m(self, keyframes) -> float | None:
+        """The median placement sigma (m, per axis) of the given keyframes' models; None where
+        the map does not state it."""
+        if self.keyframe_sigma_m is None or len(keyframes) == 0:
+            return None
+        s = self.keyframe_sigma_m[np.asarray(keyframes, np.int64)]
+        s = s[np.isfinite(s)]
+        return float(np.median(s)) if len(s) else None
 
     def points_of(self, keyframes) -> np.ndarray:
         if len(keyframes) == 0:

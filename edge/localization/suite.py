@@ -236,8 +236,11 @@ class LocalizationSuite:
         self.combine = CombineSettings.from_suite(cfg)
 
     # -- frames -------------------------------------------------------------------------
-    def _estimate(self, method: str, pose: Pose, source: str, support: int = 0) -> Estimate:
-        sigma = pose.sigma_m if pose.sigma_m is None else math.hypot(pose.sigma_m, self.map_sigma_m)
+    def _estimate(self, method: str, pose: Pose, source: str, support: int = 0,
+                  map_sigma_m: float | None = None) -> Estimate:
+        """``map_sigma_m``: the map's own error where the fix was made (default: the map's sigma)."""
+        m = self.map_sigma_m if map_sigma_m is None else map_sigma_m
+        sigma = pose.sigma_m if pose.sigma_m is None else math.hypot(pose.sigma_m, m)
         est = self._from_enu(method, pose.east_m, pose.north_m, pose.heading_deg, sigma,
                              pose.sigma_heading_deg, source)
         est.support = int(support)
@@ -361,7 +364,10 @@ class LocalizationSuite:
             return
         floor_m, floor_h = self.structure_floor
         pose = Pose(f.east_m, f.north_m, f.heading_deg, max(f.sigma_m, floor_m), max(f.sigma_heading_deg, floor_h))
-        est["structure"] = self._estimate("structure", pose, "structure", f.inliers)
+        # the points' own placement error where the map states it (models tied to the long ones
+        # keep less of the survey's bias than the map's sigma says of every place)
+        est["structure"] = self._estimate("structure", pose, "structure", f.inliers,
+                                          self.structure.map.placement_sigma_m(keyframes))
 
     def _geometric(self, obs: list[Observation], place: Pose | None, cnn: Pose | None, prior: Prior | None,
                    compass_deg: float | None, est: dict) -> None:

@@ -43,6 +43,8 @@ from .sfm import Keyframe, pycolmap_version, reconstruct
 from .survey import Survey, Trajectory, read_survey, smooth
 
 SHARP_MIN = 15.0                 # variance of the Laplacian below this: a blurred frame, no keyframe
+DEFAULT_CAMERA_HEIGHT_M = 1.25   # where neither --camera-height-m nor the session states it
+SURVEY_BIAS_TAU_S = 60.0         # s: the survey receiver's slow bias, as the default receiver preset (bu353s4) models it
 
 
 def select_keyframes(s: Survey, tr: Trajectory, spacing_m: float, turn_deg: float) -> list[int]:
@@ -62,6 +64,19 @@ def select_keyframes(s: Survey, tr: Trajectory, spacing_m: float, turn_deg: floa
         chosen.append(i)
         last = (e, n, h)
     return chosen
+
+
+def _ties(st) -> dict:
+    """The report's account of how the models were tied to each other (:mod:`.tie`)."""
+    moved = np.hypot(*st.shifts_m.T) if st.shifts_m is not None and len(st.shifts_m) else np.zeros(0)
+    sig = st.placement_sigma_m[np.isfinite(st.placement_sigma_m)] if st.placement_sigma_m is not None else np.zeros(0)
+    return {"links": len(st.links or []), "models_tied": len({x for ln in st.links or [] for x in (ln.a, ln.b)}),
+            "shift_m": {"median": float(np.median(moved)) if len(moved) else 0.0,
+                        "max": float(moved.max()) if len(moved) else 0.0},
+            "placement_sigma_m": {"median": float(np.median(sig)) if len(sig) else None,
+                                  "p95": float(np.percentile(sig, 95)) if len(sig) else None},
+            "note": "keyframes of each model localized against the others' points; shifts by least squares "
+                    "against each model's placement sigma (the survey bias it keeps)"}
 
 
 def passes_per_place(en: np.ndarray, session: list[int], radius_m: float = 10.0) -> float:
@@ -86,7 +101,7 @@ def _git_commit() -> str | None:
 
 def build_map(sessions, out, models_dir="models", *, intrinsics: CameraIntrinsics | None = None,
               declination_deg: float | None = None, datum: Datum | None = None, spacing_m: float = 1.0,
-              turn_deg: float = 10.0, radius_m: float = DEFAULT_RADIUS_M, camera_height_m: float = 1.25,
+              turn_deg: float = 10.0, radius_m: float = DEFAULT_RADIUS_M, camera_height_m: float | None = None,
               features: int = 400, name: str | None = None, command: str = "", structure: bool = True,
               seed: int = 0, progress=print) -> dict:
     started = time.monotonic()
@@ -118,6 +133,8 @@ def build_map(sessions, out, models_dir="models", *, intrinsics: CameraIntrinsic
         surveys.append(s)
         trajectories.append(tr)
         keyframes.append(ks)
+    # each drive's camera height above the ground: the one given, else the session's, else 1.25 m
+    heights = [camera_height_m or s.camera_height_m or DEFAULT_CAMERA_HEIGHT_M for s in surveys]
     cams = {(s.camera.width, s.camera.height, round(s.camera.fx, 3)) for s in surveys}
     if len(cams) > 1:
         raise ValueError(f"the sessions' cameras differ ({sorted(cams)}): map one camera at a time")
@@ -157,10 +174,12 @@ def build_map(sessions, out, models_dir="models", *, intrinsics: CameraIntrinsic
     if structure:
         progress(f"structure from motion over {len(poses)} keyframes (COLMAP)...")
         stated = float(np.median(np.concatenate([s.gps_sigma_m for s in surveys])))
-        kfs = [Keyframe(nm, g, e, n, camera_height_m, h, max(stated / 2.0, 0.05))
+        kfs = [Keyframe(nm, g, e, n, heights[int(nm.split("-")[0][1:])], h, max(stated / 2.0, 0.05),
+                        int(nm.split("-")[0][1:]), float(nm.split("-")[1]))
                for (nm, g), (e, n, h) in zip(images, poses, strict=True)]
-        st = reconstruct(kfs, cam_dict, seed=seed, progress=progress)
-        smap = StructureMap.from_lists(st.xyz, st.descriptors, st.seen_by, st.centres[:, 2])
+        # the survey receiver's bias: its stated sigma, the default receiver's time constant
+        st = reconstruct(kfs, cam_dict, seed=seed, bias_sigma_m=stated, bias_tau_s=SURVEY_BIAS_TAU_S, progress=progress)
+        smap = StructureMap.from_lists(st.xyz, st.descriptors, st.seen_by, st.centres[:, 2], st.placement_sigma_m)
         out.mkdir(parents=True, exist_ok=True)
         if len(smap):
             smap.save(out / "structure.npz")
@@ -176,11 +195,12 @@ def build_map(sessions, out, models_dir="models", *, intrinsics: CameraIntrinsic
                      "points_per_keyframe": float(np.mean([len(x) for x in st.seen_by])) if st.seen_by else 0.0,
                      "centre_to_geotag_m": {"mean": float(r.mean()) if len(r) else None,
                                             "p95": float(np.percentile(r, 95)) if len(r) else None},
+                     "ties": _ties(st),
                      "log": st.log}
         progress(f"  structure: {len(smap)} points, {int(st.registered.sum())} of {len(poses)} keyframes in "
                  f"{st.models} model(s), reprojection {st.mean_reprojection_px:.2f} px")
     progress(f"triangulating {len(rays)} detections...")
-    landmarks, lm_stats = triangulate(rays, camera_height_m)
+    landmarks, lm_stats = triangulate(rays, float(np.median(heights)))
     footprint = Footprint(np.array(poses)[:, :2], radius_m)
     out.mkdir(parents=True, exist_ok=True)
     db.save(out / "place-db.npz")

@@ -34,10 +34,16 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from edge.angles import wrap_180
 from edge.localization.structure import SiftFeatures, camera_heading_deg
+
+from .tie import PlacedModel, find_links, placement_sigma_m, solve_shifts
 
 MIN_TRACK = 3               # observations a 3D point needs to enter the map
 MAX_POINT_ERROR_PX = 2.0    # mean reprojection error a 3D point may have
+MIN_KEPT_KEYFRAMES = 10     # a model left with fewer keyframes placed consistently is refused
+HEADING_RESIDUAL_DEG = 3.0  # a keyframe whose placed heading is further than this (or 3 robust sigma of the
+                            # model's) from its compass heading is where the model bends: left out
 MIN_PLACEMENT_LIMIT_M = 3.0  # a model whose placed centres lie further from their geotags (median; at least
                              # this, else twice their sigma) is refused: it bends or stretches where the drive did not
 
@@ -51,6 +57,8 @@ class Keyframe:
     up_m: float              # the camera's height above the datum
     heading_deg: float       # true, clockwise from north
     sigma_m: float           # the geotag's one-sigma per axis
+    session: int = 0         # which survey drive (the bias of different drives is independent)
+    t_s: float = 0.0         # when, in that drive (s)
 
 
 @dataclass
@@ -67,6 +75,9 @@ class Structure:
     models_refused: int
     mean_reprojection_px: float
     log: list[str]
+    placement_sigma_m: np.ndarray = None  # (k,) each keyframe's model placement one-sigma per axis after tying (nan: not registered)
+    links: list = None                    # the ties between models (:class:`.tie.Link`)
+    shifts_m: np.ndarray = None           # (kept models, 2) east, north: how far the ties moved each
 
 
 
@@ -87,7 +98,8 @@ class Alignment:
         return camera_heading_deg(np.asarray(cam_from_world) @ self.rotation.T)
 
 
-def align_to_geotags(rotations: np.ndarray, centres: np.ndarray, keyframes: list[Keyframe]) -> Alignment:
+def align_to_geotags(rotations: np.ndarray, centres: np.ndarray, keyframes: list[Keyframe],
+                     points: np.ndarray | None = None) -> Alignment:
     """The similarity that puts a model on the map's frame: its rotation from the cameras' axes
     (each camera's optical axis onto its compass heading, level, and its image's down onto
     gravity: Wahba's problem, solved by SVD), then its scale and shift from the camera centres
@@ -110,8 +122,59 @@ def align_to_geotags(rotations: np.ndarray, centres: np.ndarray, keyframes: list
     scale = float((dc * dg).sum() / spread) if spread > 1e-9 else 1.0
     if not scale > 0:
         scale = 1.0
+    if points is not None and len(points):
+        ground = scale_from_ground(c, points @ rot.T, np.array([kf.up_m for kf in keyframes]), scale)
+        if ground is not None:
+            scale = ground
     shift = np.array([*(geo.mean(axis=0) - scale * c[:, :2].mean(axis=0)), float(up.mean() - scale * c[:, 2].mean())])
     return Alignment(rot, scale, shift)
+
+
+def scale_from_ground(centres: np.ndarray, points: np.ndarray, heights_m: np.ndarray, scale0: float,
+                      min_points: int = 50) -> float | None:
+    """A model's scale from its cameras' height above the ground it sees: ``centres`` and
+    ``points`` in the model's units, already turned level (z up); ``heights_m``: each camera's
+    height above the ground (m); ``scale0``: a first scale (from the geotags) to find the ground
+    by. The ground points are those within 6 m (horizontally) of a camera and about its height
+    below it; their median drop, in model units, against the cameras' height in metres is the
+    scale. None where fewer than ``min_points`` ground points are seen. Over a short single-pass
+    model the geotags' wandering bias makes a scale several per cent off; the ground does not."""
+    from scipy.spatial import cKDTree
+
+    d, j = cKDTree(centres[:, :2]).query(points[:, :2])
+    drop = centres[j, 2] - points[:, 2]                       # model units below the nearest camera
+    h = heights_m[j]
+    scale = scale0
+    for _ in range(3):
+        ground = (d * scale < 6.0) & (np.abs(drop * scale - h) < 0.25 * h)
+        if ground.sum() < min_points:
+            return None
+        scale = float(np.median(h[ground] / drop[ground]))
+    return scale if scale > 0 else None
+
+
+def heading_residuals_deg(fit: Alignment, rotations: np.ndarray, keyframes: list[Keyframe]) -> np.ndarray:
+    """Each camera's placed heading minus its keyframe's compass heading (deg, in [-180, 180))."""
+    return np.array([wrap_180(fit.heading_deg(r) - kf.heading_deg) for r, kf in zip(rotations, keyframes, strict=True)])
+
+
+def _place_straight_part(rotations, centres, keyframes, points=None) -> tuple[Alignment, np.ndarray, float]:
+    """The placement of a model that may bend: fitted once, then again on the keyframes whose
+    headings agree with the majority's, so a bent tail (COLMAP's models of a street can curl
+    at a turn) neither rotates the rest nor stays in the map. Returns the alignment, which
+    keyframes it keeps and the heading limit used (deg)."""
+    fit = align_to_geotags(rotations, centres, keyframes, points)
+    res = heading_residuals_deg(fit, rotations, keyframes)
+    med = float(np.median(res))
+    limit = max(HEADING_RESIDUAL_DEG, 3.0 * 1.4826 * float(np.median(np.abs(res - med))))
+    core = np.abs(wrap_180(res - med)) <= limit
+    if core.all() and abs(med) <= limit:
+        return fit, core, limit
+    if core.sum() >= MIN_KEPT_KEYFRAMES:
+        fit = align_to_geotags(rotations[core], centres[core], [kf for kf, c in zip(keyframes, core, strict=True) if c],
+                               points)
+        res = heading_residuals_deg(fit, rotations, keyframes)
+    return fit, np.abs(res) <= limit, limit
 
 
 def pycolmap_version() -> str:
@@ -130,22 +193,24 @@ def _write_features(db, image_id: int, grey: np.ndarray, sift: SiftFeatures) -> 
 
 def reconstruct(keyframes: list[Keyframe], camera: dict, *, pair_radius_m: float = 12.0, neighbours: int = 12,
                 features: int = 1000, seed: int = 0, workdir=None, options: dict | None = None,
-                progress=print) -> Structure:
+                bias_sigma_m: float = 3.5, bias_tau_s: float = 60.0, progress=print) -> Structure:
     """The keyframes' structure in the ENU frame; ``camera``: fx, fy, cx, cy, width, height (px);
     ``options``: COLMAP incremental-pipeline options to override (dotted names, e.g.
-    ``{"mapper.init_min_tri_angle": 8.0}``)."""
+    ``{"mapper.init_min_tri_angle": 8.0}``); ``bias_sigma_m``, ``bias_tau_s``: the survey
+    receiver's slow bias (per axis, first-order Gauss-Markov), which weighs the models when they
+    are tied to each other (:mod:`.tie`)."""
     import pycolmap
     own = workdir is None
     work = Path(tempfile.mkdtemp(prefix="edge-sfm-")) if own else Path(workdir)
     try:
         return _reconstruct(pycolmap, keyframes, camera, pair_radius_m, neighbours, features, seed, work,
-                            options or {}, progress)
+                            options or {}, (bias_sigma_m, bias_tau_s), progress)
     finally:
         if own:
             shutil.rmtree(work, ignore_errors=True)
 
 
-def _reconstruct(pycolmap, keyframes, camera, pair_radius_m, neighbours, features, seed, work, options, progress):
+def _reconstruct(pycolmap, keyframes, camera, pair_radius_m, neighbours, features, seed, work, options, bias, progress):
     pycolmap.set_random_seed(seed)
     pycolmap.logging.minloglevel = 1           # COLMAP's warnings and errors only: the progress is ours
     t0 = time.monotonic()
@@ -203,20 +268,18 @@ def _reconstruct(pycolmap, keyframes, camera, pair_radius_m, neighbours, feature
     progress(f"  structure: matched ({time.monotonic() - t0:.0f} s); incremental mapping (COLMAP)...")
     models = pycolmap.incremental_mapping(db_path, images, work / "sparse", options=opts)
     progress(f"  structure: mapped ({time.monotonic() - t0:.0f} s)")
-    return _export(pycolmap, models, keyframes, db_path, progress)
+    return _export(pycolmap, models, keyframes, db_path, camera, bias, progress)
 
 
-def _export(pycolmap, models, keyframes, db_path, progress) -> Structure:
+def _export(pycolmap, models, keyframes, db_path, camera, bias, progress) -> Structure:
     log = []
     index = {f"{kf.name}.png": i for i, kf in enumerate(keyframes)}
     k = len(keyframes)
-    centres = np.full((k, 3), np.nan)
-    headings = np.full(k, np.nan)
-    xyz, desc, track, seen = [], [], [], [[] for _ in range(k)]
     db = pycolmap.Database.open(db_path)
     descriptors = {}
     reproj = []
     refused = 0
+    placed_models: list[PlacedModel] = []
     for mi, rec in sorted(models.items()):
         names = [im.name for im in rec.images.values() if im.has_pose]
         if not names:
@@ -225,14 +288,21 @@ def _export(pycolmap, models, keyframes, db_path, progress) -> Structure:
         ims = [rec.find_image_with_name(n) for n in names]
         ctr = np.array([im.projection_center() for im in ims])
         rots = np.array([np.asarray(im.cam_from_world().rotation.matrix()) for im in ims])
-        fit = align_to_geotags(rots, ctr, [keyframes[i] for i in rows])
+        good = np.array([p.xyz for p in rec.points3D.values()
+                         if p.track.length() >= MIN_TRACK and p.error <= MAX_POINT_ERROR_PX]).reshape(-1, 3)
+        fit, keep, turn = _place_straight_part(rots, ctr, [keyframes[i] for i in rows], good)
+        dropped = int((~keep).sum())
+        rows, ctr, rots = [r for r, k_ in zip(rows, keep, strict=True) if k_], ctr[keep], rots[keep]
         placed = fit.apply(ctr)
-        resid = np.hypot(*(placed[:, :2] - np.array([[keyframes[i].east_m, keyframes[i].north_m] for i in rows])).T)
+        geo = np.array([[keyframes[i].east_m, keyframes[i].north_m] for i in rows]).reshape(-1, 2)
+        resid = np.hypot(*(placed[:, :2] - geo).T) if len(rows) else np.full(1, np.inf)
         line = (f"  model {mi}: {len(names)} keyframes, {rec.num_points3D()} points, reprojection "
                 f"{rec.compute_mean_reprojection_error():.2f} px; placed on the geotags and compass: scale "
                 f"{fit.scale:.3f}, centres {np.median(resid):.2f} m from their geotags (median)")
-        limit = max(MIN_PLACEMENT_LIMIT_M, 2.0 * float(np.median([keyframes[i].sigma_m for i in rows])))
-        bent = np.median(resid) > limit          # the model bends or stretches where the drive did not
+        if dropped:
+            line += f"; {dropped} keyframes whose heading disagrees by more than {turn:.1f} deg left out (a bend)"
+        limit = max(MIN_PLACEMENT_LIMIT_M, 2.0 * float(np.median([keyframes[i].sigma_m for i in rows] or [0.0])))
+        bent = np.median(resid) > limit or len(rows) < MIN_KEPT_KEYFRAMES   # bends or stretches where the drive did not
         line += f": refused (limit {limit:.1f} m)" if bent else f" (limit {limit:.1f} m)"
         progress(line)
         log.append(line.strip())
@@ -240,29 +310,64 @@ def _export(pycolmap, models, keyframes, db_path, progress) -> Structure:
             refused += 1
             continue
         reproj.append(rec.compute_mean_reprojection_error())
-        centres[rows] = placed
-        headings[rows] = [fit.heading_deg(r) for r in rots]
+        local = {r: j for j, r in enumerate(rows)}
+        seen = [[] for _ in rows]
         kf_of = {iid: index[im.name] for iid, im in rec.images.items()}
         for iid in kf_of:
             if iid not in descriptors:
                 descriptors[iid] = np.asarray(db.read_descriptors(iid).data)
+        xyz, desc, track = [], [], []
         for p in rec.points3D.values():
-            els = [(el.image_id, el.point2D_idx) for el in p.track.elements]
+            # observations by the keyframes kept (a bent tail's are not)
+            els = [(el.image_id, el.point2D_idx) for el in p.track.elements if kf_of[el.image_id] in local]
             if len(els) < MIN_TRACK or p.error > MAX_POINT_ERROR_PX:
                 continue
             ds = np.array([descriptors[iid][idx] for iid, idx in els], np.float32)
             medoid = ds[np.argmin(((ds[:, None, :] - ds[None, :, :]) ** 2).sum(-1).sum(1))]
-            j = len(xyz)
+            for iid, _ in els:
+                seen[local[kf_of[iid]]].append(len(xyz))
             xyz.append(fit.apply(np.asarray(p.xyz)[None])[0])
             desc.append(medoid.astype(np.uint8))
             track.append(len(els))
-            for iid, _ in els:
-                seen[kf_of[iid]].append(j)
+        sessions = np.array([keyframes[i].session for i in rows])
+        times = np.array([keyframes[i].t_s for i in rows])
+        placed_models.append(PlacedModel(
+            np.asarray(rows), placed, np.array([fit.heading_deg(r) for r in rots]),
+            np.asarray(xyz, np.float64).reshape(-1, 3), np.asarray(desc, np.uint8).reshape(-1, 128),
+            np.asarray(track, np.int32), [np.unique(np.asarray(x, np.int64)) for x in seen],
+            placement_sigma_m(sessions, times, *bias)))
     db.close()
+    shifts = np.zeros((len(placed_models), 2))
+    posterior = np.array([m.sigma_m for m in placed_models])
+    links = find_links(placed_models, [kf.grey for kf in keyframes], camera, progress=progress)
+    if links:
+        shifts, posterior = solve_shifts(posterior, links)
+        placed_models = [m.shifted(*d) for m, d in zip(placed_models, shifts, strict=True)]
+    moved = np.hypot(*shifts.T) if len(shifts) else np.zeros(0)
+    line = (f"  tied: {len(links)} links between {len({ln.a for ln in links} | {ln.b for ln in links})} of "
+            f"{len(placed_models)} models; shifts median {np.median(moved) if len(moved) else 0:.2f} m, "
+            f"max {moved.max() if len(moved) else 0:.2f} m")
+    progress(line)                             # the report's structure.ties says it too
+    centres = np.full((k, 3), np.nan)
+    headings = np.full(k, np.nan)
+    sigma = np.full(k, np.nan)
+    xyz, desc, track, seen = [], [], [], [[] for _ in range(k)]
+    base = 0
+    for md, s in zip(placed_models, posterior, strict=True):
+        centres[md.rows] = md.centres
+        headings[md.rows] = md.headings_deg
+        sigma[md.rows] = s
+        for r, pts in zip(md.rows, md.seen, strict=True):
+            seen[r].extend((pts + base).tolist())
+        xyz.append(md.xyz)
+        desc.append(md.descriptors)
+        track.append(md.track)
+        base += len(md.xyz)
     reg = ~np.isnan(centres[:, 0])
     geo = np.array([[kf.east_m, kf.north_m] for kf in keyframes])
     resid = np.hypot(*(centres[reg, :2] - geo[reg]).T) if reg.any() else np.zeros(0)   # kept models only
-    return Structure(np.asarray(xyz, np.float64).reshape(-1, 3), np.asarray(desc, np.uint8).reshape(-1, 128),
-                     np.asarray(track, np.int32),
-                     [np.unique(np.asarray(s, np.int32)) for s in seen], reg, centres, headings, resid, len(models), refused,
-                     float(np.mean(reproj)) if reproj else math.nan, log)
+    return Structure(np.concatenate(xyz) if xyz else np.zeros((0, 3)),
+                     np.concatenate(desc) if desc else np.zeros((0, 128), np.uint8),
+                     np.concatenate(track) if track else np.zeros(0, np.int32),
+                     [np.unique(np.asarray(x, np.int32)) for x in seen], reg, centres, headings, resid, len(models),
+                     refused, float(np.mean(reproj)) if reproj else math.nan, log, sigma, links, shifts)

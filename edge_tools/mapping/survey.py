@@ -50,6 +50,7 @@ class Survey:
     frames: list[tuple[float, bytes]] = field(repr=False, default_factory=list)
     duration_s: float = 0.0
     arm: LeverArm = field(default_factory=LeverArm)   # where the camera sat from the GPS antenna
+    camera_height_m: float | None = None             # above the ground, where the session states it
 
 
 def session_intrinsics(reader: SessionReader, given: CameraIntrinsics | None) -> CameraIntrinsics:
@@ -105,7 +106,17 @@ def read_survey(path, datum: Datum | None = None, intrinsics: CameraIntrinsics |
     c = np.array(compass, float).reshape(-1, 2)
     return Survey(str(path), datum, cam, float(decl or 0.0), g[:, 0], np.column_stack([e, n]), g[:, 3],
                   c[:, 0], np.asarray(true_from_magnetic_deg(c[:, 1], decl or 0.0), float) if len(c) else c[:, 1],
-                  frames, float(max(frames[-1][0], g[-1, 0])), session_lever_arm(reader.metadata) or LeverArm())
+                  frames, float(max(frames[-1][0], g[-1, 0])), session_lever_arm(reader.metadata) or LeverArm(),
+                  _stated_height(reader.metadata.get("camera_height_m")))
+
+
+def _stated_height(value) -> float | None:
+    """The session's camera height above the ground (m), where it states a plausible one."""
+    try:
+        h = float(value)
+    except (TypeError, ValueError):
+        return None
+    return h if 0.05 <= h <= 10.0 else None
 
 
 def _kernel_fit(t_query, t, y, w, window_s):
