@@ -57,7 +57,7 @@ def cmd_replay(args) -> int:
         order = [m.strip() for m in args.fuse.split(",") if m.strip()]
         cfg.vision.fuse, cfg.vision.fuse_fallback = order[0], order[1:]
         recheck(cfg, "--fuse")
-    for m in (cfg.vision.fuse, *cfg.vision.fuse_fallback):
+    for m in cfg.vision.fuse_order:
         if m not in cfg.vision.methods:
             cfg.vision.methods.append(m)
     if not args.quiet:

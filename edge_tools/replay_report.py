@@ -260,7 +260,7 @@ def build_report(run: ReplayRun) -> dict:
                                          "seconds": float(inside.sum() / run.config.output.rate_hz)},
         "gps": gps,
         "vision": {m: _track(tr, points) for m, points in sorted(run.trace.vision.items())},
-        "fused_vision_method": " > ".join((run.config.vision.fuse, *run.config.vision.fuse_fallback)),
+        "fused_vision_method": " > ".join(run.config.vision.fuse_order),
         "nis": run.loop.nis_report(),
         "degradation": degradation(run, spans),
         "time_in_state_s": time_in_states(run),
@@ -308,7 +308,7 @@ def _vision_fused(run: ReplayRun, tr) -> dict:
     they were, and how many were a wrong place (over ``WRONG_PLACE_M``)."""
     accepted = {round(r.t, 6) for r in run.loop.nis.get("vision", []) if r.accepted}
     points = []
-    for method in (run.config.vision.fuse, *run.config.vision.fuse_fallback):
+    for method in run.config.vision.fuse_order:
         points += [p for p in run.trace.vision.get(method, []) if round(p.t, 6) in accepted]
     d = tr.errors(points)[1] if points else np.zeros(0)
     return {"n": len(points), "position_error_m": error_stats(d),

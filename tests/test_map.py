@@ -49,7 +49,8 @@ def test_the_map_is_a_checked_folder_with_a_report(survey):
         bend = int(line.split("; ")[2].split(" keyframes")[0]) if "left out (a bend)" in line else 0
         assert (off > limit or n - bend < 10) == ("refused" in line)
     ties = sfm["ties"]                      # the models tied to each other: how far each moved, what it keeps
-    assert ties["links"] >= 0 and ties["shift_m"]["max"] >= ties["shift_m"]["median"] >= 0.0
+    assert (ties["links"] == 0) == (ties["models_tied"] == 0) and ties["models_tied"] <= sfm["models"]
+    assert ties["shift_m"]["max"] >= ties["shift_m"]["median"] >= 0.0
     if sfm["points"]:
         assert 0.0 < ties["placement_sigma_m"]["median"] <= ties["placement_sigma_m"]["p95"]
     assert report["keyframes"] >= 20 and report["gps_fixes"] >= 25

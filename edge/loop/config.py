@@ -163,6 +163,12 @@ class VisionConfig:
                                 # machine) or "measured" (this machine's, for load studies)
     latency_ms: dict = field(default_factory=lambda: dict(DEFAULT_STAGE_LATENCY_MS))
 
+    @property
+    def fuse_order(self) -> tuple[str, ...]:
+        """The methods whose estimate may enter the filter, the first that gives one (``fuse``,
+        then ``fuse_fallback``)."""
+        return (self.fuse, *self.fuse_fallback)
+
 
 @dataclass
 class OutputConfig:
@@ -233,8 +239,7 @@ CHOICES = {
 # gps.receiver: the names of the shipped presets (receiver_names()), checked when it is loaded
 CHIP_RATES_HZ = {"hmc5883l": HMC_RATES_HZ, "qmc5883l": QMC_RATES_HZ}
 CHIP_ADDRESSES = {"hmc5883l": HMC_ADDRESS, "qmc5883l": QMC_ADDRESS}
-FUSABLE = ("landmarks", "edge", "place", "geometric", "edge_cnn", "structure")
-   # methods that state their uncertainty
+FUSABLE = ("landmarks", "edge", "place", "geometric", "edge_cnn", "structure")   # methods that state their uncertainty
 
 
 def range_of(name: str) -> tuple[float, float] | None:
@@ -373,7 +378,7 @@ def _cross_checks(cfg: LoopConfig, where: str) -> None:
     unknown = [m for m in v.fuse_fallback if m not in FUSABLE]
     if unknown:
         refuse(f"vision.fuse_fallback: {unknown} cannot be fused ({', '.join(FUSABLE)})")
-    for m in (v.fuse, *v.fuse_fallback):
+    for m in v.fuse_order:
         if m not in v.methods:
             v.methods.append(m)
     if not v.models.strip():

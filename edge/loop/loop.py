@@ -540,7 +540,7 @@ class Loop:
         for sink in self.sinks:
             sink.vision(result)
         v = self.config.vision
-        estimate = next((result.estimates[m] for m in (v.fuse, *v.fuse_fallback) if m in result.estimates), None)
+        estimate = next((result.estimates[m] for m in v.fuse_order if m in result.estimates), None)
         if estimate is None:
             return
         self.counts["vision_fixes"] += 1

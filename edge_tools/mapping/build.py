@@ -140,6 +140,7 @@ def build_map(sessions, out, models_dir="models", *, intrinsics: CameraIntrinsic
         raise ValueError(f"the sessions' cameras differ ({sorted(cams)}): map one camera at a time")
     cam = surveys[0].camera
     images, poses, names, rays = [], [], [], []
+    drive, when = [], []                  # each keyframe's survey (index) and time in it (s)
     n_total = sum(len(k) for k in keyframes)
     done = 0
     for si, (s, tr, ks) in enumerate(zip(surveys, trajectories, keyframes, strict=True)):
@@ -151,6 +152,8 @@ def build_map(sessions, out, models_dir="models", *, intrinsics: CameraIntrinsic
             k = len(poses)
             poses.append((e, n, h))
             names.append(f"s{si}-{t:08.2f}")
+            drive.append(si)
+            when.append(float(t))
             images.append((names[-1], cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)))
             det = detector.detect(bgr)
             scale = bgr.shape[1] / cam.width
@@ -174,9 +177,8 @@ def build_map(sessions, out, models_dir="models", *, intrinsics: CameraIntrinsic
     if structure:
         progress(f"structure from motion over {len(poses)} keyframes (COLMAP)...")
         stated = float(np.median(np.concatenate([s.gps_sigma_m for s in surveys])))
-        kfs = [Keyframe(nm, g, e, n, heights[int(nm.split("-")[0][1:])], h, max(stated / 2.0, 0.05),
-                        int(nm.split("-")[0][1:]), float(nm.split("-")[1]))
-               for (nm, g), (e, n, h) in zip(images, poses, strict=True)]
+        kfs = [Keyframe(nm, g, e, n, heights[si], h, max(stated / 2.0, 0.05), si, t)
+               for (nm, g), (e, n, h), si, t in zip(images, poses, drive, when, strict=True)]
         # the survey receiver's bias: its stated sigma, the default receiver's time constant
         st = reconstruct(kfs, cam_dict, seed=seed, bias_sigma_m=stated, bias_tau_s=SURVEY_BIAS_TAU_S, progress=progress)
         smap = StructureMap.from_lists(st.xyz, st.descriptors, st.seen_by, st.centres[:, 2], st.placement_sigma_m)
@@ -220,7 +222,7 @@ def build_map(sessions, out, models_dir="models", *, intrinsics: CameraIntrinsic
     # whole sigma; this was sigma * sqrt(2 tau / T) before, which a one-survey map's 5.3 m
     # keyframe error showed too small). Independent passes average: sigma / sqrt(passes)
     stated = float(np.median(np.concatenate([s.gps_sigma_m for s in surveys])))
-    passes = passes_per_place(np.array(poses)[:, :2], [int(nm.split("-")[0][1:]) for nm in names])
+    passes = passes_per_place(np.array(poses)[:, :2], drive)
     map_sigma = stated / math.sqrt(passes)
     stats = {
         "sessions": len(sessions), "keyframes": len(poses),

@@ -133,7 +133,8 @@ def find_links(models: list[PlacedModel], images: list[np.ndarray], camera: dict
     sift = SiftFeatures(cfg.features)
     samples: dict[tuple[int, int], list[np.ndarray]] = {}
     for mi, md in enumerate(models):
-        others = np.flatnonzero((owner >= 0) & (owner != mi))
+        theirs = (owner >= 0) & (owner != mi)          # keyframes of the other models
+        others = np.flatnonzero(theirs)
         if not len(others):
             continue
         # the keyframes nearest another model's first: where the two overlap
@@ -141,8 +142,7 @@ def find_links(models: list[PlacedModel], images: list[np.ndarray], camera: dict
                         for r in md.rows])
         queries = md.rows[np.argsort(gap, kind="stable")[:per_model]]
         for q in queries:
-            near = np.flatnonzero((owner >= 0) & (owner != mi)
-                                  & (np.hypot(centre[:, 0] - centre[q, 0], centre[:, 1] - centre[q, 1]) <= radius_m)
+            near = np.flatnonzero(theirs & (np.hypot(centre[:, 0] - centre[q, 0], centre[:, 1] - centre[q, 1]) <= radius_m)
                                   & (np.abs(wrap_180(heading - heading[q])) <= 60.0))
             if not len(near):
                 continue
