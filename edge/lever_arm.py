@@ -67,3 +67,14 @@ def session_lever_arm(metadata: dict) -> LeverArm | None:
     if metadata.get("generator") == "edge simulate session":
         return LeverArm(SIMULATOR_FORWARD_M, 0.0)
     return None
+
+
+def session_camera_height_m(metadata: dict) -> float | None:
+    """The camera's height above the ground a session recorded (``camera_height_m``, metres), or
+    None where it does not say."""
+    h = metadata.get("camera_height_m")
+    if h is None:
+        return None
+    if isinstance(h, bool) or not isinstance(h, (int, float)) or not (math.isfinite(h) and 0.0 < h <= 20.0):
+        raise ValueError(f"camera_height_m {h!r}: metres above the ground (0..20)")
+    return float(h)

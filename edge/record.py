@@ -90,11 +90,13 @@ def open_compass(spec: str):
 
 def record(out: str | Path, camera: str | None = None, gps_port: str | None = None, baud: int | None = None,
            compass: str | None = None, duration_s: float | None = None, stop: threading.Event | None = None,
-           progress=print, keep_size: bool = False, intrinsics=None, arm=None) -> RecordStats:
+           progress=print, keep_size: bool = False, intrinsics=None, arm=None,
+           camera_height_m: float | None = None) -> RecordStats:
     """``intrinsics``: the camera's :class:`~edge.intrinsics.CameraIntrinsics` (``edge calibrate
     camera``), stored as the session's camera calibration for the frames as written (320x240
     unless ``keep_size``), so that mapping and localization use them; ``arm``: the camera's
-    :class:`~edge.lever_arm.LeverArm` from the GPS antenna, stored as ``camera_mount``."""
+    :class:`~edge.lever_arm.LeverArm` from the GPS antenna, stored as ``camera_mount``;
+    ``camera_height_m``: the camera's centre above the ground (m), stored as ``camera_height_m``."""
     if not (camera or gps_port or compass):
         raise ValueError("give at least one source: --camera, --gps or --compass")
     stop = stop or threading.Event()
@@ -110,6 +112,8 @@ def record(out: str | Path, camera: str | None = None, gps_port: str | None = No
                 "sources": {"camera": camera, "gps": gps_port, "baud": baud, "compass": compass}}
     if arm is not None:
         metadata["camera_mount"] = arm.to_json()
+    if camera_height_m is not None:
+        metadata["camera_height_m"] = float(camera_height_m)
     stored = None
     if intrinsics is not None:
         stored = intrinsics if keep_size else intrinsics.for_pipeline()

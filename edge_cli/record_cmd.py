@@ -21,6 +21,9 @@ def register(groups) -> None:
                    help="where the camera sits from the GPS antenna: metres ahead (stored in the session; "
                         "vision localizes the camera, edge reports the antenna)")
     p.add_argument("--camera-left-m", type=float, default=0.0, metavar="M", help="... and metres to the left")
+    p.add_argument("--camera-height-m", type=float, metavar="M",
+                   help="the camera's centre above the ground (stored in the session: visual odometry's scale "
+                        "in replay, and the map builder's)")
     p.set_defaults(func=cmd_record)
 
     imp = groups.add_parser("import", help="bring outside data into the project's formats")
@@ -71,10 +74,13 @@ def cmd_record(args) -> int:
     for name, value in (("--camera-forward-m", args.camera_forward_m), ("--camera-left-m", args.camera_left_m)):
         if not (abs(value) <= 10.0):
             raise ValueError(f"{name} {value}: metres, -10..10")
+    if args.camera_height_m is not None and not 0.0 < args.camera_height_m <= 20.0:
+        raise ValueError(f"--camera-height-m {args.camera_height_m}: metres above the ground, 0..20")
     stop = stop_on_signals()
     eprint(f"edge record -> {args.out}; Ctrl-C to stop")
     stats = record(args.out, args.camera, args.gps, args.baud, args.compass, args.duration, stop, eprint,
-                   args.keep_size, intrinsics, LeverArm(args.camera_forward_m, args.camera_left_m))
+                   args.keep_size, intrinsics, LeverArm(args.camera_forward_m, args.camera_left_m),
+                   camera_height_m=args.camera_height_m)
     eprint(f"edge record: {stats.frames} frames, {stats.nmea_bytes} NMEA bytes, {stats.compass_samples} compass "
            f"samples -> {args.out}")
     for err in dict.fromkeys(stats.errors):

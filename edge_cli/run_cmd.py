@@ -84,8 +84,11 @@ def _start(cfg, args) -> int:
         return 2
     eprint(f"edge run: started ({service.status_line()})")
     summary = service.run(args.duration)
+    odo = summary["odometry"]
+    odometry = (f"{odo['steps_to_the_loop']} visual odometry steps" if odo["on"] else
+                f"visual odometry off ({odo.get('why') or odo.get('error')})")
     eprint(f"edge run: stopped after {summary['seconds']:.1f} s, {summary['epochs']} epochs published, "
-           f"{summary['vision_frames']} frames localized")
+           f"{summary['vision_frames']} frames localized, {odometry}")
     if args.json:
         print_json(summary)
     return 0

@@ -60,6 +60,7 @@ def write_config(path: Path, video: Path, gps_port: Path, out_pty: Path, mcap: P
 source = "{video}"
 rate_hz = 10.0
 loop_file = true
+height_m = 1.25
 
 [gps]
 port = "{gps_port}"

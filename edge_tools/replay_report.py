@@ -269,6 +269,7 @@ def build_report(run: ReplayRun) -> dict:
         "latency_measured_ms": run.vision.measured_report(),
         "map": _map_summary(run),
         "vision_fused": _vision_fused(run, tr),
+        "odometry": _odometry(run, tr),
         "frames": {"camera": run.trace.frames, "processed": run.trace.frames_taken,
                    "asleep_off_map": run.trace.frames_off_map,
                    "vision_rate_hz": run.trace.frames_taken / run.trace.duration_s if run.trace.duration_s else None},
@@ -281,6 +282,29 @@ def build_report(run: ReplayRun) -> dict:
         "gps_input": _gps_input(run),
         "session_integrity": SessionReader(run.session, quiet=True).integrity.to_json(),
     }
+
+
+def _odometry(run: ReplayRun, tr) -> dict:
+    """Visual odometry: whether it ran (and why not), its steps, why frames gave none, and (against
+    the truth) the speed's error and how it compares with the stated sigma."""
+    steps = np.array(run.trace.odometry, float).reshape(-1, 3)
+    odo = run.runtime.odometry
+    counts = dict(sorted(odo.counts.items())) if odo is not None else {}
+    if not len(steps) and odo is None:
+        off = run.loop.counts.get("odometry_off")
+        why = ("its frames' size is not the intrinsics'" if off else "odometry.enabled = false"
+               if not run.config.odometry.enabled else "camera.height_m not known (the session does not say)")
+        return {"on": False, "why": why}
+    out = {"on": odo is not None, "camera_height_m": run.config.camera.height_m, "steps": len(steps),
+           "no_step": {k: v for k, v in counts.items() if k != "steps"},
+           "rate_hz": len(steps) / run.trace.duration_s if run.trace.duration_s else None,
+           "stated_sigma_mps": error_stats(steps[:, 2])}
+    if tr.kind == "truth" and len(steps):
+        err = steps[:, 1] - np.interp(steps[:, 0], tr.t, tr.speed)
+        out["speed_error_mps"] = {**error_stats(np.abs(err)), "bias": float(np.median(err)),
+                                  "rms": float(np.sqrt(np.mean(err ** 2))),
+                                  "rms_over_sigma": float(np.sqrt(np.mean((err / steps[:, 2]) ** 2)))}
+    return out
 
 
 def _compass_bias(f) -> dict | None:

@@ -169,7 +169,7 @@ def _measurements(rng, n=40):
         elif kind == 1:
             out.append(heading(t, 90 + rng.normal(0, 2), 2.0))
         else:
-            out.append(Measurement("gps_speed", Model.GPS_SPEED, (1.5 + rng.normal(0, 0.1),), [[0.01]], t, t))
+            out.append(Measurement("gps_speed", Model.SPEED, (1.5 + rng.normal(0, 0.1),), [[0.01]], t, t))
     return out
 
 

@@ -59,3 +59,13 @@ def test_a_sessions_arm_is_read_and_old_simulated_sessions_have_the_simulators()
     with pytest.raises(ValueError, match="camera_mount"):
         session_lever_arm({"camera_mount": {"forward_m": "far"}})
     assert parse_config("[camera]\nforward_m = 0.4\nleft_m = -0.05\n").camera.forward_m == 0.4
+
+
+def test_a_sessions_camera_height():
+    from edge.lever_arm import session_camera_height_m
+
+    assert session_camera_height_m({"camera_height_m": 1.2}) == 1.2
+    assert session_camera_height_m({}) is None
+    for bad in (0.0, -1.0, 30.0, float("nan"), True, "1.2"):
+        with pytest.raises(ValueError, match="camera_height_m"):
+            session_camera_height_m({"camera_height_m": bad})

@@ -15,7 +15,7 @@ from edge.angles import magnetic_from_true_deg
 from edge.geodesy import Datum, local_to_geodetic
 from edge.localization.suite import Estimate
 from edge.loop.config import LoopConfig
-from edge.loop.events import CompassEvent, GgaEvent, GpsEpochEvent, VisionEvent
+from edge.loop.events import CompassEvent, GgaEvent, GpsEpochEvent, OdometryEvent, VisionEvent
 from edge.loop.loop import Loop
 from edge.loop.vision import VisionResult
 from firmware_bridge.nmea.fix import GpsFix
@@ -180,3 +180,39 @@ def test_the_filter_prior_only_shortlists_and_associates():
     assert prior.sigma_m >= LoopConfig().vision.prior_sigma_floor_m
     nis = core.nis_report()
     assert nis["vision"]["n"] > 0 and nis["vision"]["dof"] == 3 and 0 < nis["vision"]["inside_gate"] <= 1
+
+
+def _odometry(t0, t1, speed, sigma_m=0.004):
+    from edge.odometry.ground_plane import PlanarMotion
+    from edge.odometry.visual import OdometryStep
+    motion = PlanarMotion(speed * (t1 - t0), 0.0, 0.0, np.diag([sigma_m ** 2, sigma_m ** 2, 1e-6]), 1e-3, 120, 4)
+    return OdometryEvent(t1 + 0.01, OdometryStep(t0, t1, motion))
+
+
+def test_visual_odometry_moves_the_dead_reckoning_through_an_outage():
+    """GPS gone and no vision: the filter keeps the speed it had (1.2 m/s); the robot stops,
+    and only the odometry says so. Without it the fix runs on at 1.2 m/s."""
+    runs = {}
+    for with_odometry in (False, True):
+        rng = np.random.default_rng(8)
+        core = Loop(DATUM, LoopConfig())
+        core.handle(_odometry(0.0, 0.1, 1.2))
+        assert core.counts["odometry_before_fix"] == 1          # motion alone places nothing
+        drive(core, 30, rng, vision_on=False)
+        at_stop = core.state(30.0)
+        for k in range(1, 101):                                 # 10 s standing, GPS silent, no vision
+            t = 30.0 + k / 10
+            core.handle(compass(t, HEADING, 46.0))
+            if with_odometry:
+                core.handle(_odometry(t - 0.1, t, rng.normal(0.0, 0.05)))
+        end = core.state(40.0)
+        runs[with_odometry] = (math.hypot(end.east_m - at_stop.east_m, end.north_m - at_stop.north_m), end, core)
+    moved_without, _, _ = runs[False]
+    moved_with, end, core = runs[True]
+    assert moved_without > 8.0                                  # dead reckoning at the old speed
+    assert moved_with < 1.5 and end.speed_mps < 0.15             # the odometry stopped it
+    assert core.counts["odometry_steps"] == 101
+    # the stop is a step from 1.2 m/s to 0: the gate refuses the first few, until the speed's
+    # process noise has widened it
+    assert core.filter.counts["odometry_accepted"] >= 90
+    assert core.nis["odometry"] and all(s.dof == 1 for s in core.nis["odometry"])

@@ -16,7 +16,7 @@ from conftest import skip_or_fail
 
 from edge_tools.importers.dataset import import_dataset
 from edge_tools.importers.gopro import import_gopro
-from edge.lever_arm import LeverArm, session_lever_arm
+from edge.lever_arm import LeverArm, session_camera_height_m, session_lever_arm
 from edge.record import record
 from edge.session.channels import compass_recording, nmea_chunks
 from edge.session.reader import SessionReader
@@ -146,7 +146,7 @@ def test_record_from_a_video_file_a_pty_gps_and_the_emulated_compass(tmp_path, s
     try:
         stats = record(tmp_path / "rec.mcap", camera=str(video), gps_port=str(tmp_path / "gps"),
                        compass=f"emulated:hmc5883l:{tmp_path / 'compass.csv'}", duration_s=3.0, progress=None,
-                       arm=LeverArm(0.25, -0.05))
+                       arm=LeverArm(0.25, -0.05), camera_height_m=0.95)
     finally:
         feeding.set()
         feeder.join(5)
@@ -161,6 +161,7 @@ def test_record_from_a_video_file_a_pty_gps_and_the_emulated_compass(tmp_path, s
     assert config["chip"] == "hmc5883l"
     assert set(np.unique(recording.counts[:, 2])) == {-400}
     assert session_lever_arm(SessionReader(tmp_path / "rec.mcap").metadata) == LeverArm(0.25, -0.05)
+    assert session_camera_height_m(SessionReader(tmp_path / "rec.mcap").metadata) == 0.95   # odometry's scale
 
 
 @pytest.fixture

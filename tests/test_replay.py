@@ -50,6 +50,18 @@ def test_the_report_compares_gps_vision_and_fused_with_the_truth(replayed):
     assert report["latency_ms"]["stages"]["detector"]["frames"] == report["frames"]["processed"]
     assert report["latency_ms"]["mode"] == "modelled"
     assert report["latency_measured_ms"]["detector"]["frames"] == report["frames"]["processed"]
+    # visual odometry on every frame pair, its scale the session's own camera height
+    odo = report["odometry"]
+    assert odo["on"] and odo["camera_height_m"] == summary_height(replayed)
+    assert odo["steps"] >= 200, odo               # of 239 pairs, at dusk: some frames too dark to track
+    assert report["counts"]["loop"]["odometry_steps"] == odo["steps"]
+    assert odo["speed_error_mps"]["rms"] < 0.15 and abs(odo["speed_error_mps"]["bias"]) < 0.05
+    assert 0.5 < odo["speed_error_mps"]["rms_over_sigma"] < 2.0        # its stated sigma is honest
+
+
+def summary_height(replayed) -> float:
+    _, work, _ = replayed
+    return SessionReader(work / "canyon.mcap").metadata["camera_height_m"]
 
 
 @pytest.mark.timeout(300)

@@ -56,6 +56,9 @@ def test_gpsd_reads_the_service_as_a_fix_and_sigterm_stops_it(tmp_path):
     assert result["tpv_before_first_fix"] <= 8 * 5, result       # within 8 s at 5 Hz
     assert result["fix_span_s"] >= 6 and result["max_offset_from_gps_m"] < 30
     assert result["service_alive_until_sigterm"] and result["exit_code"] == 0 and result["stop_s"] < 2.0
+    stopped = next(line for line in result["service_log_tail"] if "edge run: stopped" in line)
+    steps = re.search(r"(\d+) visual odometry steps", stopped)   # its own thread, on every frame it can take
+    assert steps and int(steps.group(1)) >= 50, stopped
     text = "\n".join(messages)
     assert messages[0].startswith("READY=1") and "STATUS=" in messages[0]
     assert text.count("WATCHDOG=1") >= 8            # every second at a 2 s watchdog: 12 s of reports

@@ -84,7 +84,7 @@ class GpsReading:
     north_m: float | None = None
     sigma_m: float | None = None            # the receiver's stated sigma per axis (m)
     position: Measurement | None = None
-    motion: Measurement | None = None       # GPS_VELOCITY while moving, GPS_SPEED when slow
+    motion: Measurement | None = None       # GPS_VELOCITY while moving, SPEED when slow
     moving: bool = False
     refused: str | None = None              # why a fix that claimed a position gave none
 
@@ -136,6 +136,6 @@ class GpsAdapter:
                                  np.diag([g.speed_sigma_mps ** 2, math.radians(g.course_sigma_deg) ** 2]), t,
                                  t_arrival)
         elif fix.speed_mps is not None:
-            motion = Measurement("gps_speed", Model.GPS_SPEED, (fix.speed_mps,), [[g.speed_sigma_mps ** 2]], t,
+            motion = Measurement("gps_speed", Model.SPEED, (fix.speed_mps,), [[g.speed_sigma_mps ** 2]], t,
                                  t_arrival)
         return GpsReading(fix, t_arrival, t, epoch, e, n, sigma, position, motion, moving)

@@ -48,7 +48,7 @@ from .motion import DIM as MOTION_DIM
 from .motion import ctrv, ctrv_jacobian, process_noise, wrap_pi
 
 DIM = STATE_DIM
-SENSORS = ("gps", "gps_velocity", "gps_speed", "compass", "vision")
+SENSORS = ("gps", "gps_velocity", "gps_speed", "compass", "vision", "odometry")
 
 
 @dataclass
@@ -68,6 +68,7 @@ class FilterConfig:
     gate_gps_speed: float = 0.99
     gate_compass: float = 0.99
     gate_vision: float = 0.99
+    gate_odometry: float = 0.99
 
     def gate(self, sensor: str, dof: int) -> float:
         return chi2_quantile(getattr(self, f"gate_{sensor}"), dof)

@@ -11,7 +11,8 @@ bias):
 
 - ``GPS_POSITION``: z = (east, north) of the receiver = position + receiver bias + white noise;
 - ``GPS_VELOCITY``: z = (speed over ground, course) = (speed, heading): no side slip;
-- ``GPS_SPEED``: z = (speed,): below walking pace the course is noise, the speed is not;
+- ``SPEED``: z = (speed,): the GPS below walking pace (the course is noise, the speed is not) and
+  visual odometry (the camera's speed along its forward axis, :mod:`edge.odometry`);
 - ``HEADING``: z = (true heading,) = heading + the compass's slowly wandering error: the compass
   through the declination (GPS course and vision observe the heading itself, so the compass's
   error is observable while either does);
@@ -29,13 +30,14 @@ EAST, NORTH, HEADING, SPEED, YAW_RATE, BIAS_EAST, BIAS_NORTH, COMPASS_BIAS = ran
 STATE_DIM = 8
 
 
-_PSI = HEADING      # the state index under another name: inside the enum's body, ``HEADING`` is a member
+_PSI = HEADING      # the state indices under other names: inside the enum's body, ``HEADING`` and
+_V = SPEED          # ``SPEED`` are members
 
 
 class Model(enum.Enum):
     GPS_POSITION = ((EAST, BIAS_EAST), (NORTH, BIAS_NORTH))
-    GPS_VELOCITY = ((SPEED,), (_PSI,))
-    GPS_SPEED = ((SPEED,),)
+    GPS_VELOCITY = ((_V,), (_PSI,))
+    SPEED = ((_V,),)
     HEADING = ((_PSI, COMPASS_BIAS),)
     POSE = ((EAST,), (NORTH,), (_PSI,))
 
@@ -64,7 +66,7 @@ class Measurement:
     symmetric positive definite. ``t_valid``: the instant the value describes (s, loop clock);
     ``t_arrival``: when the loop received it (same clock)."""
 
-    sensor: str                  # gps, gps_velocity, gps_speed, compass, vision: the gate's name
+    sensor: str                  # gps, gps_velocity, gps_speed, compass, vision, odometry: the gate's name
     model: Model
     z: np.ndarray
     r: np.ndarray

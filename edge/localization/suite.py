@@ -56,6 +56,7 @@ from ..detection.manifest import entry_for
 from ..detection.runtime import Detections, Detector
 from ..detection.selection import top_two_per_class
 from ..geodesy import Datum, geodetic_to_local, local_to_geodetic
+from ..intrinsics import CameraIntrinsics
 from .combine import CombineSettings, Pose, landmarks_alone, with_prior
 from .geometric import GeometricConfig, Observation, load_landmark_map, locate
 from .place import PlaceDatabase, PlaceRecognizer
@@ -233,6 +234,7 @@ class LocalizationSuite:
         self.geometric_cfg = GeometricConfig(fx=float(cam["fx"]), fy=float(cam["fy"]), cx=float(cam["cx"]),
                                              width=int(cam["width"]), **geo.get("solver", {}))
         self.camera_width = int(cam["width"])
+        self.camera = CameraIntrinsics.from_json(cam)        # of the frames it localizes
         self.combine = CombineSettings.from_suite(cfg)
 
     # -- frames -------------------------------------------------------------------------

@@ -59,6 +59,9 @@ class CameraConfig:
     stale_s: float = 2.0        # no frame for this long: the loop's camera state is stale
     forward_m: float = 0.0      # where the camera sits from the point edge reports (the GPS antenna):
     left_m: float = 0.0         # metres ahead and to the left (edge/lever_arm.py); a session's own wins
+    height_m: float = 0.0       # the camera's centre above the ground (visual odometry's scale); 0: not
+                                # known, no visual odometry; a session's own (camera_height_m) wins
+    pitch_deg: float = 0.0      # the camera's tilt up from level (negative: looking down at the ground)
 
 
 @dataclass
@@ -171,6 +174,22 @@ class VisionConfig:
 
 
 @dataclass
+class OdometryConfig:
+    """Visual odometry on the ground plane (:mod:`edge.odometry`): the robot's speed between
+    camera frames, fused as a speed measurement (it keeps the dead reckoning moving through GPS
+    outages and vision gaps). Needs ``camera.height_m``."""
+
+    enabled: bool = True
+    max_features: int = 200     # ground corners tracked per frame pair
+    min_points: int = 30        # a step needs this many tracks that the ground plane explains
+    max_gap_s: float = 0.5      # frames farther apart than this are not paired
+    max_rms_px: float = 2.0     # a fit whose robust residual scale exceeds this is refused
+    sigma_scale: float = 3.0    # the fit's own speed sigma times this ...
+    sigma_floor_mps: float = 0.05   # ... and this, in quadrature: the stated sigma (the fit's own is
+                                # 4x too small on simulated drives: the platform's pitch jitter)
+
+
+@dataclass
 class OutputConfig:
     nmea: list[str] = field(default_factory=list)   # "pty:PATH", "serial:DEVICE@BAUD", "tcp:PORT", "file:PATH"
     rate_hz: float = 5.0
@@ -190,6 +209,7 @@ class LoopConfig:
     compass: CompassConfig = field(default_factory=CompassConfig)
     imu: ImuConfig = field(default_factory=ImuConfig)
     vision: VisionConfig = field(default_factory=VisionConfig)
+    odometry: OdometryConfig = field(default_factory=OdometryConfig)
     filter: FilterConfig = field(default_factory=FilterConfig)
     health: HealthConfig = field(default_factory=HealthConfig)            # the GPS monitor
     compass_health: CompassHealthConfig = field(default_factory=CompassHealthConfig)
@@ -204,6 +224,9 @@ class LoopConfig:
 # loaded configurations against. ``vision.latency_ms.*``: each entry of that table.
 RANGES = {
     "camera.rate_hz": (1, 60), "camera.stale_s": (0.1, 60), "camera.forward_m": (-10, 10), "camera.left_m": (-10, 10),
+    "camera.height_m": (0.0, 20.0), "camera.pitch_deg": (-60, 30),
+    "odometry.max_features": (20, 2000), "odometry.min_points": (6, 2000), "odometry.max_gap_s": (0.02, 5.0),
+    "odometry.max_rms_px": (0.1, 20), "odometry.sigma_scale": (1.0, 100), "odometry.sigma_floor_mps": (0.0, 10),
     "gps.latency_s": (0.0, 2.0), "gps.uere_m": (0.5, 50), "gps.white_fraction": (0.05, 1.0),
     "gps.white_floor_m": (0.0, 20), "gps.min_speed_mps": (0, 10), "gps.speed_sigma_mps": (0.01, 10),
     "gps.course_sigma_deg": (0.1, 90), "gps.plane_far_m": (1000.0, 2.1e7), "gps.max_age_s": (0.0, 10.0),

@@ -56,6 +56,15 @@ class VisionEvent:
 
 
 @dataclass(frozen=True)
+class OdometryEvent:
+    """Visual odometry between two frames (:class:`~edge.odometry.visual.OdometryStep`),
+    delivered at ``t``."""
+
+    t: float
+    step: object
+
+
+@dataclass(frozen=True)
 class FrameEvent:
     """A camera frame (JPEG bytes or a BGR image) taken at ``t``: for the driver's vision
     scheduling, not for the loop."""

@@ -56,6 +56,7 @@ from ..compass.learning import CompassLearning, tilt_heading_sigma_deg
 from ..compass.motor import MotorFieldProbe
 from ..compass.tilt import TiltEstimator
 from ..adapters.gps import GpsAdapter, GpsReading, fix_from_gga
+from ..adapters.odometry import OdometryAdapter
 from ..adapters.vision import VisionAdapter
 from ..fusion.compass_health import DATA_FAULTS, CompassHealth
 from ..fusion.ekf import FusionFilter
@@ -65,7 +66,7 @@ from ..geodesy import Datum, Plane
 from ..lever_arm import LeverArm
 from ..localization.suite import Prior
 from .config import LoopConfig
-from .events import AccelEvent, CompassEvent, FrameEvent, GgaEvent, GpsEpochEvent, VisionEvent
+from .events import AccelEvent, CompassEvent, FrameEvent, GgaEvent, GpsEpochEvent, OdometryEvent, VisionEvent
 
 CONTRIBUTION_WINDOW_S = 2.0   # a sensor counts as feeding the fix if it updated the filter this recently
 COMPASS_REFUSALS_TO_RESET = 3   # a trusted compass refused this often in a row, nothing else measuring the heading:
@@ -249,6 +250,7 @@ class Loop:
         self.tilt = TiltEstimator()               # fed where an accelerometer is fitted (or recorded)
         self.arm = LeverArm(config.camera.forward_m, config.camera.left_m)     # the camera's, from the reference
         self.vision = VisionAdapter(config.vision, self.arm)
+        self.odometry = OdometryAdapter(config.odometry)
         self.gps_health = GpsHealth(config.health)
         self.compass_health = CompassHealth(config.compass_health, 1.0 / config.compass.rate_hz)
         self.camera = CameraWatch(config.camera.stale_s, bool(config.camera.source))
@@ -256,7 +258,8 @@ class Loop:
         self.sinks = list(sinks)
         self._dispatch = {GgaEvent: self._on_gga, GpsEpochEvent: self._on_gps, CompassEvent: self._on_compass,
                           AccelEvent: self._on_accel,
-                          VisionEvent: self._on_vision, FrameEvent: self._on_frame}
+                          VisionEvent: self._on_vision, FrameEvent: self._on_frame,
+                          OdometryEvent: self._on_odometry}
         self.events: list[HealthEvent] = []
         self.counts: Counter = Counter()
         self.nis: dict[str, list[NisSample]] = defaultdict(list if nis_history is None
@@ -533,6 +536,15 @@ class Loop:
     def _on_frame(self, ev: FrameEvent) -> None:
         """A frame the driver took (the image is not looked at here): the camera is alive."""
         self.camera.frame(ev.t, reported=True)
+
+    def _on_odometry(self, ev: OdometryEvent) -> None:
+        """A frame pair's speed: into the filter once it is placed (it measures motion, not where)."""
+        self.counts["odometry_steps"] += 1
+        if not self.initialised:
+            self.counts["odometry_before_fix"] += 1
+            return
+        if self._update(self.odometry.measurement(ev.step, ev.t)).accepted:
+            self.last_update["odometry"] = ev.step.t1
 
     def _on_vision(self, ev: VisionEvent) -> None:
         result = ev.result

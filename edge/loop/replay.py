@@ -23,10 +23,11 @@ from pathlib import Path
 from firmware_bridge.nmea.reader import NmeaReader
 
 from ..geodesy import Datum
-from ..lever_arm import LeverArm, session_lever_arm
+from ..intrinsics import CameraIntrinsics
+from ..lever_arm import LeverArm, session_camera_height_m, session_lever_arm
 from ..session.reader import SessionReader
 from .config import LoopConfig
-from .events import FrameEvent, VisionEvent
+from .events import FrameEvent, OdometryEvent, VisionEvent
 from .loop import FusedState, HealthEvent, Loop
 from .playback import merged, session_start_ns
 from .runtime import Runtime, build_runtime
@@ -58,6 +59,7 @@ class Trace:
     latencies: list[float] = field(default_factory=list)     # per processed frame, as applied (s)
     frames: int = 0
     frames_taken: int = 0
+    odometry: list[tuple[float, float, float]] = field(default_factory=list)   # (mid time s, speed m/s, sigma)
     frames_off_map: int = 0                                  # frames vision slept through (off the map)
     duration_s: float = 0.0
     wall_s: float = 0.0
@@ -194,8 +196,23 @@ class ReplayDriver:
             self.trace.frames += 1
             self.latest = event              # a frame never taken is simply replaced (frames - frames_taken)
             self.rt.loop.handle(FrameEvent(event.t, None))      # the camera is alive (the loop's watch)
+            if self.rt.odometry is not None:   # every frame, at once: its few ms are not modelled
+                self._odometry(event)
         else:
             self.rt.loop.handle(event)
+
+    def _odometry(self, event: FrameEvent) -> None:
+        try:
+            step = self.rt.odometry.step(event.frame, event.t)
+        except ValueError as exc:          # frames its intrinsics do not describe: off, said once
+            print(f"edge replay: visual odometry off: {exc}", file=sys.stderr)
+            self.rt.loop.counts["odometry_off"] += 1
+            self.rt.odometry = None
+            return
+        if step is not None:
+            self.trace.odometry.append((0.5 * (step.t0 + step.t1), step.speed_mps,
+                                        self.rt.loop.odometry.sigma_mps(step)))
+            self.rt.loop.handle(OdometryEvent(event.t, step))
 
     def finish(self, duration: float) -> None:
         self.run_until(duration)
@@ -222,12 +239,17 @@ def replay_session(path: str | Path, cfg: LoopConfig | None = None, models_dir: 
     if arm is not None:
         cfg = dataclasses.replace(cfg, camera=dataclasses.replace(cfg.camera, forward_m=arm.forward_m,
                                                                   left_m=arm.left_m))
+    height = session_camera_height_m(meta)  # and how high: visual odometry's scale
+    if height is not None:
+        cfg = dataclasses.replace(cfg, camera=dataclasses.replace(cfg.camera, height_m=height))
+    frames_camera = CameraIntrinsics.from_json(meta["camera"]) if isinstance(meta.get("camera"), dict) else None
     t0_ns = session_start_ns(reader)
     duration = float(meta.get("duration_s") or reader.info()["duration_s"])
     trace = Trace(duration_s=duration)
     rt = build_runtime(cfg, ns_of=lambda t: t0_ns + int(round(t * 1e9)), mcap=None if out_mcap is None else str(out_mcap),
                        metadata={"source_session": str(path), "generator": "edge replay"}, vision=vision,
-                       models_dir=models_dir, latency=latency, sinks=(sink := _TraceSink(trace),))
+                       models_dir=models_dir, latency=latency, sinks=(sink := _TraceSink(trace),),
+                       camera=frames_camera)
     sink.plane, sink.arm = rt.loop.plane, rt.loop.arm
     driver = ReplayDriver(rt, trace)
     wall0 = time.perf_counter()

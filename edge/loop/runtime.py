@@ -1,5 +1,5 @@
-"""The loop's parts, wired once for both drivers: the vision stage, the loop with its
-publisher (NMEA sinks and the output session) as sink, and the clock mappings."""
+"""The loop's parts, wired once for both drivers: the vision stage, the visual odometry, the
+loop with its publisher (NMEA sinks and the output session) as sink, and the clock mappings."""
 
 from __future__ import annotations
 
@@ -11,6 +11,8 @@ from firmware_bridge.nmea_out.clock import NmeaClock
 from firmware_bridge.nmea_out.emitter import NmeaEmitter
 
 from ..geodesy import Plane
+from ..intrinsics import CameraIntrinsics
+from ..odometry.visual import VisualOdometry
 from .config import LoopConfig
 from .loop import Loop
 from .outputs import OutputSession
@@ -26,6 +28,7 @@ class Runtime:
     emitter: NmeaEmitter
     publisher: Publisher
     clock: NmeaClock
+    odometry: VisualOdometry | None = None      # None: off, or the camera's height not known
 
     def close(self) -> None:
         self.publisher.close()
@@ -50,16 +53,27 @@ def nmea_utc_of(clock: NmeaClock, emitter: NmeaEmitter, wall_clock_utc: bool) ->
     return utc_of
 
 
+def build_odometry(cfg: LoopConfig, camera: CameraIntrinsics) -> VisualOdometry | None:
+    """The visual odometry of ``cfg`` for frames that ``camera`` describes; None where it is off
+    or ``camera.height_m`` is not known (0)."""
+    o = cfg.odometry
+    if not o.enabled or cfg.camera.height_m <= 0:
+        return None
+    return VisualOdometry(camera, cfg.camera.height_m, cfg.camera.pitch_deg, max_features=o.max_features,
+                          min_points=o.min_points, max_gap_s=o.max_gap_s, max_rms_px=o.max_rms_px)
+
+
 def build_runtime(cfg: LoopConfig, *, ns_of: Callable[[float], int], nmea_sinks=(), mcap: str | None = None,
                   metadata: dict | None = None, vision: VisionStage | None = None, models_dir: str | None = None,
                   latency: str = "measured", wall_clock_utc: bool = False, sinks=(),
-                  nis_history: int | None = None) -> Runtime:
+                  nis_history: int | None = None, camera: CameraIntrinsics | None = None) -> Runtime:
     """``ns_of``: loop time (s) to UNIX nanoseconds (the host's clock live, the session's recorded
     one in replay). NMEA times are the receiver's (:class:`NmeaClock`: loop time plus the offset its
     epochs show), ``ns_of`` only until the receiver has given a time (warned once, counted, and
     ``time_source`` "host" in the status). ``wall_clock_utc``: on the emitter's 0.01 s grid and
     strictly increasing (the robot), else exact (replay). ``sinks``: more loop sinks (a replay
-    trace); ``nis_history``: :class:`~.loop.Loop`'s bound on its NIS samples (None: all)."""
+    trace); ``nis_history``: :class:`~.loop.Loop`'s bound on its NIS samples (None: all);
+    ``camera``: the intrinsics of the frames (default: those the vision suite localizes with)."""
     vision = vision or VisionStage(cfg.vision, models_dir, latency)
     emitter = NmeaEmitter(list(nmea_sinks), sentences=tuple(cfg.output.sentences), talker=cfg.output.talker,
                           rate_hz=cfg.output.rate_hz)
@@ -73,4 +87,4 @@ def build_runtime(cfg: LoopConfig, *, ns_of: Callable[[float], int], nmea_sinks=
                                        "datum": vision.datum.__dict__}, plane)
     publisher = Publisher(cfg, plane, emitter, utc_of, ns_of, session, vision.suite.score_threshold, clock)
     loop = Loop(plane, cfg, sinks=(publisher, *sinks), footprint=vision.footprint, nis_history=nis_history)
-    return Runtime(cfg, vision, loop, emitter, publisher, clock)
+    return Runtime(cfg, vision, loop, emitter, publisher, clock, build_odometry(cfg, camera or vision.suite.camera))

@@ -23,7 +23,7 @@ import time
 from firmware_bridge.nmea_out.budget import ardupilot_warning
 
 from .config import LoopConfig, check_devices
-from .events import FrameEvent, VisionEvent
+from .events import FrameEvent, OdometryEvent, VisionEvent
 from .outputs import make_sink
 from .runtime import build_runtime
 from .scheduler import LatestFrame
@@ -81,7 +81,9 @@ class Service:
             if warning:
                 log.warning("%s: %s", sink.describe(), warning)
         self.compass = CompassSource(cfg.compass, self.queue)
-        self.sources = [CameraSource(cfg.camera, self.slot), GpsSource(cfg.gps, self.queue), self.compass]
+        self.odometry_slot = LatestFrame() if self.rt.odometry is not None else None    # every frame it can take
+        self.sources = [CameraSource(cfg.camera, self.slot, *([self.odometry_slot] if self.odometry_slot else [])),
+                        GpsSource(cfg.gps, self.queue), self.compass]
         self.accel = AccelSource(cfg.imu, self.queue) if cfg.imu.fitted else None
         if self.accel is not None:
             self.sources.append(self.accel)
@@ -90,6 +92,7 @@ class Service:
         self.epochs = 0
         self.vision_frames = 0
         self.frames_off_map = 0
+        self.odometry_error = ""
         self._frame_reported: float | None = None
 
     # -- vision thread --------------------------------------------------------------------------
@@ -119,6 +122,25 @@ class Service:
                 self.vision_frames += 1
                 self.queue.put(VisionEvent(time.monotonic(), result))
 
+    # -- visual odometry thread -----------------------------------------------------------------
+    def _odometry_loop(self) -> None:
+        """Each frame the camera gives (a frame it could not take in time widens the next pair;
+        past ``odometry.max_gap_s`` the pair is not made), its step onto the queue."""
+        while not self.stop.is_set():
+            item = self.odometry_slot.take()
+            if item is None:
+                self.stop.wait(0.005)
+                continue
+            frame, t_frame = item
+            try:
+                step = self.rt.odometry.step(frame, t_frame)
+            except ValueError as exc:          # frames the intrinsics do not describe: off, said once
+                log.error("visual odometry off: %s", exc)
+                self.odometry_error = str(exc)
+                return
+            if step is not None:
+                self.queue.put(OdometryEvent(time.monotonic(), step))
+
     # -- fusion thread (the caller's) -----------------------------------------------------------
     def run(self, duration_s: float | None = None) -> dict:
         for sig in (signal.SIGTERM, signal.SIGINT):
@@ -127,6 +149,10 @@ class Service:
             s.start(self.stop)
         vision = threading.Thread(target=self._vision_loop, name="vision", daemon=True)
         vision.start()
+        odometry = None
+        if self.odometry_slot is not None:
+            odometry = threading.Thread(target=self._odometry_loop, name="odometry", daemon=True)
+            odometry.start()
         start = time.monotonic()
         period = 1.0 / self.cfg.output.rate_hz
         next_out = start + period
@@ -171,6 +197,8 @@ class Service:
             for s in self.sources:
                 s.join(max(deadline - time.monotonic(), 0.0))
             vision.join(max(deadline - time.monotonic(), 0.0))
+            if odometry is not None:
+                odometry.join(max(deadline - time.monotonic(), 0.0))
             self.rt.close()
         return self.summary(time.monotonic() - start)
 
@@ -182,11 +210,25 @@ class Service:
             notes.append("NMEA time from the host clock (no receiver time yet)")
         if self.rt.publisher.track.resets:
             notes.append(f"{self.rt.publisher.track.resets} track resets")
+        if self.odometry_error:
+            notes.append(f"visual odometry off: {self.odometry_error}")
         return (f"GPS {self.loop.gps_health.state}, compass {self.loop.compass_health.state}, "
                 f"camera {self.loop.camera.state}, {where}; "
                 f"{self.vision_frames} frames localized" + (f", {self.frames_off_map} asleep off the map"
                                                       if self.frames_off_map else "")
                 + (f"; {'; '.join(notes)}" if notes else ""))
+
+    def odometry_report(self) -> dict:
+        """Visual odometry: on or why not, its steps and why frames gave none, the frames it
+        could not take in time."""
+        odo = self.rt.odometry
+        if odo is None and not self.odometry_error:
+            why = "odometry.enabled = false" if not self.cfg.odometry.enabled else "camera.height_m not set"
+            return {"on": False, "why": why}
+        return {"on": not self.odometry_error, "error": self.odometry_error or None,
+                "counts": dict(sorted(odo.counts.items())) if odo is not None else {},
+                "frames_dropped": self.odometry_slot.dropped if self.odometry_slot else 0,
+                "steps_to_the_loop": self.loop.counts.get("odometry_steps", 0)}
 
     def summary(self, seconds: float) -> dict:
         return {"seconds": seconds, "epochs": self.epochs, "vision_frames": self.vision_frames,
@@ -201,4 +243,5 @@ class Service:
                 **({"accelerometer": self.accel.health,
                     "tilt_compensated": self.loop.counts.get("compass_tilt_compensated", 0)} if self.accel else {}),
                 "nmea": dict(self.rt.emitter.stats.__dict__), "scheduler": self.vision.scheduler.report(),
+                "odometry": self.odometry_report(),
                 "health_events": [e.to_json() for e in self.loop.events]}

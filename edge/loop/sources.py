@@ -107,9 +107,10 @@ def open_capture(source: str, rate_hz: float):
 class CameraSource(_Thread):
     name = "camera"
 
-    def __init__(self, cfg: CameraConfig, slot: LatestFrame):
+    def __init__(self, cfg: CameraConfig, slot: LatestFrame, *more: LatestFrame):
+        """Each frame goes into ``slot`` (vision's) and each of ``more`` (visual odometry's)."""
         super().__init__()
-        self.cfg, self.slot = cfg, slot
+        self.cfg, self.slot, self.slots = cfg, slot, (slot, *more)
         self.is_file = not cfg.source.startswith(("gst:", "/dev/"))
 
     def run(self, stop: threading.Event) -> None:
@@ -132,7 +133,9 @@ class CameraSource(_Thread):
                     due += period
                     if stop.wait(max(due - time.monotonic(), 0.0)):
                         break
-                self.slot.put(frame, time.monotonic())
+                now = time.monotonic()
+                for slot in self.slots:
+                    slot.put(frame, now)
                 self.count += 1
         finally:
             cap.release()

@@ -1,0 +1,106 @@
+"""Visual odometry on the ground plane (edge/odometry/visual.py, edge/adapters/odometry.py):
+frames the simulator renders along a sidewalk (moving, standing, turning, with the platform's
+pitch and roll wobble) against the motion they were rendered with; and what it refuses."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from edge.adapters.odometry import OdometryAdapter
+from edge.fusion.measurements import Model
+from edge.intrinsics import CameraIntrinsics
+from edge.loop.config import OdometryConfig
+from edge.odometry.visual import VisualOdometry
+from sim.camera import CameraPose, Intrinsics
+from sim.render import Conditions, Renderer
+from sim.world import build_world
+
+pytestmark = pytest.mark.slow      # a world and 18 rendered frames: 6 s
+
+HEIGHT_M = 1.22
+HZ = 10.0
+
+
+@pytest.fixture(scope="module")
+def drive():
+    """(t, jpeg, forward m from the start, heading deg) of frames at 10 Hz: 8 moving at 1.2 m/s,
+    4 standing, 5 turning right at 20 deg/s while moving at 1.0 m/s."""
+    world = build_world(0)
+    renderer = Renderer(world)
+    area = world.areas[0]
+    heading0 = area.heading_of(+1)
+    e0, n0 = (float(x) for x in area.to_enu(-12.0, -1.0))
+    rng = np.random.default_rng(5)
+    plan = [(1.2, 0.0)] * 8 + [(0.0, 0.0)] * 4 + [(1.0, 20.0)] * 5       # (speed, yaw rate deg/s) per frame
+    out, e, n, h, s = [], e0, n0, heading0, 0.0
+    for k, (speed, yaw_rate) in enumerate([(0.0, 0.0)] + plan):
+        if k:
+            h_mid = h + 0.5 * yaw_rate / HZ
+            e += speed / HZ * math.sin(math.radians(h_mid))
+            n += speed / HZ * math.cos(math.radians(h_mid))
+            h += yaw_rate / HZ
+            s += speed / HZ
+        pose = CameraPose(e, n, HEIGHT_M, h, float(rng.normal(0, 0.3)), float(rng.normal(0, 0.2)))
+        frame = renderer.render(pose, Conditions(), rng=np.random.default_rng(100 + k))
+        out.append((k / HZ, frame.jpeg, s, h))
+    return out
+
+
+@pytest.fixture(scope="module")
+def steps(drive):
+    vo = VisualOdometry(CameraIntrinsics.from_json(Intrinsics().to_json()), HEIGHT_M)
+    found = [vo.step(jpeg, t) for t, jpeg, _, _ in drive]
+    assert found[0] is None                                  # the first frame has nothing to pair with
+    return found[1:], vo
+
+
+def test_speed_and_turn_of_a_rendered_drive(drive, steps):
+    found, vo = steps
+    assert all(s is not None for s in found), dict(vo.counts)
+    truth_speed = [(b[2] - a[2]) * HZ for a, b in zip(drive, drive[1:])]
+    truth_yaw = [b[3] - a[3] for a, b in zip(drive, drive[1:])]
+    moving = [(s, v) for s, v in zip(found[:8], truth_speed[:8])]
+    mean = np.mean([s.speed_mps for s, _ in moving])
+    assert mean == pytest.approx(1.2, rel=0.04)              # the scale: the camera's height
+    assert max(abs(s.speed_mps - v) for s, v in moving) < 0.3
+    standing = [s.speed_mps for s in found[8:12]]
+    assert max(abs(v) for v in standing) < 0.06              # standing still reads as still
+    turning = found[12:]
+    for s, v, yaw in zip(turning, truth_speed[12:], truth_yaw[12:]):
+        assert math.degrees(s.motion.yaw_rad) == pytest.approx(yaw, abs=0.5)   # clockwise, as headings
+        assert s.speed_mps == pytest.approx(v, abs=0.3)
+    for s in found:
+        assert s.motion.points >= 30 and s.dt == pytest.approx(0.1)
+
+
+def test_the_adapter_states_a_speed_at_the_pairs_midpoint(steps):
+    found, _ = steps
+    cfg = OdometryConfig()
+    adapter = OdometryAdapter(cfg)
+    s = found[3]
+    m = adapter.measurement(s, t_arrival=s.t1 + 0.01)
+    assert m.model is Model.SPEED and m.sensor == "odometry"
+    assert m.t_valid == pytest.approx(0.5 * (s.t0 + s.t1)) and m.t_arrival == pytest.approx(s.t1 + 0.01)
+    assert m.z[0] == pytest.approx(s.speed_mps)
+    sigma = math.sqrt(m.r[0, 0])
+    assert sigma == pytest.approx(math.hypot(cfg.sigma_scale * s.speed_sigma_mps, cfg.sigma_floor_mps))
+    assert sigma >= cfg.sigma_floor_mps
+
+
+def test_gaps_blank_frames_and_wrong_sizes_give_no_step(drive):
+    intr = CameraIntrinsics.from_json(Intrinsics().to_json())
+    vo = VisualOdometry(intr, HEIGHT_M)
+    assert vo.step(drive[0][1], 0.0) is None
+    assert vo.step(drive[1][1], 1.0) is None and vo.counts["gap"] == 1     # 1 s apart: not paired
+    grey = np.full((240, 320), 128, np.uint8)
+    assert vo.step(grey, 1.1) is None and vo.counts["few_tracks"] == 1    # the ground lost (a covered lens)
+    assert vo.step(grey, 1.2) is None and vo.counts["few_corners"] == 1   # nothing on the ground to track
+    with pytest.raises(ValueError, match="640x480 frame"):
+        vo.step(np.zeros((480, 640, 3), np.uint8), 1.3)
+    with pytest.raises(ValueError, match="height"):
+        VisualOdometry(intr, 0.0)
+    with pytest.raises(ValueError, match="sees no ground"):
+        VisualOdometry(intr, 1.2, pitch_deg=60.0)
