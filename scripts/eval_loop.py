@@ -39,7 +39,8 @@ SETS = {
 SETS["issue12"] = SETS["held-out"] + SETS["fresh"]
 # what the record keeps of each replay report (the rest stays in --out)
 KEEP = ("scenario", "seed", "duration_s", "fused", "gps", "vision", "fused_vision_method", "fused_during_gps_degradation",
-        "nis", "degradation", "time_in_state_s", "frames", "counts", "realtime_factor", "wall_s", "latency_ms")
+        "nis", "degradation", "time_in_state_s", "frames", "counts", "realtime_factor", "wall_s", "latency_ms",
+        "odometry")
 
 
 def provenance(root: Path, command: str) -> dict:
