@@ -54,15 +54,18 @@ def seen(t_frame, estimate, latency=0.05):
     return VisionEvent(t_frame + latency, VisionResult(t_frame, latency, {"landmarks": estimate}, None))
 
 
-def drive(core, seconds, rng, gps_error=None, gps_kw=None, vision_on=True, field=None, start=0.0, gps_datum=DATUM):
-    """Feeds the core as the loop does (compass 75 Hz, GPS 1 Hz arriving 0.8 s late, vision 3 Hz);
-    returns [(t, fused error m, gps state)] at 5 Hz."""
+def drive(core, seconds, rng, gps_error=None, gps_kw=None, vision_on=True, field=None, start=0.0, gps_datum=DATUM,
+          odometry=False):
+    """Feeds the core as the loop does (compass 75 Hz, GPS 1 Hz arriving 0.8 s late, vision 3 Hz,
+    visual odometry at 9.4 Hz where asked); returns [(t, fused error m, gps state)] at 5 Hz."""
     bias = rng.normal(0, 3.0, 2)
     out = []
     steps = int(seconds * 75)
     for k in range(1, steps + 1):
         t = start + k / 75
         core.handle(compass(t, HEADING + rng.normal(0, 0.5), field(t) if field else 46.0 + rng.normal(0, 0.2)))
+        if odometry and k % 8 == 0:
+            core.handle(_odometry(t - 8 / 75, t, SPEED + rng.normal(0, 0.05)))
         if k % 25 == 0 and vision_on:                        # 3 Hz, 0.1 s of latency
             core.handle(seen(t - 0.1, vision(t - 0.1, rng), 0.1))
         if k % 75 == 60:                                     # 1 Hz, complete 0.8 s after its time
@@ -216,3 +219,20 @@ def test_visual_odometry_moves_the_dead_reckoning_through_an_outage():
     # process noise has widened it
     assert core.filter.counts["odometry_accepted"] >= 90
     assert core.nis["odometry"] and all(s.dof == 1 for s in core.nis["odometry"])
+
+
+def test_a_measured_dead_reckoning_referees_a_hidden_gps_offset_for_longer():
+    """A hidden 10 m GPS offset for 30 s, no vision: without odometry the loop re-anchors on the bad
+    fixes after health.reanchor_s (its dead reckoning is no referee); with the motion measured all
+    along it keeps disputing them (health.reanchor_measured_s) and stays on the track."""
+    errors = {}
+    for with_odometry in (False, True):
+        rng = np.random.default_rng(9)
+        core = Loop(DATUM, LoopConfig())
+        trace = drive(core, 80, rng, gps_error=lambda t: (8.0, 6.0) if 40 <= t < 70 else None, vision_on=False,
+                      odometry=with_odometry)
+        errors[with_odometry] = (max(d for t, d, *_ in trace if 40 <= t < 70), core.counts["reanchored_on_gps"])
+    worst_without, reanchored_without = errors[False]
+    worst_with, reanchored_with = errors[True]
+    assert reanchored_without >= 1 and worst_without > 7.0
+    assert reanchored_with == 0 and worst_with < 4.0

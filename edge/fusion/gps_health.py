@@ -42,6 +42,8 @@ class HealthConfig:
     recover_s: float = 5.0
     reanchor_s: float = 10.0          # degraded on innovations alone this long, with nothing else placing the
                                       # filter: the loop re-anchors on GPS (its dead reckoning is no referee)
+    reanchor_measured_s: float = 60.0  # ... this long where visual odometry measured the motion all along (a
+                                      # measured dead reckoning's sigma is honest: it referees for longer)
 
 
 @dataclass

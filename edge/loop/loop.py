@@ -76,6 +76,8 @@ COMPASS_RECENT_S = 1.0        # a compass heading this recent may set the headin
 PRIOR_MAX_SIGMA_M = 10.0      # the filter offers vision its position while at least this certain
 GPS_PLACES_S = 3.0            # a GPS fix this recent says where the robot is, for the map's footprint
 OFF_MAP_SIGMAS = 3.0          # off the map: farther than this many of the source's sigmas past its edge
+ODOMETRY_RUN_GAP_S = 3.0      # odometry steps this close (s) make one run: the motion measured all along
+                              # (a car or a pedestrian over the ground hides it for a second or so)
 FIRST_VISION_S = 10.0         # a configured camera without a frame (or a vision result: the first may
                               # take the models' warm-up) this long after the start: absent
 
@@ -279,6 +281,7 @@ class Loop:
         self._motor_reported = False
         self.motor_probe = MotorFieldProbe()     # the motors' field, seen at the robot's stops
         self._speed_mps = 0.0                    # the filter's speed at the newest compass measurement
+        self._odometry_since: float | None = None   # the start of the current run of fused odometry steps
         self._published = 0
 
     # -- the one dispatch ----------------------------------------------------------------------
@@ -396,6 +399,9 @@ class Loop:
         if not self.gps_health.trusted:
             since = self.gps_health.nis_degraded_since
             quiet = self.config.health.reanchor_s
+            if since is not None and self._odometry_since is not None and self._odometry_since <= since and \
+                    r.t_valid - self.last_update.get("odometry", -math.inf) <= ODOMETRY_RUN_GAP_S:
+                quiet = max(quiet, self.config.health.reanchor_measured_s)    # the motion was measured all along
             if since is not None and r.t_arrival - since >= quiet and \
                     r.t_valid - self.last_update.get("vision", -math.inf) > quiet:
                 # only the filter's own dead reckoning disputes a receiver that says it is fine
@@ -544,6 +550,9 @@ class Loop:
             self.counts["odometry_before_fix"] += 1
             return
         if self._update(self.odometry.measurement(ev.step, ev.t)).accepted:
+            last = self.last_update.get("odometry")
+            if last is None or ev.step.t0 - last > ODOMETRY_RUN_GAP_S:
+                self._odometry_since = ev.step.t0        # a new run of measured motion
             self.last_update["odometry"] = ev.step.t1
 
     def _on_vision(self, ev: VisionEvent) -> None:
