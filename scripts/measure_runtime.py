@@ -95,6 +95,9 @@ def tests() -> dict:
         t0 = time.perf_counter()
         r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *extra], cwd=ROOT,
                            capture_output=True, text=True)
+        log = ROOT / "out" / "logs" / f"pytest-{name}.log"        # what failed, where anything did
+        log.parent.mkdir(parents=True, exist_ok=True)
+        log.write_text(r.stdout + r.stderr)
         tail = [line for line in r.stdout.splitlines() if re.search(r"\d+ (passed|failed)", line)]
         out[name] = {"wall_s": time.perf_counter() - t0, "summary": tail[-1] if tail else None, "exit": r.returncode}
     return out

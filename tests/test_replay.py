@@ -117,3 +117,15 @@ def test_the_output_session_shows_why(replayed):
     # the default sentences: heading (HDT) and HDOP (GGA), no GST (it breaks gpsd 3.22 beside HDT)
     assert len(fixes) > 50 and all(f.heading_deg is not None and f.hdop is not None for f in fixes)
     assert all(f.semi_major_m is None for f in fixes)
+
+
+def test_a_session_without_intrinsics_replays_with_the_suites():
+    """An imported clip names its camera without intrinsics: no odometry scale from it, and no
+    error (the vision suite's intrinsics are used, as vision does)."""
+    from edge.loop.replay import session_intrinsics
+
+    assert session_intrinsics({"camera": {"width": 320, "height": 240, "note": "GoPro; intrinsics unknown"}}) is None
+    assert session_intrinsics({}) is None
+    cam = session_intrinsics({"camera": {"width": 320, "height": 240, "fx": 228.5, "fy": 228.5, "cx": 160.0,
+                                         "cy": 120.0}})
+    assert cam is not None and cam.fx == 228.5 and cam.width == 320

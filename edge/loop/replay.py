@@ -221,6 +221,15 @@ class ReplayDriver:
             self.rt.loop.handle(VisionEvent(t_done, result))
 
 
+def session_intrinsics(metadata: dict) -> CameraIntrinsics | None:
+    """The intrinsics a session states for its frames, or None where it states none (an imported
+    clip names its camera without them: the vision suite's are used, as vision does)."""
+    cam = metadata.get("camera")
+    if not isinstance(cam, dict) or not {"width", "height", "fx", "fy", "cx", "cy"} <= set(cam):
+        return None
+    return CameraIntrinsics.from_json(cam)
+
+
 def replay_session(path: str | Path, cfg: LoopConfig | None = None, models_dir: str | None = None,
                    speed: float | None = None, out_mcap: str | Path | None = None, progress: bool = True,
                    vision: VisionStage | None = None, latency: str | None = None, camera: bool = True) -> ReplayRun:
@@ -242,7 +251,7 @@ def replay_session(path: str | Path, cfg: LoopConfig | None = None, models_dir: 
     height = session_camera_height_m(meta)  # and how high: visual odometry's scale
     if height is not None:
         cfg = dataclasses.replace(cfg, camera=dataclasses.replace(cfg.camera, height_m=height))
-    frames_camera = CameraIntrinsics.from_json(meta["camera"]) if isinstance(meta.get("camera"), dict) else None
+    frames_camera = session_intrinsics(meta)
     t0_ns = session_start_ns(reader)
     duration = float(meta.get("duration_s") or reader.info()["duration_s"])
     trace = Trace(duration_s=duration)
