@@ -125,8 +125,8 @@ def table(results: dict) -> list[str]:
     lines = ["| map | keyframes: error vs truth mean / p95 (m) | landmarks (true: 23): mapped, median error (m) | "
              "repeat drive | vision (structure) mean / p95 (m) | vision (landmarks) mean / p95 (m) | vision (place) mean (m) | wrong-place fixes fused | "
              "fused mean / max (m) | fused while GPS degraded (m) | fused mean / max, landmarks fused instead (m) | "
-             "GPS mean (m) | vision rate (Hz) |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "GPS mean (m) | vision rate (Hz) | visual odometry steps, speed rms (m/s) |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for name, e in results.items():
         k, t = e["truth"]["keyframe_error_m"], e["truth"]
         for rn, rep in e["repeat"].items():
@@ -142,8 +142,19 @@ def table(results: dict) -> list[str]:
                          f"{_f(pl.get('mean'))} | {rep['vision_fused']['wrong_place']} of {rep['vision_fused']['n']} | "
                          f"{_f(f['mean'])} / {_f(f['max'], 1)} | {_f(dd.get('mean'))} | "
                          f"{_f(ab.get('mean'))} / {_f(ab.get('max'), 1)} | {_f(g['mean'])} | "
-                         f"{_f(rep['frames']['vision_rate_hz'], 1)} |")
+                         f"{_f(rep['frames']['vision_rate_hz'], 1)} | {_odometry(rep.get('odometry'))} |")
     return lines
+
+
+def _odometry(o: dict | None) -> str:
+    """A repeat drive's visual odometry (issue 12): its steps and speed error, 'off' where it did not run,
+    '-' for a record made before it."""
+    if not o:
+        return "-"
+    if not o.get("on") and not o.get("steps"):
+        return "off"
+    rms = (o.get("speed_error_mps") or {}).get("rms")
+    return f"{o['steps']}, {_f(rms, 3)}"
 
 
 def _ties(t: dict | None) -> str:
@@ -294,7 +305,7 @@ def main() -> int:
                 entry.setdefault(key, {})[rep_name] = {
                     k: rep[k] for k in ("fused", "gps", "vision", "vision_fused", "map", "frames", "degradation", "nis",
                                         "latency_measured_ms", "realtime_factor", "fused_during_gps_degradation",
-                                        "fused_vision_method")}
+                                        "fused_vision_method", "odometry") if k in rep}
         results[name] = entry
     print("\n".join(table(results)))
     if args.record:
