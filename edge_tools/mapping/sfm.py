@@ -25,6 +25,7 @@ at 0.5, 0.5, as in COLMAP and the simulator's intrinsics).
 from __future__ import annotations
 
 import math
+import os
 import shutil
 import tempfile
 import time
@@ -212,7 +213,10 @@ def reconstruct(keyframes: list[Keyframe], camera: dict, *, pair_radius_m: float
 
 def _reconstruct(pycolmap, keyframes, camera, pair_radius_m, neighbours, features, seed, work, options, bias, progress):
     pycolmap.set_random_seed(seed)
-    pycolmap.logging.minloglevel = 1           # COLMAP's warnings and errors only: the progress is ours
+    # COLMAP's errors only: its warnings (a bundle adjustment's failed Cholesky step, a model discarded as too
+    # small) are its search at work, not the user's to act on, and the progress lines are ours;
+    # EDGE_COLMAP_LOG=1 shows them
+    pycolmap.logging.minloglevel = 1 if os.environ.get("EDGE_COLMAP_LOG") == "1" else 2
     t0 = time.monotonic()
     images = work / "images"
     images.mkdir(parents=True, exist_ok=True)
