@@ -90,6 +90,7 @@ def table1(data: str) -> dict:
             out[f"{stem}.{precision}"] = {
                 "row": row, "preset": preset, "precision": precision, "procedure": procedure(entry),
                 "command": entry["training"]["command"], "duration_s": entry["training"].get("duration_s"),
+                "threads": entry["training"].get("threads"),
                 "map50": res["map50"], "map70": res["map70"], "ap50": res.get("ap50"), "ap70": res.get("ap70"),
                 "images": res["images"], "refused_training_images": res.get("refused_training_images")}
     return out
@@ -170,6 +171,8 @@ def write_page(rec: dict, page: Path, png: Path) -> None:
                   "| paper (Table 1) | MATLAB, as published | - | 0.828 | 0.7375 | - | - | - |"]
         for r in t1.values():
             dur = f"{r['duration_s'] / 60:.0f} min" if r.get("duration_s") else "-"
+            if r.get("duration_s") and r.get("threads") == 1:
+                dur += " (one thread)"
             lines.append(f"| {r['row']} | {r['procedure']} | {r['precision']} | {r['map50']:.4f} | {r['map70']:.4f} "
                          f"| {r['images']} ({r.get('refused_training_images')}) | {dur} | `{r['command']}` |")
         lines.append("")
