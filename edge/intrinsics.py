@@ -92,3 +92,15 @@ class CameraIntrinsics:
         p.parent.mkdir(parents=True, exist_ok=True)
         p.write_text(json.dumps(self.to_json(), indent=1) + "\n")
         return p
+
+
+STATED_KEYS = ("width", "height", "fx", "fy", "cx", "cy")   # what a session must state to give its intrinsics
+
+
+def stated_intrinsics(metadata: dict) -> CameraIntrinsics | None:
+    """The intrinsics a session's metadata states for its frames (its ``camera`` entry), or None where
+    it states none: an imported clip names its camera without them."""
+    cam = metadata.get("camera")
+    if not isinstance(cam, dict) or not all(k in cam for k in STATED_KEYS):
+        return None
+    return CameraIntrinsics.from_json(cam)

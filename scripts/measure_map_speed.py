@@ -22,7 +22,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from eval_loop import provenance  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-TARGETS = {"total_p95_ms": 60.0, "vision_rate_hz": 5.0, "realtime_factor": 5.0}
+# each target: its value and whether the figure must stay at or under it ("max") or reach it ("min")
+TARGETS = {"total_p95_ms": (60.0, "max"), "vision_rate_hz": (5.0, "min"), "realtime_factor": (5.0, "min")}
 KEPT = ("frames", "latency_measured_ms", "realtime_factor", "fused", "vision", "vision_fused", "odometry",
         "fused_vision_method")
 
@@ -51,16 +52,15 @@ def main() -> int:
     total = rep["latency_measured_ms"]["total"]
     measured = {"total_p95_ms": total["p95_ms"], "vision_rate_hz": rep["frames"]["vision_rate_hz"],
                 "realtime_factor": rep["realtime_factor"]}
-    met = {"total_p95_ms": measured["total_p95_ms"] <= TARGETS["total_p95_ms"],
-           "vision_rate_hz": measured["vision_rate_hz"] >= TARGETS["vision_rate_hz"],
-           "realtime_factor": measured["realtime_factor"] >= TARGETS["realtime_factor"]}
+    met = {k: (v <= TARGETS[k][0]) if TARGETS[k][1] == "max" else (v >= TARGETS[k][0]) for k, v in measured.items()}
     rec = {**where, "simulated": True, "note": args.note, "session": args.session, "config": args.config,
-           "map": {"path": args.map, "built_at": (map_json.get("built") or map_json.get("build") or {}).get("commit")},
-           "targets": TARGETS, "measured": measured, "met": met, **{k: rep[k] for k in KEPT if k in rep}}
+           "map": {"path": args.map, "built_at": map_json["built"].get("commit")},
+           "targets": {k: v for k, (v, _) in TARGETS.items()}, "measured": measured, "met": met,
+           **{k: rep[k] for k in KEPT if k in rep}}
     Path(args.record).write_text(json.dumps(rec, indent=1, default=float) + "\n")
     for k, v in measured.items():
-        print(f"{k}: {v:.2f} (target {'<=' if k == 'total_p95_ms' else '>='} {TARGETS[k]:g}: "
-              f"{'met' if met[k] else 'not met'})")
+        value, kind = TARGETS[k]
+        print(f"{k}: {v:.2f} (target {'<=' if kind == 'max' else '>='} {value:g}: {'met' if met[k] else 'not met'})")
     print(f"wrote {args.record}", file=sys.stderr)
     return 0
 

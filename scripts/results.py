@@ -39,6 +39,17 @@ def _pos(rep, key="fused"):
     return rep[key]["position_error_m"]
 
 
+def _fused_cell(rep) -> str:
+    """A replay's fused mean / max (m)."""
+    p = _pos(rep)
+    return f"{_f(p['mean'])} / {_f(p['max'], 1)}"
+
+
+def _spans_cell(rep) -> str:
+    """A replay's fused mean while GPS was degraded or out (m)."""
+    return _f(rep["fused_during_gps_degradation"]["position_error_m"]["mean"])
+
+
 def _where(rec: dict) -> str:
     m = rec["machine"]
     dirty = " (uncommitted changes)" if rec.get("dirty") else ""
@@ -58,13 +69,6 @@ def session_rows(before: dict | None, after: dict) -> list[str]:
         def pair(fn):
             return f"{fn(b) if b else '-'} / {fn(a)}"
 
-        def fused(r):
-            p = _pos(r)
-            return f"{_f(p['mean'])} / {_f(p['max'], 1)}"
-
-        def spans(r):
-            return _f(r["fused_during_gps_degradation"]["position_error_m"]["mean"])
-
         def head(r):
             return _f(r["fused"]["heading_error_deg"]["mean"])
 
@@ -76,7 +80,7 @@ def session_rows(before: dict | None, after: dict) -> list[str]:
             return str(r["degradation"]["false_alarms"])
 
         rows.append(f"| {name} ({a['duration_s']:.0f} s) | {_f(g['mean'])} / {_f(g['max'], 1)} | "
-                    f"{fused(b) if b else '-'} | {fused(a)} | {pair(spans)} | {pair(head)} | {pair(jumps)} | "
+                    f"{_fused_cell(b) if b else '-'} | {_fused_cell(a)} | {pair(_spans_cell)} | {pair(head)} | {pair(jumps)} | "
                     f"{pair(alarms)} |")
     return rows
 
@@ -128,16 +132,8 @@ def odometry_rows(now: dict, off: dict | None) -> list[str]:
             e = o.get("speed_error_mps") or {}
             cells = [f"{o['steps']} ({_f(o['rate_hz'], 1)})", f"{_f(e.get('rms'), 3)} / {_f(e.get('bias'), 3)}",
                      _f(e.get("rms_over_sigma"))]
-
-        def fused(r):
-            p = _pos(r)
-            return f"{_f(p['mean'])} / {_f(p['max'], 1)}"
-
-        def span(r):
-            return _f(r["fused_during_gps_degradation"]["position_error_m"]["mean"])
-
-        rows.append(f"| {name} | " + " | ".join(cells) + f" | {fused(b) if b else '-'} | {fused(a)} | "
-                    f"{span(b) if b else '-'} | {span(a)} |")
+        rows.append(f"| {name} | " + " | ".join(cells) + f" | {_fused_cell(b) if b else '-'} | {_fused_cell(a)} | "
+                    f"{_spans_cell(b) if b else '-'} | {_spans_cell(a)} |")
     return rows
 
 
@@ -162,10 +158,9 @@ def steps_rows(after: dict, recs: list[dict]) -> list[str]:
         x = r["sessions"].get(name)
         if not x:
             return "-"
-        p, h = _pos(x), x["fused"]["heading_error_deg"]["mean"]
-        span = x["fused_during_gps_degradation"]["position_error_m"]["mean"]
+        h = x["fused"]["heading_error_deg"]["mean"]
         nis = (x.get("nis") or {}).get("vision", {}).get("mean_nis")
-        return f"{_f(p['mean'])} / {_f(p['max'], 1)}, {_f(span)}, {_f(h)}, {_f(nis, 1)}"
+        return f"{_fused_cell(x)}, {_spans_cell(x)}, {_f(h)}, {_f(nis, 1)}"
 
     for name in after["sessions"]:
         rows.append(f"| {name} | " + " | ".join(cell(r, name) for r in seq) + " |")

@@ -119,13 +119,13 @@ def test_the_output_session_shows_why(replayed):
     assert all(f.semi_major_m is None for f in fixes)
 
 
-def test_a_session_without_intrinsics_replays_with_the_suites():
-    """An imported clip names its camera without intrinsics: no odometry scale from it, and no
-    error (the vision suite's intrinsics are used, as vision does)."""
-    from edge.loop.replay import session_intrinsics
+def test_a_session_states_its_intrinsics_or_none():
+    """An imported clip names its camera without intrinsics: none are taken from it (replay then uses
+    the vision suite's, as vision does; tests/test_real_clip.py replays such a clip whole)."""
+    from edge.intrinsics import stated_intrinsics
 
-    assert session_intrinsics({"camera": {"width": 320, "height": 240, "note": "GoPro; intrinsics unknown"}}) is None
-    assert session_intrinsics({}) is None
-    cam = session_intrinsics({"camera": {"width": 320, "height": 240, "fx": 228.5, "fy": 228.5, "cx": 160.0,
+    assert stated_intrinsics({"camera": {"width": 320, "height": 240, "note": "GoPro; intrinsics unknown"}}) is None
+    assert stated_intrinsics({}) is None
+    cam = stated_intrinsics({"camera": {"width": 320, "height": 240, "fx": 228.5, "fy": 228.5, "cx": 160.0,
                                          "cy": 120.0}})
     assert cam is not None and cam.fx == 228.5 and cam.width == 320

@@ -23,7 +23,7 @@ from pathlib import Path
 from firmware_bridge.nmea.reader import NmeaReader
 
 from ..geodesy import Datum
-from ..intrinsics import CameraIntrinsics
+from ..intrinsics import stated_intrinsics
 from ..lever_arm import LeverArm, session_camera_height_m, session_lever_arm
 from ..session.reader import SessionReader
 from .config import LoopConfig
@@ -221,15 +221,6 @@ class ReplayDriver:
             self.rt.loop.handle(VisionEvent(t_done, result))
 
 
-def session_intrinsics(metadata: dict) -> CameraIntrinsics | None:
-    """The intrinsics a session states for its frames, or None where it states none (an imported
-    clip names its camera without them: the vision suite's are used, as vision does)."""
-    cam = metadata.get("camera")
-    if not isinstance(cam, dict) or not {"width", "height", "fx", "fy", "cx", "cy"} <= set(cam):
-        return None
-    return CameraIntrinsics.from_json(cam)
-
-
 def replay_session(path: str | Path, cfg: LoopConfig | None = None, models_dir: str | None = None,
                    speed: float | None = None, out_mcap: str | Path | None = None, progress: bool = True,
                    vision: VisionStage | None = None, latency: str | None = None, camera: bool = True) -> ReplayRun:
@@ -251,7 +242,7 @@ def replay_session(path: str | Path, cfg: LoopConfig | None = None, models_dir: 
     height = session_camera_height_m(meta)  # and how high: visual odometry's scale
     if height is not None:
         cfg = dataclasses.replace(cfg, camera=dataclasses.replace(cfg.camera, height_m=height))
-    frames_camera = session_intrinsics(meta)
+    frames_camera = stated_intrinsics(meta)  # None: the suite's, as vision does
     t0_ns = session_start_ns(reader)
     duration = float(meta.get("duration_s") or reader.info()["duration_s"])
     trace = Trace(duration_s=duration)

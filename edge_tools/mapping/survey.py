@@ -22,7 +22,7 @@ from edge.adapters.gps import time_of_validity
 from edge.angles import true_from_magnetic_deg, wrap_180
 from edge.fusion.noise import gps_sigma_m
 from edge.geodesy import Datum, geodetic_to_local
-from edge.intrinsics import CameraIntrinsics
+from edge.intrinsics import CameraIntrinsics, stated_intrinsics
 from edge.lever_arm import LeverArm, session_lever_arm
 from edge.loop.events import CompassEvent, FrameEvent, GpsEpochEvent
 from edge.loop.playback import merged, session_start_ns
@@ -63,9 +63,9 @@ def session_intrinsics(reader: SessionReader, given: CameraIntrinsics | None) ->
         if d is not None and len(d.K) == 9 and d.K[0] > 0:
             return CameraIntrinsics(int(d.width), int(d.height), d.K[0], d.K[4], d.K[2], d.K[5],
                                     tuple(d.D) if len(d.D) == 5 else (0.0,) * 5, {"source": "session calibration"})
-    cam = reader.metadata.get("camera", {})
-    if all(k in cam for k in ("fx", "fy", "cx", "cy", "width", "height")):
-        return CameraIntrinsics.from_json(cam)
+    stated = stated_intrinsics(reader.metadata)
+    if stated is not None:
+        return stated
     raise ValueError(f"{reader.path}: no camera intrinsics in the session; calibrate the camera "
                      "(edge calibrate camera) and give --intrinsics FILE")
 
