@@ -57,14 +57,14 @@ def seen(t_frame, estimate, latency=0.05):
 def drive(core, seconds, rng, gps_error=None, gps_kw=None, vision_on=True, field=None, start=0.0, gps_datum=DATUM,
           odometry=False):
     """Feeds the core as the loop does (compass 75 Hz, GPS 1 Hz arriving 0.8 s late, vision 3 Hz,
-    visual odometry at 9.4 Hz where asked); returns [(t, fused error m, gps state)] at 5 Hz."""
+    visual odometry at 9.4 Hz where asked: True, or a function of t); returns [(t, fused error m, gps state)] at 5 Hz."""
     bias = rng.normal(0, 3.0, 2)
     out = []
     steps = int(seconds * 75)
     for k in range(1, steps + 1):
         t = start + k / 75
         core.handle(compass(t, HEADING + rng.normal(0, 0.5), field(t) if field else 46.0 + rng.normal(0, 0.2)))
-        if odometry and k % 8 == 0:
+        if (odometry(t) if callable(odometry) else odometry) and k % 8 == 0:
             core.handle(_odometry(t - 8 / 75, t, SPEED + rng.normal(0, 0.05)))
         if k % 25 == 0 and vision_on:                        # 3 Hz, 0.1 s of latency
             core.handle(seen(t - 0.1, vision(t - 0.1, rng), 0.1))
@@ -236,3 +236,19 @@ def test_a_measured_dead_reckoning_referees_a_hidden_gps_offset_for_longer():
     worst_with, reanchored_with = errors[True]
     assert reanchored_without >= 1 and worst_without > 7.0
     assert reanchored_with == 0 and worst_with < 4.0
+
+
+def test_after_a_re_anchor_on_disputed_gps_the_measured_motion_waits_no_longer():
+    """A hidden 25 m offset from 30 to 60 s, odometry only from 45 s: the loop re-anchors onto the
+    bad fixes after health.reanchor_s (no measured motion referees them). When the good fixes come
+    back they dispute a filter whose anchor was itself a disputed fix: odometry measured the motion
+    from there, but from a wrong place, so the loop re-anchors after health.reanchor_s again instead
+    of riding 25 m off for health.reanchor_measured_s (urban-canyon-s81 at d45aaca)."""
+    rng = np.random.default_rng(9)
+    core = Loop(DATUM, LoopConfig())
+    trace = drive(core, 130, rng, gps_error=lambda t: (20.0, 15.0) if 30 <= t < 60 else None, vision_on=False,
+                  odometry=lambda t: t >= 45)
+    assert core.counts["reanchored_on_gps"] == 2                 # onto the bad fixes, then back
+    assert max(d for t, d, *_ in trace if 80 <= t < 130) < 4.0
+    assert trace[-1][2] == "ok"
+

@@ -282,6 +282,7 @@ class Loop:
         self.motor_probe = MotorFieldProbe()     # the motors' field, seen at the robot's stops
         self._speed_mps = 0.0                    # the filter's speed at the newest compass measurement
         self._odometry_since: float | None = None   # the start of the current run of fused odometry steps
+        self._reanchored_at: float | None = None    # the last re-anchor on disputed GPS, until vision confirms one
         self._published = 0
 
     # -- the one dispatch ----------------------------------------------------------------------
@@ -400,7 +401,8 @@ class Loop:
             since = self.gps_health.nis_degraded_since
             quiet = self.config.health.reanchor_s
             if since is not None and self._odometry_since is not None and self._odometry_since <= since and \
-                    r.t_valid - self.last_update.get("odometry", -math.inf) <= ODOMETRY_RUN_GAP_S:
+                    r.t_valid - self.last_update.get("odometry", -math.inf) <= ODOMETRY_RUN_GAP_S and \
+                    self._anchor_trusted(since):
                 quiet = max(quiet, self.config.health.reanchor_measured_s)    # the motion was measured all along
             if since is not None and r.t_arrival - since >= quiet and \
                     r.t_valid - self.last_update.get("vision", -math.inf) > quiet:
@@ -408,6 +410,7 @@ class Loop:
                 self.filter.initialise(r.t_valid, r.east_m, r.north_m, r.sigma_m, reason="re-anchored on GPS",
                                        keep_motion=True)
                 self.gps_health.forget_innovations()
+                self._reanchored_at = r.t_valid
                 self.counts["reanchored_on_gps"] += 1
                 self.events.append(HealthEvent(r.t_arrival, "filter", "dead-reckoning", "gps",
                                                f"GPS disputed by innovations alone for {r.t_arrival - since:.0f} s "
@@ -603,6 +606,7 @@ class Loop:
                 self.resets.clear()
             self.last_update["vision"] = result.t_frame
             self._vision_last = (result.t_frame, e, n, sigma)
+            self._reanchored_at = None                   # vision agrees with the filter: its anchor is confirmed
             self.heading_known = True
             return
         if res.reason == "too late" or not vf.verified or self.gps_health.trusted:
@@ -612,12 +616,21 @@ class Loop:
             self.filter.initialise(onto.t, onto.east_m, onto.north_m, onto.sigma_m, onto.heading_deg,
                                    onto.sigma_heading_deg, reason="consistent vision fixes refused", keep_motion=True)
             self._placed_by_vision = True
+            self._reanchored_at = None
             self.counts["vision_resets"] += 1
             self.events.append(HealthEvent(ev.t, "filter", "lost", "vision",
                                            f"{self.config.vision.reset_after} consistent vision fixes refused: "
                                            "moved onto vision"))
 
     # -- the map --------------------------------------------------------------------------------
+    def _anchor_trusted(self, since: float) -> bool:
+        """Whether the filter's dead reckoning may referee GPS disputed since ``since`` (s) for the
+        longer ``health.reanchor_measured_s``: measured motion is only as good as the place it
+        started from. An anchor from a re-anchor on disputed GPS is in doubt until vision
+        confirms it, or until it held that long before this dispute began."""
+        return self._reanchored_at is None or \
+            since - self._reanchored_at >= self.config.health.reanchor_measured_s
+
     def _off_map(self, east_m: float, north_m: float, sigma_m: float) -> bool:
         if self.footprint is None:
             return False
