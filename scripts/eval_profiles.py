@@ -47,8 +47,10 @@ CAMERA_HZ = 2
 TARGETS = {"urban_mean_m": 2.0, "urban_max_m": 8.0, "false_alarms_per_h": 2.0, "heading_mean_deg": 3.0}
 
 
-def matrix() -> list[dict]:
-    """Every session of the measurement: name, scenario, seconds, outage, seed, receiver, compass."""
+def matrix(camera_hz: float = CAMERA_HZ) -> list[dict]:
+    """Every session of the measurement: name, scenario, seconds, outage, seed, receiver, compass.
+    A camera rate other than the measurement's own (2 frames/s) is named in the sessions' names
+    (``-10fps``): the same seeds, so the same paths and GPS, with more frames."""
     out = []
     for i, receiver in enumerate(RECEIVERS):
         for j, (scenario, seconds, outage) in enumerate(DRIVES):
@@ -63,6 +65,10 @@ def matrix() -> list[dict]:
     for compass in ("compass-mast", ""):       # the first drive again, only its compass changed
         out.append({"name": f"bu353s4-urban-canyon-{compass or 'level'}-s{SEED0}", "scenario": "urban-canyon",
                     "seconds": 300, "outage": None, "seed": SEED0, "receiver": "bu353s4", "compass": compass})
+    if camera_hz != CAMERA_HZ:
+        for m in out:
+            stem, seed = m["name"].rsplit("-s", 1)
+            m["name"] = f"{stem}-{camera_hz:g}fps-s{seed}"
     return out
 
 
@@ -77,6 +83,8 @@ def main() -> int:
     ap.add_argument("--only", help="these sessions only (comma-separated names)")
     ap.add_argument("--workers", type=int, default=2, help="rendering processes")
     ap.add_argument("--jobs", type=int, default=2, help="replays at once (default 2)")
+    ap.add_argument("--camera-hz", type=float, default=CAMERA_HZ,
+                    help=f"the urban-canyon drives' camera rate (default {CAMERA_HZ}; another rate names its sessions)")
     ap.add_argument("--from-record", metavar="JSON", help="print the table and draw the plot of a record; replay nothing")
     args = ap.parse_args()
     if args.from_record:
@@ -95,7 +103,7 @@ def main() -> int:
     where = provenance(ROOT, command)
     only = set(args.only.split(",")) if args.only else None
     jobs = []
-    todo = [s for s in matrix() if only is None or s["name"] in only]
+    todo = [s for s in matrix(args.camera_hz) if only is None or s["name"] in only]
     for n, s in enumerate(todo, 1):
         path = sessions / f"{s['name']}.mcap"
         if not path.exists():
@@ -108,7 +116,7 @@ def main() -> int:
                 (["--compass-profile", s["compass"]] if s["compass"] else []) + \
                 ([] if s["scenario"] in WITH_CAMERA else ["--no-camera"])
             r = edge("simulate", "session", "--scenario", s["scenario"], "--seed", s["seed"], "--duration",
-                     s["seconds"], "--gps-profile", s["receiver"], "--camera-hz", CAMERA_HZ, "--workers",
+                     s["seconds"], "--gps-profile", s["receiver"], "--camera-hz", args.camera_hz, "--workers",
                      args.workers, "--out", tmp, *extra)
             if r.returncode:
                 print(r.stderr, file=sys.stderr)
@@ -143,7 +151,7 @@ def main() -> int:
     print_table(table)
     plot(table, Path(args.plot))
     if args.record:
-        record = {**where, "simulated": True, "camera_hz": CAMERA_HZ, "targets": TARGETS,
+        record = {**where, "simulated": True, "camera_hz": args.camera_hz, "targets": TARGETS,
                   "filter_tuned_to_simulator": "the shipped preset (bu353s4) was chosen from the default receiver's "
                                                "constants; the other receivers are not what it assumes",
                   "replays": table}
