@@ -31,6 +31,9 @@ def register(train_sub, eval_sub, bench_sub) -> None:
     p.add_argument("--height", type=int, default=240, help="network input height, px (default 240)")
     p.add_argument("--split-file", help="VOC: JSON {train: [...], test: [...]} (default: splits/ or a hash split)")
     p.add_argument("--flip", action="store_true", help="augment with left-right mirrors (real photos)")
+    p.add_argument("--balance", type=float, default=0.0, metavar="T",
+                   help="repeat-factor sampling: images of a class in fewer than a fraction T of the "
+                        "training images come up to sqrt(T / f) times an epoch (default 0: off)")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--checkpoint-every", type=int, default=50, metavar="BATCHES",
@@ -72,12 +75,14 @@ def cmd_train(args) -> int:
     steps = [int(v) for v in args.step_epochs.split(",")] if args.step_epochs else []
     if steps and len(steps) != 4:
         raise ValueError("--step-epochs takes four numbers, one per step")
+    if not 0.0 <= args.balance <= 1.0:
+        raise ValueError(f"--balance {args.balance:g}: a fraction of the training images, 0 to 1")
     cfg = TrainConfig(preset=args.preset, data=args.data, out=args.work or f"out/train/{args.name}",
                       schedule=args.schedule or "", epochs=args.epochs, lr=args.lr, batch_size=args.batch_size,
                       seed=args.seed, threads=args.threads, limit=args.limit, split_file=args.split_file,
                       width=args.width, height=args.height, step_epochs=steps, stop_after=args.stop_after,
                       checkpoint_every=args.checkpoint_every,
-                      flip=args.flip)
+                      flip=args.flip, balance=args.balance)
     entries = run(cfg, args.models, args.name, progress=eprint)
     for e in entries:
         m = e["metrics"]["test"]

@@ -63,10 +63,29 @@ def jitter(rgb: np.ndarray, boxes: np.ndarray, labels: np.ndarray, rng: np.rando
     return img, boxes, labels
 
 
+def repeat_factors(labels: list[np.ndarray], threshold: float) -> np.ndarray:
+    """How many times each image comes in an epoch under repeat-factor sampling (Gupta et al.,
+    LVIS, 2019): a class seen in a fraction f of the images has r = max(1, sqrt(threshold / f)),
+    an image the largest r of its classes, rounded to a whole number (at least 1) so that every
+    epoch has the same length. ``threshold`` 0: every image once."""
+    if threshold <= 0:
+        return np.ones(len(labels), np.int64)
+    present = [set(np.asarray(l).tolist()) for l in labels]
+    counts: dict[int, int] = {}
+    for classes in present:
+        for c in classes:
+            counts[c] = counts.get(c, 0) + 1
+    r_class = {c: max(1.0, np.sqrt(threshold / (n / len(labels)))) for c, n in counts.items()}
+    return np.array([max(1, int(round(max((r_class[c] for c in classes), default=1.0)))) for classes in present],
+                    np.int64)
+
+
 def batches(cache: CachedImages, batch_size: int, mean, std, rng: np.random.Generator, augment: bool = True,
-            zoom: float = 0.25, flip: bool = False):
-    """One epoch of (images (B, 3, H, W), targets) in a random order."""
-    order = rng.permutation(len(cache))
+            zoom: float = 0.25, flip: bool = False, repeats: np.ndarray | None = None):
+    """One epoch of (images (B, 3, H, W), targets) in a random order; ``repeats``: how many times
+    each image comes (:func:`repeat_factors`; default once)."""
+    index = np.arange(len(cache)) if repeats is None else np.repeat(np.arange(len(cache)), repeats)
+    order = index[rng.permutation(len(index))]
     for start in range(0, len(order), batch_size):
         imgs, targets = [], []
         for i in order[start:start + batch_size]:

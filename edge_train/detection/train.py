@@ -12,6 +12,7 @@ import csv
 import json
 import math
 import time
+from collections import Counter
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -21,7 +22,7 @@ import torch
 from edge_tools.detection.datasets import load_detection_set
 
 from ..progress import log_line as _log
-from .data import CachedImages, batches
+from .data import CachedImages, batches, repeat_factors
 from .evaluate import evaluate_model
 from .model import FasterRCNN, preset_config
 
@@ -36,7 +37,7 @@ STEPS = (
 
 # A run resumes only with the settings it started with (threads and stop_after may change).
 RESUME_MUST_MATCH = ("preset", "data", "schedule", "epochs", "step_epochs", "lr", "batch_size", "seed", "limit",
-                     "split_file", "width", "height", "zoom", "flip")
+                     "split_file", "width", "height", "zoom", "flip", "balance")
 
 
 @dataclass
@@ -56,6 +57,7 @@ class TrainConfig:
     height: int = 0
     zoom: float = 0.25
     flip: bool = False                 # left-right mirrors (not for the simulator's text and logos)
+    balance: float = 0.0               # repeat-factor sampling threshold (0: off): rare classes' images repeat
     eval_images: int = 100             # held-out images scored after each epoch (monitoring only)
     step_epochs: list[int] = field(default_factory=list)
     stop_after: int = 0                # end this run after N epochs (0: train to the end); rerun resumes
@@ -100,6 +102,10 @@ class Trainer:
         _log(self.out, f"training {self.cfg.preset} ({self.cfg.schedule}) on {len(train)} images of {self.cfg.data}; "
                        f"classes {self.classes}")
         self.cache = CachedImages(train, self.cfg.width, self.cfg.height, progress=lambda m: _log(self.out, m))
+        self.repeats = repeat_factors(self.cache.labels, self.cfg.balance)
+        if self.cfg.balance:
+            _log(self.out, f"repeat-factor sampling (threshold {self.cfg.balance:g}): {int(self.repeats.sum())} "
+                           f"images an epoch from {len(self.cache)}; repeats {dict(sorted(Counter(self.repeats.tolist()).items()))}")
         self.models = {"A": FasterRCNN(self.det_cfg), "B": FasterRCNN(self.det_cfg)}
         self.stage, self.epoch, self.history, self.evals = 0, 0, [], []
         self.iteration = 0                 # batches of the current epoch already trained (mid-epoch resume)
@@ -175,7 +181,7 @@ class Trainer:
         returns None once that many epochs are done (the checkpoint holds them)."""
         stages = self.stages()
         done_this_run = 0
-        per_epoch = math.ceil(len(self.cache) / self.cfg.batch_size)
+        per_epoch = math.ceil(int(self.repeats.sum()) / self.cfg.batch_size)
         while self.stage < len(stages):
             name, model, what, epochs = self._begin_stage(self.stage)
             if self._pending_optimizer is not None:
@@ -198,7 +204,7 @@ class Trainer:
                 t_rate = time.time()                   # the rate's clock (t0 restarts at each checkpoint)
                 for i, (images, targets) in enumerate(batches(self.cache, self.cfg.batch_size, self.det_cfg.mean,
                                                               self.det_cfg.std, self.rng, zoom=self.cfg.zoom,
-                                                              flip=self.cfg.flip)):
+                                                              flip=self.cfg.flip, repeats=self.repeats)):
                     if i < skip:                       # the same draws as before, so the same order
                         if i + 1 == skip:
                             _log(self.out, f"[{name} epoch {self.epoch + 1}/{epochs}] resuming at batch {skip + 1}")
