@@ -2,6 +2,7 @@
 
     .venv/bin/python scripts/eval_profiles.py [--sessions data/sessions/profiles] [--out out/profiles]
         [--record docs/results/profiles.json] [--simulate-only] [--no-simulate] [--only NAME,...]
+        [--camera-hz 10 --camera-on urban-canyon,outage]
 
 Each shipped receiver profile (sim/profiles/: bu353s4, ublox-m8, phone-grade) drives fresh seeds of
 urban-canyon (300 s), outage (420 s, the first outage 120 s) and clear (1800 s: the false alarms per
@@ -16,6 +17,10 @@ second, vision.max_rate_hz, so it gets the same frames). The outage and clear dr
 compass only (``edge replay --no-camera``). On 2 cores a vision replay takes about 0.6 s per second
 of drive, and the clear drives alone would take 1.5 hours. Their figures (spans flagged, delay,
 false alarms per hour, heading) are those of the GPS monitor and the compass, without vision's help.
+
+``--camera-hz`` and ``--camera-on`` run the same seeds with the camera at another rate, or on
+more scenarios (the sessions then name the rate, e.g. ``ublox-m8-outage-10fps-s92``): visual
+odometry is built for 10 frames/s (docs/profiles.md).
 
 Every session is replayed twice: with the shipped configuration (its receiver preset is the default,
 bu353s4: a mismatch for the other receivers) and with the receiver's own preset
@@ -47,10 +52,11 @@ CAMERA_HZ = 2
 TARGETS = {"urban_mean_m": 2.0, "urban_max_m": 8.0, "false_alarms_per_h": 2.0, "heading_mean_deg": 3.0}
 
 
-def matrix(camera_hz: float = CAMERA_HZ) -> list[dict]:
-    """Every session of the measurement: name, scenario, seconds, outage, seed, receiver, compass.
-    A camera rate other than the measurement's own (2 frames/s) is named in the sessions' names
-    (``-10fps``): the same seeds, so the same paths and GPS, with more frames."""
+def matrix(camera_hz: float = CAMERA_HZ, camera_on=WITH_CAMERA) -> list[dict]:
+    """Every session of the measurement: name, scenario, seconds, outage, seed, receiver, compass,
+    and whether it has the camera (its scenario in ``camera_on``). A drive with the camera at
+    another rate than the measurement's own (2 frames/s), or with the camera where the measurement
+    has none, names its rate (``-10fps``): the same seed, so the same path and GPS, with frames."""
     out = []
     for i, receiver in enumerate(RECEIVERS):
         for j, (scenario, seconds, outage) in enumerate(DRIVES):
@@ -65,8 +71,9 @@ def matrix(camera_hz: float = CAMERA_HZ) -> list[dict]:
     for compass in ("compass-mast", ""):       # the first drive again, only its compass changed
         out.append({"name": f"bu353s4-urban-canyon-{compass or 'level'}-s{SEED0}", "scenario": "urban-canyon",
                     "seconds": 300, "outage": None, "seed": SEED0, "receiver": "bu353s4", "compass": compass})
-    if camera_hz != CAMERA_HZ:
-        for m in out:
+    for m in out:
+        m["camera"] = m["scenario"] in camera_on
+        if m["camera"] and (camera_hz != CAMERA_HZ or m["scenario"] not in WITH_CAMERA):
             stem, seed = m["name"].rsplit("-s", 1)
             m["name"] = f"{stem}-{camera_hz:g}fps-s{seed}"
     return out
@@ -85,6 +92,8 @@ def main() -> int:
     ap.add_argument("--jobs", type=int, default=2, help="replays at once (default 2)")
     ap.add_argument("--camera-hz", type=float, default=CAMERA_HZ,
                     help=f"the urban-canyon drives' camera rate (default {CAMERA_HZ}; another rate names its sessions)")
+    ap.add_argument("--camera-on", default=",".join(WITH_CAMERA),
+                    help=f"the scenarios whose drives have the camera (default {','.join(WITH_CAMERA)})")
     ap.add_argument("--from-record", metavar="JSON", help="print the table and draw the plot of a record; replay nothing")
     args = ap.parse_args()
     if args.from_record:
@@ -103,7 +112,12 @@ def main() -> int:
     where = provenance(ROOT, command)
     only = set(args.only.split(",")) if args.only else None
     jobs = []
-    todo = [s for s in matrix(args.camera_hz) if only is None or s["name"] in only]
+    camera_on = tuple(x for x in args.camera_on.split(",") if x)
+    unknown = [x for x in camera_on if x not in {d[0] for d in DRIVES}]
+    if unknown:
+        print(f"eval_profiles: --camera-on {','.join(unknown)}: not a scenario of the measurement", file=sys.stderr)
+        return 2
+    todo = [s for s in matrix(args.camera_hz, camera_on) if only is None or s["name"] in only]
     for n, s in enumerate(todo, 1):
         path = sessions / f"{s['name']}.mcap"
         if not path.exists():
@@ -114,7 +128,7 @@ def main() -> int:
             tmp = path.with_suffix(".partial.mcap")
             extra = (["--outage-s", s["outage"]] if s["outage"] else []) + \
                 (["--compass-profile", s["compass"]] if s["compass"] else []) + \
-                ([] if s["scenario"] in WITH_CAMERA else ["--no-camera"])
+                ([] if s["camera"] else ["--no-camera"])
             r = edge("simulate", "session", "--scenario", s["scenario"], "--seed", s["seed"], "--duration",
                      s["seconds"], "--gps-profile", s["receiver"], "--camera-hz", args.camera_hz, "--workers",
                      args.workers, "--out", tmp, *extra)
@@ -132,7 +146,7 @@ def main() -> int:
         label = f"{s['name']}@{preset}"
         print(f"replaying {label}...", file=sys.stderr, flush=True)
         r = edge("replay", path.resolve(), "--fast", "--receiver", preset, "--report", (out / label).resolve(),
-                 "--json", "--quiet", *([] if s["scenario"] in WITH_CAMERA else ["--no-camera"]))
+                 "--json", "--quiet", *([] if s["camera"] else ["--no-camera"]))
         if r.returncode:
             raise RuntimeError(f"{label}: {r.stderr.strip()}")
         print(f"  done {label}", file=sys.stderr, flush=True)
@@ -140,7 +154,7 @@ def main() -> int:
 
     if args.simulate_only:
         return 0
-    jobs.sort(key=lambda j: j[0]["scenario"] not in WITH_CAMERA)      # the long vision replays first
+    jobs.sort(key=lambda j: not j[0]["camera"])      # the long vision replays first
     with ThreadPoolExecutor(max_workers=args.jobs) as pool:
         try:
             rows = list(pool.map(replay, jobs))
@@ -151,7 +165,7 @@ def main() -> int:
     print_table(table)
     plot(table, Path(args.plot))
     if args.record:
-        record = {**where, "simulated": True, "camera_hz": args.camera_hz, "targets": TARGETS,
+        record = {**where, "simulated": True, "camera_hz": args.camera_hz, "camera_on": list(camera_on), "targets": TARGETS,
                   "filter_tuned_to_simulator": "the shipped preset (bu353s4) was chosen from the default receiver's "
                                                "constants; the other receivers are not what it assumes",
                   "replays": table}
@@ -163,7 +177,7 @@ def main() -> int:
 def summarise(s: dict, preset: str, rep: dict) -> dict:
     f = rep["fused"]
     d = rep["degradation"]
-    return {"session": s["name"], "scenario": s["scenario"], "vision": s["scenario"] in WITH_CAMERA, "receiver": s["receiver"], "compass": s["compass"] or "level",
+    return {"session": s["name"], "scenario": s["scenario"], "vision": s["camera"], "receiver": s["receiver"], "compass": s["compass"] or "level",
             "preset": preset, "matched": preset == s["receiver"], "seconds": s["seconds"],
             "gps_mean_m": rep["gps"]["position_error_m"]["mean"], "fused_mean_m": f["position_error_m"]["mean"],
             "fused_max_m": f["position_error_m"]["max"], "heading_mean_deg": f["heading_error_deg"]["mean"],
