@@ -329,19 +329,10 @@ def headline(after: dict | None, runtime: dict | None, faults: dict | None = Non
     return "\n".join(rows)
 
 
-def profiles_page(rec: dict) -> str:
-    """Issue 16's page: every replay of ``scripts/eval_profiles.py``, against the targets."""
+def _profiles_table(rec: dict) -> list[str]:
+    """The replays of one ``scripts/eval_profiles.py`` record, each against the targets."""
     t = rec["targets"]
-    lines = ["# Receivers and compasses the filter does not assume (issue 16)", "",
-             f"Simulated; measured at {_where(rec)}{' (uncommitted changes)' if rec.get('dirty') else ''}. "
-             f"Filter tuning: {rec['filter_tuned_to_simulator']}. Every drive is on a tilting wheelchair with its "
-             "compass beside the motors (compass-deck) unless the session's name says otherwise. Vision runs on "
-             "the urban-canyon drives only; outage and clear drives are GPS and compass only (docs/profiles.md). "
-             "`(mismatch)`: the shipped preset on another receiver. Plot: `docs/profiles.png`.", "",
-             f"Targets under mismatch: urban-canyon fused mean at most {t['urban_mean_m']:g} m and max at most "
-             f"{t['urban_max_m']:g} m, false alarms at most {t['false_alarms_per_h']:g} per hour, heading mean at most "
-             f"{t['heading_mean_deg']:g} deg with a tilting platform.", "",
-             "| session | preset | GPS mean (m) | fused mean / max (m) | heading mean / max (deg) | spans flagged | "
+    lines = ["| session | preset | GPS mean (m) | fused mean / max (m) | heading mean / max (deg) | spans flagged | "
              "mean delay (s) | false alarms (per h) | targets |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in rec["replays"]:
@@ -357,6 +348,34 @@ def profiles_page(rec: dict) -> str:
                      f"{_f(r['fused_mean_m'])} / {_f(r['fused_max_m'], 1)} | {_f(r['heading_mean_deg'])} / "
                      f"{_f(r['heading_max_deg'], 1)} | {r['flagged']}/{r['spans']} | {_f(r['mean_delay_s'])} | "
                      f"{r['false_alarms']} ({_f(fa, 1)}) | {', '.join(verdict)} |")
+    return lines
+
+
+def profiles_page(rec: dict, faster: list[tuple[str, dict]] = ()) -> str:
+    """Issue 16's page: every replay of ``scripts/eval_profiles.py``, against the targets; then
+    each record of the same seeds with the camera at another rate or on more drives (``faster``:
+    (file name, record))."""
+    t = rec["targets"]
+    lines = ["# Receivers and compasses the filter does not assume (issue 16)", "",
+             f"Simulated; measured at {_where(rec)}{' (uncommitted changes)' if rec.get('dirty') else ''}. "
+             f"Filter tuning: {rec['filter_tuned_to_simulator']}. Every drive is on a tilting wheelchair with its "
+             "compass beside the motors (compass-deck) unless the session's name says otherwise. Vision runs on "
+             f"the urban-canyon drives only, with the camera at {rec.get('camera_hz', 2):g} frames/s; outage and "
+             "clear drives are GPS and compass only (docs/profiles.md). "
+             "`(mismatch)`: the shipped preset on another receiver. Plot: `docs/profiles.png`.", "",
+             f"Targets under mismatch: urban-canyon fused mean at most {t['urban_mean_m']:g} m and max at most "
+             f"{t['urban_max_m']:g} m, false alarms at most {t['false_alarms_per_h']:g} per hour, heading mean at most "
+             f"{t['heading_mean_deg']:g} deg with a tilting platform.", ""]
+    lines += _profiles_table(rec)
+    for name, other in faster:
+        on = ", ".join(other.get("camera_on", ["urban-canyon"]))
+        lines += ["", f"## The same seeds, the camera at {other['camera_hz']:g} frames/s on the {on} drives "
+                      f"(`docs/results/{name}`)", "",
+                  f"Simulated; measured at {_where(other)}{' (uncommitted changes)' if other.get('dirty') else ''}. "
+                  "The same paths, GPS, compass and tilt as the rows above (the GPS means agree); only the "
+                  "frames differ. Vision still takes at most 2 frames a second (`vision.max_rate_hz`); visual "
+                  "odometry takes every frame.", ""]
+        lines += _profiles_table(other)
     return "\n".join(lines) + "\n"
 
 
@@ -365,7 +384,8 @@ def render() -> dict[Path, str]:
     out = {}
     profiles = load("profiles.json")
     if profiles:
-        out[RESULTS / "profiles.md"] = profiles_page(profiles)
+        faster = [(n, r) for n in ("profiles-10fps.json", "profiles-10fps-outage.json") if (r := load(n))]
+        out[RESULTS / "profiles.md"] = profiles_page(profiles, faster)
     if after:
         out[RESULTS / "loop.md"] = loop_page(before, after, runtime, load("loop-now.json"),
                                              load("loop-odometry-off.json"))
