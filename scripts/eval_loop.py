@@ -54,7 +54,21 @@ def provenance(root: Path, command: str) -> dict:
     return {"commit": git("rev-parse", "HEAD"), "dirty": bool(changed),
             "command": command, "date_utc": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
             "machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version(),
-                        "processor": platform.processor() or platform.machine()}}
+                        "processor": platform.processor() or platform.machine(), "libraries": _libraries()}}
+
+
+def _libraries() -> dict:
+    """The versions of the libraries whose numerics the figures rest on (vision, rendering): two
+    machines that differ here may differ in the figures' last digits, or more where vision's
+    choices feed back through the filter."""
+    from importlib import metadata
+    out = {}
+    for dist in ("numpy", "onnxruntime", "opencv-contrib-python-headless", "filterpy"):
+        try:
+            out[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            out[dist] = None
+    return out
 
 
 def main() -> int:
