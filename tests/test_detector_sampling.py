@@ -7,9 +7,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pytest
+from conftest import import_or_fail
 
-pytest.importorskip("torch")
+import_or_fail("torch", "TRAIN", "the train extra (torch) is not installed")
 
 from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
