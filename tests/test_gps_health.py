@@ -104,3 +104,57 @@ def test_after_a_re_anchor_a_new_dispute_starts_its_own_clock():
     assert h.nis_degraded_since == 6.0
     h.assess(GpsEpoch(7.0, 1, satellites=9, hdop=7.0), nis=1.0)   # the receiver's own indicators now
     assert h.state == DEGRADED and h.nis_degraded_since is None
+
+
+def _nis_drive(h, seconds, scale, rng, start=0.0):
+    """Good epochs at 1 Hz whose NIS is a chi-square (2 dof) times ``scale``: a receiver ``scale``
+    times noisier (in variance) than the filter's model of it. Returns the times it was degraded."""
+    flagged = []
+    for k in range(int(seconds)):
+        t = start + k
+        h.assess(good(t), nis=float(scale * rng.chisquare(2)))
+        if h.state == DEGRADED:
+            flagged.append(t)
+    return flagged
+
+
+def test_a_receiver_noisier_than_its_preset_is_learned_and_raises_few_alarms():
+    """Three times the variance the filter assumes: off, the NIS tests fire every few minutes;
+    on (health.nis_adapt_tau_s), after its first minutes they fire about as seldom as on a
+    matched receiver, and the scale it learned is near 3."""
+    import numpy as np
+    alarms = {}
+    for tau in (0.0, 300.0):
+        h = GpsHealth(HealthConfig(recover_s=3.0, nis_adapt_tau_s=tau))
+        rng = np.random.default_rng(5)
+        flagged = _nis_drive(h, 3600, 3.0, rng)
+        alarms[tau] = sum(1 for a, b in zip([None] + flagged, flagged) if a is None or b - a > 1)
+        if tau:
+            assert 2.4 < h.nis_scale < 3.6
+    assert alarms[0.0] > 30
+    assert alarms[300.0] <= 6
+
+
+def test_a_matched_receiver_keeps_its_tests_and_a_jump_still_shows():
+    import numpy as np
+    h = GpsHealth(HealthConfig(recover_s=3.0, nis_adapt_tau_s=300.0))
+    rng = np.random.default_rng(6)
+    _nis_drive(h, 1200, 1.0, rng)
+    assert h.nis_scale == 1.0                         # inside the dead band: the tests as they were
+    h.assess(good(1200.0), nis=60.0)                  # a jump: past the 99.99 % test at once
+    assert h.state == DEGRADED
+
+
+def test_the_scale_is_bounded_and_a_jump_on_a_noisy_receiver_still_shows():
+    import numpy as np
+    h = GpsHealth(HealthConfig(recover_s=3.0, nis_adapt_tau_s=300.0, nis_scale_max=4.0))
+    rng = np.random.default_rng(7)
+    _nis_drive(h, 1800, 10.0, rng)                    # far noisier than any preset: the scale stops at 4
+    assert h.nis_scale == 4.0
+    h.assess(good(1800.0), nis=4.0 * 40.0)
+    assert h.state == DEGRADED
+
+
+def test_off_by_default_the_monitor_is_as_it_was():
+    h = GpsHealth()
+    assert h.config.nis_adapt_tau_s == 0.0 and h.nis_scale == 1.0

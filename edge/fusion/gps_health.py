@@ -18,12 +18,17 @@ GPS before it trusts it again). Every transition is kept with its time and reaso
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass, field
 
 from .chi2 import chi2_quantile
 
 OK, SUSPECT, DEGRADED, LOST = "ok", "suspect", "degraded", "lost"
+NIS_CLIP = chi2_quantile(0.99, 2)                       # 9.21: one fix's NIS counts for the scale up to this
+NIS_CLIPPED_MEAN = 2.0 * (1.0 - math.exp(-NIS_CLIP / 2.0))   # a consistent filter's mean of the clipped NIS
+NIS_DEAD_BAND = 1.25                                    # a mean this close to a consistent filter's: no scale
+NIS_PRIOR_S = 30.0                                      # what that mean counts for before any fix (s of fixes)
 RANK = {OK: 0, SUSPECT: 1, DEGRADED: 2, LOST: 3}
 
 
@@ -44,6 +49,9 @@ class HealthConfig:
                                       # filter: the loop re-anchors on GPS (its dead reckoning is no referee)
     reanchor_measured_s: float = 60.0  # ... this long where visual odometry measured the motion all along (a
                                       # measured dead reckoning's sigma is honest: it referees for longer)
+    nis_adapt_tau_s: float = 0.0      # the trusted fixes' mean NIS over about this long scales the NIS tests
+                                      # (a receiver noisier than its preset says; 0: off)
+    nis_scale_max: float = 4.0        # ... by at most this factor
 
 
 @dataclass
@@ -90,6 +98,8 @@ class GpsHealth:
         self._disagree: deque = deque(maxlen=2)     # one wrong but confident vision fix is no proof
         self._good_since: float | None = None
         self._last_t: float | None = None
+        self._nis_mean = NIS_CLIPPED_MEAN            # the trusted fixes' mean NIS (clipped; EWMA from its prior)
+        self._nis_seen_s = 0.0                       # how long the mean has learned (s)
 
     def assess(self, epoch: GpsEpoch, nis: float | None = None,
                vision_disagreement_sigma: float | None = None) -> str:
@@ -101,8 +111,34 @@ class GpsHealth:
             self._nis.append(float(nis))
         self._disagree.append(vision_disagreement_sigma)
         verdict, reason = self._verdict(epoch, vision_disagreement_sigma)
+        if nis is not None and verdict in (OK, SUSPECT):
+            self._learn_scale(epoch.t, float(nis))
         self._last_t = epoch.t
         return self._move(epoch.t, verdict, reason)
+
+    @property
+    def nis_scale(self) -> float:
+        """How much noisier than the filter predicts the trusted fixes have been (1: as predicted):
+        their mean NIS over ``nis_adapt_tau_s`` against a consistent filter's, past a 25 % dead
+        band, at most ``nis_scale_max``. The NIS tests divide by it, so a receiver noisier than its
+        preset raises alarms at the rate a matched one does, while a jump still stands out of the
+        scatter it actually has."""
+        c = self.config
+        if c.nis_adapt_tau_s <= 0:
+            return 1.0
+        ratio = self._nis_mean / NIS_CLIPPED_MEAN
+        return 1.0 if ratio <= NIS_DEAD_BAND else min(ratio, c.nis_scale_max)
+
+    def _learn_scale(self, t: float, nis: float) -> None:
+        c = self.config
+        if c.nis_adapt_tau_s <= 0:
+            return
+        dt = 1.0 if self._last_t is None else max(t - self._last_t, 0.0)
+        self._nis_seen_s += dt
+        # a running mean until the window is full (the prior counts for NIS_PRIOR_S), then the EWMA
+        a = max(1.0 - math.exp(-dt / c.nis_adapt_tau_s), dt / (self._nis_seen_s + NIS_PRIOR_S))
+        clipped = min(nis, NIS_CLIP * self.nis_scale)            # a jump the tests let through counts only so far
+        self._nis_mean += a * (clipped - self._nis_mean)
 
     def tick(self, t: float) -> str:
         """Called without an epoch (e.g. every filter step): lost after ``timeout_s`` of silence."""
@@ -119,8 +155,9 @@ class GpsHealth:
         if bad:
             return DEGRADED, bad
         recent = list(self._nis)
+        scale = self.nis_scale
         for k in (1, 2):
-            limit = chi2_quantile(c.nis_probability, 2 * k)
+            limit = chi2_quantile(c.nis_probability, 2 * k) * scale
             if len(recent) >= k and sum(recent[-k:]) > limit:
                 which = "the last fix" if k == 1 else f"the last {k} fixes"
                 self._verdict_by_nis = True

@@ -248,6 +248,7 @@ RANGES = {
     "health.sigma_degraded_m": (0.1, 1000), "health.sigma_suspect_m": (0.1, 1000),
     "health.nis_probability": (0.9, 0.999999), "health.vision_disagree_sigma": (1, 100),
     "health.recover_s": (0, 120), "health.reanchor_s": (1, 600), "health.reanchor_measured_s": (1, 3600),
+    "health.nis_adapt_tau_s": (0, 3600), "health.nis_scale_max": (1, 20),
     "compass_health.field_tolerance": (0.01, 0.9), "compass_health.gate_window": (1, 100),
     "compass_health.gate_fail_disturbed": (1, 100), "compass_health.recover_s": (0, 120),
     "compass_health.reference_samples": (1, 10000), "compass_health.stale_s": (0.05, 60),
