@@ -73,9 +73,11 @@ def matrix(camera_hz: float = CAMERA_HZ, camera_on=WITH_CAMERA) -> list[dict]:
                     "seconds": 300, "outage": None, "seed": SEED0, "receiver": "bu353s4", "compass": compass})
     for m in out:
         m["camera"] = m["scenario"] in camera_on
+        stem, seed = m["name"].rsplit("-s", 1)
         if m["camera"] and (camera_hz != CAMERA_HZ or m["scenario"] not in WITH_CAMERA):
-            stem, seed = m["name"].rsplit("-s", 1)
             m["name"] = f"{stem}-{camera_hz:g}fps-s{seed}"
+        elif not m["camera"] and m["scenario"] in WITH_CAMERA:
+            m["name"] = f"{stem}-nocam-s{seed}"        # never the camera session's name
     return out
 
 
@@ -91,7 +93,7 @@ def main() -> int:
     ap.add_argument("--workers", type=int, default=2, help="rendering processes")
     ap.add_argument("--jobs", type=int, default=2, help="replays at once (default 2)")
     ap.add_argument("--camera-hz", type=float, default=CAMERA_HZ,
-                    help=f"the urban-canyon drives' camera rate (default {CAMERA_HZ}; another rate names its sessions)")
+                    help=f"the camera rate of the drives that have one (default {CAMERA_HZ}; another rate names its sessions)")
     ap.add_argument("--camera-on", default=",".join(WITH_CAMERA),
                     help=f"the scenarios whose drives have the camera (default {','.join(WITH_CAMERA)})")
     ap.add_argument("--from-record", metavar="JSON", help="print the table and draw the plot of a record; replay nothing")

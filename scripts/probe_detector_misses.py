@@ -5,7 +5,8 @@ another class), poorly placed (its class, but IoU under 0.5), or missed; with th
     .venv/bin/python scripts/probe_detector_misses.py --data ../shared/data/road-signs \\
         --model models/detector-edge-road-signs.int8.onnx --class trafficlight [--json]
 
-The split is the model's own (its manifest's split file), as ``edge eval detector`` uses.
+The split is the model's own (its manifest's split file, beside the model), found as
+``edge eval detector`` finds it.
 Exploratory: it explains a class's AP, it does not score the model.
 """
 
@@ -18,7 +19,6 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def iou(box, boxes) -> np.ndarray:
@@ -44,6 +44,8 @@ def main() -> int:
     from edge_tools.detection.datasets import load_detection_set
     from edge_tools.detection.evaluation import run_detector
 
+    from edge_cli.detector_cmd import _split_file_for
+
     try:
         det = Detector(args.model, threads=args.threads)
     except (OSError, ValueError) as exc:
@@ -54,12 +56,13 @@ def main() -> int:
         print(f"probe_detector_misses: the model knows no class {args.cls!r} (it knows {', '.join(classes)})",
               file=sys.stderr)
         return 2
-    split_file = (det.entry.get("training") or {}).get("split_file")
-    if split_file and not Path(split_file).is_absolute():
-        split_file = str(ROOT / split_file)
-    data = load_detection_set(args.data, args.split, classes=classes,
-                              split_file=split_file if split_file and Path(split_file).is_file() else None)
-    gts, dets, _ = run_detector(det, data)
+    try:      # the split the model was trained with, found as `edge eval detector` finds it
+        split_file = _split_file_for(Path(args.model), det.entry, args.data)
+        data = load_detection_set(args.data, args.split, classes=classes, split_file=split_file)
+        gts, dets, _ = run_detector(det, data)
+    except (OSError, ValueError) as exc:
+        print(f"probe_detector_misses: {exc}", file=sys.stderr)
+        return 2
     label = classes.index(args.cls) + 1
     rows = {"found": [], "another class": [], "poorly placed": [], "missed": []}
     own_scores = []

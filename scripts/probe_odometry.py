@@ -33,9 +33,6 @@ def main() -> int:
 
     from edge.intrinsics import stated_intrinsics
     from edge.lever_arm import session_camera_height_m
-    from edge.loop.config import LoopConfig
-    from edge.loop.playback import frame_events, session_start_ns
-    from edge.odometry.visual import VisualOdometry
     from edge.session import channels
     from edge.session.reader import SessionError, SessionReader
 
@@ -49,6 +46,18 @@ def main() -> int:
     if camera is None or height is None:
         print(f"probe_odometry: {args.session} states no camera intrinsics or height", file=sys.stderr)
         return 2
+    try:
+        return _probe(args, reader, truth, camera, height)
+    except ValueError as exc:          # a height or frame the odometry refuses
+        print(f"probe_odometry: {args.session}: {exc}", file=sys.stderr)
+        return 2
+
+
+def _probe(args, reader, truth, camera, height) -> int:
+    from edge.loop.config import LoopConfig
+    from edge.loop.playback import frame_events, session_start_ns
+    from edge.odometry.visual import VisualOdometry
+
     o = LoopConfig().odometry
     frame_gap = 1.0 / float(reader.metadata.get("camera_hz") or 10.0)
     vo = VisualOdometry(camera, height, 0.0, max_features=o.max_features, min_points=o.min_points,

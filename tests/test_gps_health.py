@@ -151,8 +151,21 @@ def test_the_scale_is_bounded_and_a_jump_on_a_noisy_receiver_still_shows():
     rng = np.random.default_rng(7)
     _nis_drive(h, 1800, 10.0, rng)                    # far noisier than any preset: the scale stops at 4
     assert h.nis_scale == 4.0
-    h.assess(good(1800.0), nis=4.0 * 40.0)
+    for k in range(5):                                # fixes as scattered as the scale allows: trusted again
+        h.assess(good(1800.0 + k), nis=4.0 * 2.0)
+    assert h.state == OK
+    h.assess(good(1805.0), nis=4.0 * 40.0)            # a jump past the scaled 99.99 % test
     assert h.state == DEGRADED
+
+
+def test_the_first_fix_after_a_silence_does_not_move_the_scale_alone():
+    import numpy as np
+    h = GpsHealth(HealthConfig(recover_s=3.0, nis_adapt_tau_s=300.0))
+    rng = np.random.default_rng(8)
+    _nis_drive(h, 600, 1.0, rng)
+    assert h.nis_scale == 1.0
+    h.assess(good(720.0), nis=9.0)                    # 120 s without an epoch, then one wide fix
+    assert h.nis_scale == 1.0
 
 
 def test_off_by_default_the_monitor_is_as_it_was():

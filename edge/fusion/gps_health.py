@@ -118,8 +118,8 @@ class GpsHealth:
 
     @property
     def nis_scale(self) -> float:
-        """How much noisier than the filter predicts the trusted fixes have been (1: as predicted):
-        their mean NIS over ``nis_adapt_tau_s`` against a consistent filter's, past a 25 % dead
+        """How much noisier than the filter predicts the fixes that passed the tests have been (1: as
+        predicted): their mean NIS over ``nis_adapt_tau_s`` against a consistent filter's, past a 25 % dead
         band, at most ``nis_scale_max``. The NIS tests divide by it, so a receiver noisier than its
         preset raises alarms at the rate a matched one does, while a jump still stands out of the
         scatter it actually has."""
@@ -133,7 +133,9 @@ class GpsHealth:
         c = self.config
         if c.nis_adapt_tau_s <= 0:
             return
-        dt = 1.0 if self._last_t is None else max(t - self._last_t, 0.0)
+        # a fix counts for the time since the last epoch, but never for more than timeout_s: the first
+        # fix after a silence must not move the scale alone (multipath is likeliest just then)
+        dt = 1.0 if self._last_t is None else min(max(t - self._last_t, 0.0), c.timeout_s)
         self._nis_seen_s += dt
         # a running mean until the window is full (the prior counts for NIS_PRIOR_S), then the EWMA
         a = max(1.0 - math.exp(-dt / c.nis_adapt_tau_s), dt / (self._nis_seen_s + NIS_PRIOR_S))
