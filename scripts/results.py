@@ -368,7 +368,7 @@ def profiles_page(rec: dict, faster: list[tuple[str, dict]] = ()) -> str:
              f"{t['heading_mean_deg']:g} deg with a tilting platform.", ""]
     lines += _profiles_table(rec)
     for name, other in faster:
-        on = ", ".join(other.get("camera_on", ["urban-canyon"]))
+        on = " and ".join(sorted({r["scenario"] for r in other["replays"] if r.get("vision")}))
         lines += ["", f"## The same seeds, the camera at {other['camera_hz']:g} frames/s on the {on} drives "
                       f"(`docs/results/{name}`)", "",
                   f"Simulated; measured at {_where(other)}{' (uncommitted changes)' if other.get('dirty') else ''}. "

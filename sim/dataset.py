@@ -189,7 +189,9 @@ def generate_dataset(out_dir: str | os.PathLike, seed: int = 0, preset: str = "p
     compass = CompassSimulator.typical(np.random.default_rng(seed + 2), metal_from_quads(world.quads))
     results: dict[int, tuple] = {}
     jobs = [(s, str(out)) for s in samples]
-    ctx = get_context("fork")
+    # forkserver, not fork: a process with threads (onnxruntime's, a test run's) can fork a child
+    # that waits for ever on a lock another thread held (the suite saw a session render hang)
+    ctx = get_context("forkserver")
     with ctx.Pool(max(workers, 1), initializer=_init_worker, initargs=(seed,)) as pool:
         for k, (index, name, boxes) in enumerate(pool.imap_unordered(_render_one, jobs, chunksize=8), 1):
             results[index] = (name, boxes)

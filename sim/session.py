@@ -263,7 +263,9 @@ def generate_session(out: str | Path, scenario: str, duration_s: float, seed: in
                 else:
                     occ.append(("person", float(e), float(n), 0, a.sprite))
         jobs.append((k, pose, fcond, occ, int(frame_rng.integers(2**31))))
-    ctx = get_context("fork")
+    # forkserver, not fork: a process with threads (onnxruntime's, a test run's) can fork a child
+    # that waits for ever on a lock another thread held (the suite saw a session render hang)
+    ctx = get_context("forkserver")
     e_i = 0
     boxes_total = 0
     with ctx.Pool(max(workers, 1) if jobs else 1, initializer=_init if jobs else None,
