@@ -21,15 +21,6 @@ import numpy as np
 
 
 
-def iou(box, boxes) -> np.ndarray:
-    boxes = np.asarray(boxes, float).reshape(-1, 4)
-    x0, y0 = np.maximum(box[0], boxes[:, 0]), np.maximum(box[1], boxes[:, 1])
-    x1, y1 = np.minimum(box[2], boxes[:, 2]), np.minimum(box[3], boxes[:, 3])
-    inter = np.clip(x1 - x0, 0, None) * np.clip(y1 - y0, 0, None)
-    union = (box[2] - box[0]) * (box[3] - box[1]) + (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1]) - inter
-    return inter / np.maximum(union, 1e-9)
-
-
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", required=True)
@@ -43,6 +34,7 @@ def main() -> int:
     from edge.detection.runtime import Detector
     from edge_tools.detection.datasets import load_detection_set
     from edge_tools.detection.evaluation import run_detector
+    from edge_tools.detection.metrics import iou_matrix
 
     from edge_cli.detector_cmd import _split_file_for
 
@@ -75,7 +67,7 @@ def main() -> int:
             if len(db) == 0:
                 rows["missed"].append({"box_wh_px": size})
                 continue
-            overlap = iou(box, db)
+            overlap = iou_matrix(box, db)[0]
             own = [k for k in range(len(dl)) if dl[k] == label]
             best_own = max(own, key=lambda k: overlap[k], default=None)
             best = int(np.argmax(overlap))

@@ -5,9 +5,9 @@ camera on the same drive).
     .venv/bin/python scripts/probe_odometry.py SESSION.mcap [--stride 5] [--until 120] [--json]
 
 The odometry is the loop's (``edge.odometry.visual`` with the shipped ``[odometry]`` settings,
-``max_gap_s`` widened to the stride's frame gap); the truth speed of a pair is the truth track's
-distance between its two frames over their gap. Exploratory: it reads the frames and the truth,
-not the loop.
+``max_gap_s`` widened to the stride's frame gap).
+A step's error is its speed against the truth's at the pair's midpoint, as ``edge replay``'s
+report measures it. Exploratory: it reads the frames and the truth, not the loop.
 """
 
 from __future__ import annotations
@@ -57,6 +57,7 @@ def _probe(args, reader, truth, camera, height) -> int:
     from edge.loop.config import LoopConfig
     from edge.loop.playback import frame_events, session_start_ns
     from edge.odometry.visual import VisualOdometry
+    from edge_tools.replay_report import error_stats
 
     o = LoopConfig().odometry
     frame_gap = 1.0 / float(reader.metadata.get("camera_hz") or 10.0)
@@ -77,16 +78,15 @@ def _probe(args, reader, truth, camera, height) -> int:
         step = vo.step(ev.frame, ev.t)
         if step is None:
             continue
-        e = np.interp([step.t0, step.t1], tt, truth["east_m"])
-        n = np.interp([step.t0, step.t1], tt, truth["north_m"])
-        errors.append(step.speed_mps - float(np.hypot(np.diff(e), np.diff(n))[0]) / step.dt)
+        errors.append(step.speed_mps - float(np.interp(0.5 * (step.t0 + step.t1), tt, truth["speed_mps"])))
         sigmas.append(step.speed_sigma_mps)
     wall = time.perf_counter() - wall
     err = np.abs(np.array(errors))
+    stats = error_stats(err)
     out = {"session": args.session, "stride": args.stride, "frames": taken, "pairs": max(taken - 1, 0),
            "steps": len(errors), "no_step": {k: v for k, v in sorted(vo.counts.items()) if k != "steps"},
            "speed_error_mps": None if not errors else {
-               "median_abs": round(float(np.median(err)), 4), "p95_abs": round(float(np.percentile(err, 95)), 4),
+               "median_abs": round(stats["median"], 4), "p95_abs": round(stats["p95"], 4),
                "rms": round(float(np.sqrt(np.mean(err ** 2))), 4), "over_0_3": int((err > 0.3).sum())},
            "fit_sigma_mps_median": None if not sigmas else round(float(np.median(sigmas)), 4),
            "ms_per_frame": round(1000.0 * wall / max(taken, 1), 1)}

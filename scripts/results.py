@@ -357,7 +357,7 @@ def profiles_page(rec: dict, faster: list[tuple[str, dict]] = ()) -> str:
     (file name, record))."""
     t = rec["targets"]
     lines = ["# Receivers and compasses the filter does not assume (issue 16)", "",
-             f"Simulated; measured at {_where(rec)}{' (uncommitted changes)' if rec.get('dirty') else ''}. "
+             f"Simulated; measured at {_where(rec)}. "
              f"Filter tuning: {rec['filter_tuned_to_simulator']}. Every drive is on a tilting wheelchair with its "
              "compass beside the motors (compass-deck) unless the session's name says otherwise. Vision runs on "
              f"the urban-canyon drives only, with the camera at {rec.get('camera_hz', 2):g} frames/s; outage and "
@@ -371,7 +371,7 @@ def profiles_page(rec: dict, faster: list[tuple[str, dict]] = ()) -> str:
         on = " and ".join(sorted({r["scenario"] for r in other["replays"] if r.get("vision")}))
         lines += ["", f"## The same seeds, the camera at {other['camera_hz']:g} frames/s on the {on} drives "
                       f"(`docs/results/{name}`)", "",
-                  f"Simulated; measured at {_where(other)}{' (uncommitted changes)' if other.get('dirty') else ''}. "
+                  f"Simulated; measured at {_where(other)}. "
                   "The same paths, GPS, compass and tilt as the rows above (the GPS means agree); only the "
                   "frames differ. Vision still takes at most 2 frames a second (`vision.max_rate_hz`); visual "
                   "odometry takes every frame.", ""]
@@ -384,7 +384,8 @@ def render() -> dict[Path, str]:
     out = {}
     profiles = load("profiles.json")
     if profiles:
-        faster = [(n, r) for n in ("profiles-10fps.json", "profiles-10fps-outage.json") if (r := load(n))]
+        faster = sorted(((p.name, load(p.name)) for p in RESULTS.glob("profiles-*.json")),
+                        key=lambda item: item[1]["date_utc"])      # in the order they were measured
         out[RESULTS / "profiles.md"] = profiles_page(profiles, faster)
     if after:
         out[RESULTS / "loop.md"] = loop_page(before, after, runtime, load("loop-now.json"),

@@ -49,7 +49,7 @@ class HealthConfig:
                                       # filter: the loop re-anchors on GPS (its dead reckoning is no referee)
     reanchor_measured_s: float = 60.0  # ... this long where visual odometry measured the motion all along (a
                                       # measured dead reckoning's sigma is honest: it referees for longer)
-    nis_adapt_tau_s: float = 0.0      # the trusted fixes' mean NIS over about this long scales the NIS tests
+    nis_adapt_tau_s: float = 0.0      # the mean NIS of the fixes that passed over about this long scales the tests
                                       # (a receiver noisier than its preset says; 0: off)
     nis_scale_max: float = 4.0        # ... by at most this factor
 
@@ -98,7 +98,7 @@ class GpsHealth:
         self._disagree: deque = deque(maxlen=2)     # one wrong but confident vision fix is no proof
         self._good_since: float | None = None
         self._last_t: float | None = None
-        self._nis_mean = NIS_CLIPPED_MEAN            # the trusted fixes' mean NIS (clipped; EWMA from its prior)
+        self._nis_mean = NIS_CLIPPED_MEAN            # the passing fixes' mean NIS (clipped; EWMA from its prior)
         self._nis_seen_s = 0.0                       # how long the mean has learned (s)
 
     def assess(self, epoch: GpsEpoch, nis: float | None = None,

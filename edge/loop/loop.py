@@ -423,6 +423,14 @@ class Loop:
         self._placed_by_vision = False
         return True
 
+    def _anchor_trusted(self, since: float) -> bool:
+        """Whether the filter's dead reckoning may referee GPS disputed since ``since`` (s) for the
+        longer ``health.reanchor_measured_s``: measured motion is only as good as the place it
+        started from. An anchor from a re-anchor on disputed GPS is in doubt until vision
+        confirms it, or until it held that long before this dispute began."""
+        return self._reanchored_at is None or \
+            since - self._reanchored_at >= self.config.health.reanchor_measured_s
+
     # -- compass ------------------------------------------------------------------------------
     def _on_compass(self, ev: CompassEvent) -> None:
         s = ev.sample
@@ -623,14 +631,6 @@ class Loop:
                                            "moved onto vision"))
 
     # -- the map --------------------------------------------------------------------------------
-    def _anchor_trusted(self, since: float) -> bool:
-        """Whether the filter's dead reckoning may referee GPS disputed since ``since`` (s) for the
-        longer ``health.reanchor_measured_s``: measured motion is only as good as the place it
-        started from. An anchor from a re-anchor on disputed GPS is in doubt until vision
-        confirms it, or until it held that long before this dispute began."""
-        return self._reanchored_at is None or \
-            since - self._reanchored_at >= self.config.health.reanchor_measured_s
-
     def _off_map(self, east_m: float, north_m: float, sigma_m: float) -> bool:
         if self.footprint is None:
             return False

@@ -4,6 +4,8 @@ are dropped)."""
 
 from __future__ import annotations
 
+from collections import Counter
+
 import cv2
 import numpy as np
 import torch
@@ -71,10 +73,7 @@ def repeat_factors(labels: list[np.ndarray], threshold: float) -> np.ndarray:
     if threshold <= 0:
         return np.ones(len(labels), np.int64)
     present = [set(np.asarray(l).tolist()) for l in labels]
-    counts: dict[int, int] = {}
-    for classes in present:
-        for c in classes:
-            counts[c] = counts.get(c, 0) + 1
+    counts = Counter(c for classes in present for c in classes)
     r_class = {c: max(1.0, np.sqrt(threshold / (n / len(labels)))) for c, n in counts.items()}
     return np.array([max(1, int(round(max((r_class[c] for c in classes), default=1.0)))) for classes in present],
                     np.int64)
