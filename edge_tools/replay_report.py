@@ -278,6 +278,7 @@ def build_report(run: ReplayRun) -> dict:
         "compass_bias": _compass_bias(run.loop.filter),
         "compass_motor_probe": run.loop.motor_probe.summary(),
         "receiver": run.config.gps.receiver,
+        "gps_model_scale": {"final": run.loop.filter.gps_scale, **run.loop.gps_scale_seen},
         "nmea_out": run.emitter_stats,
         "gps_input": _gps_input(run),
         "session_integrity": SessionReader(run.session, quiet=True).integrity.to_json(),
@@ -402,6 +403,10 @@ def comparison_table(report: dict) -> str:
     if mp and mp["stops"]:
         lines.append(f"compass at the robot's stops: {mp['stops']} stops, motors {mp['motor_deg_at_1_5_mps']:+.1f} deg "
                      f"at 1.5 m/s (+- {mp['sigma_deg_at_1_5_mps'] if mp['sigma_deg_at_1_5_mps'] is not None else '-'})")
+    gs = report.get("gps_model_scale")
+    if gs and gs["max"] > 1.0:
+        lines.append(f"GPS noisier than the {report.get('receiver', '-')} preset: its variance in the filter x"
+                     f"{gs['final']:.2f} at the end (at most x{gs['max']:.2f}; scaled for {gs['seconds_scaled']:.0f} s)")
     cb = report.get("compass_bias")
     if cb:
         lines.append(f"the filter's compass bias at the end: {cb['deg']:+.1f} +- {cb['sigma_deg']:.1f} deg")

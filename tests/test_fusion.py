@@ -257,6 +257,34 @@ def test_the_filterpy_predict_is_f_p_ft_plus_q(psi, v, w, dt):
     assert np.allclose(f.kf.P, fj @ p0 @ fj.T + q)
 
 
+@settings(max_examples=30, deadline=None)
+@given(st.floats(0.01, 30.0), st.floats(1.0, 20.0))
+def test_the_gps_scale_multiplies_the_bias_process_variance_only(dt, scale):
+    """A learned GPS scale makes the bias wander that much more per step, so its steady variance is
+    scale x gps_bias_sigma_m^2; nothing else in F or Q moves."""
+    c = FilterConfig()
+    x = np.array([1.0, 2.0, 0.3, 1.2, 0.05, 0.5, -0.5, 0.01])
+    f1, q1 = transition_jacobian_and_noise(x, dt, c)
+    fs, qs = transition_jacobian_and_noise(x, dt, c, scale)
+    assert np.array_equal(f1, fs)
+    bias = [5, 6]
+    assert np.allclose(np.diag(qs)[bias], scale * np.diag(q1)[bias])
+    rest = np.ones(len(x), bool)
+    rest[bias] = False
+    assert np.array_equal(qs[np.ix_(rest, rest)], q1[np.ix_(rest, rest)])
+    phi = math.exp(-dt / c.gps_bias_tau_s)
+    assert qs[5, 5] / (1 - phi * phi) == pytest.approx(scale * c.gps_bias_sigma_m ** 2)
+
+
+def test_the_gps_scale_refuses_what_is_not_a_positive_number():
+    f = FusionFilter()
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="gps_scale"):
+            f.gps_scale = bad
+    f.gps_scale = 2.5
+    assert f.kf.gps_scale == 2.5
+
+
 def test_a_measurement_refuses_a_bad_covariance():
     with pytest.raises(ValueError, match="positive definite"):
         Measurement("gps", Model.GPS_POSITION, (0.0, 0.0), [[1.0, 2.0], [2.0, 1.0]], 0.0, 0.0)

@@ -107,12 +107,13 @@ def test_after_a_re_anchor_a_new_dispute_starts_its_own_clock():
 
 
 def _nis_drive(h, seconds, scale, rng, start=0.0):
-    """Good epochs at 1 Hz whose NIS is a chi-square (2 dof) times ``scale``: a receiver ``scale``
-    times noisier (in variance) than the filter's model of it. Returns the times it was degraded."""
+    """Good epochs at 1 Hz from a receiver ``scale`` times noisier (in variance) than the filter's
+    model of it, against a filter that applies the monitor's learned scale (as the loop does): each
+    NIS a chi-square (2 dof) times ``scale / nis_scale``. Returns the times it was degraded."""
     flagged = []
     for k in range(int(seconds)):
         t = start + k
-        h.assess(good(t), nis=float(scale * rng.chisquare(2)))
+        h.assess(good(t), nis=float(scale / h.nis_scale * rng.chisquare(2)))
         if h.state == DEGRADED:
             flagged.append(t)
     return flagged
@@ -151,10 +152,10 @@ def test_the_scale_is_bounded_and_a_jump_on_a_noisy_receiver_still_shows():
     rng = np.random.default_rng(7)
     _nis_drive(h, 1800, 10.0, rng)                    # far noisier than any preset: the scale stops at 4
     assert h.nis_scale == 4.0
-    for k in range(5):                                # fixes as scattered as the scale allows: trusted again
-        h.assess(good(1800.0 + k), nis=4.0 * 2.0)
+    for k in range(5):                                # fixes as scattered as the adapted filter expects: trusted
+        h.assess(good(1800.0 + k), nis=2.0)
     assert h.state == OK
-    h.assess(good(1805.0), nis=4.0 * 40.0)            # a jump past the scaled 99.99 % test
+    h.assess(good(1805.0), nis=40.0)                  # a jump past the 99.99 % test against the adapted filter
     assert h.state == DEGRADED
 
 
@@ -168,6 +169,9 @@ def test_the_first_fix_after_a_silence_does_not_move_the_scale_alone():
     assert h.nis_scale == 1.0
 
 
-def test_off_by_default_the_monitor_is_as_it_was():
-    h = GpsHealth()
-    assert h.config.nis_adapt_tau_s == 0.0 and h.nis_scale == 1.0
+def test_on_in_the_shipped_configuration_and_off_the_monitor_is_as_it_was():
+    assert GpsHealth().config.nis_adapt_tau_s == 300.0
+    h = GpsHealth(HealthConfig(nis_adapt_tau_s=0.0))
+    for k in range(60):
+        h.assess(good(float(k)), nis=20.0)            # every fix past the 99.99 % test: off, nothing is learned
+    assert h.nis_scale == 1.0 and h.state == DEGRADED

@@ -252,3 +252,35 @@ def test_after_a_re_anchor_on_disputed_gps_the_measured_motion_waits_no_longer()
     assert max(d for t, d, *_ in trace if 80 <= t < 130) < 4.0
     assert trace[-1][2] == "ok"
 
+
+
+@pytest.mark.slow              # fifteen minutes of drive: ten seconds
+def test_a_receiver_noisier_than_its_preset_is_learned_into_the_filters_gps_model():
+    """2.5 m of extra white noise per axis on every fix (about 3.4 times the variance the shipped
+    preset gives a fix at HDOP 0.95), no vision: with the preset's model as written the NIS tests
+    fire every half a minute and the filter trusts the fixes too much; learned (the shipped
+    health.nis_adapt_tau_s), the filter takes the receiver's variance times the scale, the alarms
+    all but stop and the fused track is better, and the loop says the preset does not fit."""
+    results = {}
+    for tau in (0.0, 300.0):
+        rng, noise = np.random.default_rng(0), np.random.default_rng(100)
+        cfg = LoopConfig()
+        cfg.health.nis_adapt_tau_s = tau
+        core = Loop(DATUM, cfg)
+        trace = drive(core, 900, rng, gps_error=lambda t: tuple(noise.normal(0, 2.5, 2)), vision_on=False)
+        alarms = [e for e in core.events if e.sensor == "gps" and e.new == "degraded"]
+        results[tau] = (len(alarms), float(np.mean([d for t, d, *_ in trace if t > 300])), core)
+    assert results[0.0][0] >= 15 and results[0.0][2].filter.gps_scale == 1.0
+    assert results[300.0][0] <= 2
+    learned = results[300.0][2]
+    assert 1.8 < learned.filter.gps_scale < 4.0                 # the NIS its learning ends on: consistent
+    assert results[300.0][1] < 0.7 * results[0.0][1]
+    assert [e for e in learned.events if e.sensor == "filter" and e.new == "gps scaled"]
+    assert learned.gps_scale_seen["seconds_scaled"] > 600
+
+
+def test_a_matched_receiver_leaves_the_gps_model_as_configured():
+    rng = np.random.default_rng(3)
+    core = Loop(DATUM, LoopConfig())
+    drive(core, 600, rng, vision_on=False)
+    assert core.filter.gps_scale == 1.0 and core.gps_scale_seen["max"] == 1.0

@@ -145,8 +145,10 @@ def transition(x: np.ndarray, dt: float, c: FilterConfig) -> np.ndarray:
     return out
 
 
-def transition_jacobian_and_noise(x: np.ndarray, dt: float, c: FilterConfig) -> tuple[np.ndarray, np.ndarray]:
-    """(F, Q) of :func:`transition` at ``x`` over ``dt`` s."""
+def transition_jacobian_and_noise(x: np.ndarray, dt: float, c: FilterConfig,
+                                  gps_scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """(F, Q) of :func:`transition` at ``x`` over ``dt`` s; ``gps_scale`` multiplies the GPS bias's
+    variance (a receiver learned to be noisier than its preset: see :attr:`FusionFilter.gps_scale`)."""
     m = MOTION_DIM
     f = np.eye(DIM)
     f[:m, :m] = ctrv_jacobian(x[:m], dt)
@@ -154,7 +156,7 @@ def transition_jacobian_and_noise(x: np.ndarray, dt: float, c: FilterConfig) -> 
     f[BIAS_EAST, BIAS_EAST] = f[BIAS_NORTH, BIAS_NORTH] = phi
     q = np.zeros((DIM, DIM))
     q[:m, :m] = process_noise(x[:m], dt, c.accel_sigma_mps2, c.yaw_accel_sigma_radps2)
-    q[BIAS_EAST, BIAS_EAST] = q[BIAS_NORTH, BIAS_NORTH] = c.gps_bias_sigma_m ** 2 * (1 - phi * phi)
+    q[BIAS_EAST, BIAS_EAST] = q[BIAS_NORTH, BIAS_NORTH] = gps_scale * c.gps_bias_sigma_m ** 2 * (1 - phi * phi)
     phi = math.exp(-dt / c.compass_bias_tau_s)
     f[COMPASS_BIAS, COMPASS_BIAS] = phi
     q[COMPASS_BIAS, COMPASS_BIAS] = math.radians(c.compass_bias_sigma_deg) ** 2 * (1 - phi * phi)
@@ -169,6 +171,7 @@ class CtrvEKF(ExtendedKalmanFilter):
         super().__init__(dim_x=DIM, dim_z=1)
         self.config = config
         self.dt = 0.0
+        self.gps_scale = 1.0
 
     def predict_x(self, u=0):
         self.x = transition(self.x, self.dt, self.config)
@@ -176,7 +179,7 @@ class CtrvEKF(ExtendedKalmanFilter):
     def advance(self, dt: float) -> None:
         if dt <= 0.0:
             return
-        self.F, self.Q = transition_jacobian_and_noise(self.x, dt, self.config)
+        self.F, self.Q = transition_jacobian_and_noise(self.x, dt, self.config, self.gps_scale)
         self.dt = dt
         self.predict()
 
@@ -235,6 +238,19 @@ class FusionFilter:
         self.kf.P = self._initial_p.copy()
         self.history: list[_Entry] = []
         self.counts: Counter = Counter()
+
+    @property
+    def gps_scale(self) -> float:
+        """How much larger than the configuration says the GPS model's variances are taken (1: as
+        configured): the bias process's here, each fix's white noise by whoever builds the fix
+        (:class:`~edge.loop.loop.Loop`, from :attr:`~.gps_health.GpsHealth.nis_scale`)."""
+        return self.kf.gps_scale
+
+    @gps_scale.setter
+    def gps_scale(self, value: float) -> None:
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f"gps_scale must be a positive number, not {value!r}")
+        self.kf.gps_scale = float(value)
 
     # -- time ---------------------------------------------------------------------------
     @property

@@ -49,8 +49,8 @@ class HealthConfig:
                                       # filter: the loop re-anchors on GPS (its dead reckoning is no referee)
     reanchor_measured_s: float = 60.0  # ... this long where visual odometry measured the motion all along (a
                                       # measured dead reckoning's sigma is honest: it referees for longer)
-    nis_adapt_tau_s: float = 0.0      # the mean NIS of the fixes that passed over about this long scales the tests
-                                      # (a receiver noisier than its preset says; 0: off)
+    nis_adapt_tau_s: float = 300.0    # the mean NIS of the fixes that passed over about this long scales the
+                                      # filter's GPS model (a receiver noisier than its preset says; 0: off)
     nis_scale_max: float = 4.0        # ... by at most this factor
 
 
@@ -118,11 +118,14 @@ class GpsHealth:
 
     @property
     def nis_scale(self) -> float:
-        """How much noisier than the filter predicts the fixes that passed the tests have been (1: as
-        predicted): their mean NIS over ``nis_adapt_tau_s`` against a consistent filter's, past a 25 % dead
-        band, at most ``nis_scale_max``. The NIS tests divide by it, so a receiver noisier than its
-        preset raises alarms at the rate a matched one does, while a jump still stands out of the
-        scatter it actually has."""
+        """How much noisier than its configuration says the receiver has been (1: as configured):
+        the mean NIS of the fixes that passed the tests over ``nis_adapt_tau_s``, each taken at the
+        scale it was computed under, against a consistent filter's; past a 25 % dead band, at most
+        ``nis_scale_max``. The caller applies it to the filter's GPS model (each fix's noise and
+        the bias process's variance, :attr:`~.ekf.FusionFilter.gps_scale`) before the next fix's
+        NIS is computed, so the NIS the tests see is against a filter that knows the receiver's
+        actual scatter: a noisier receiver raises alarms at a matched one's rate, and its fixes
+        are weighed as what they are. The scale's fixed point is a consistent filter."""
         c = self.config
         if c.nis_adapt_tau_s <= 0:
             return 1.0
@@ -137,10 +140,13 @@ class GpsHealth:
         # fix after a silence must not move the scale alone (multipath is likeliest just then)
         dt = 1.0 if self._last_t is None else min(max(t - self._last_t, 0.0), c.timeout_s)
         self._nis_seen_s += dt
-        # a running mean until the window is full (the prior counts for NIS_PRIOR_S), then the EWMA
+        # a running mean until the window is full (the prior counts for NIS_PRIOR_S), then the EWMA;
+        # a fix's NIS was computed against the filter at the current scale: times the scale, it is
+        # what the filter at scale 1 would have seen (S grows with the scale), clipped so that a
+        # jump the tests let through counts only so far
         a = max(1.0 - math.exp(-dt / c.nis_adapt_tau_s), dt / (self._nis_seen_s + NIS_PRIOR_S))
-        clipped = min(nis, NIS_CLIP * self.nis_scale)            # a jump the tests let through counts only so far
-        self._nis_mean += a * (clipped - self._nis_mean)
+        scaled = min(nis, NIS_CLIP) * self.nis_scale
+        self._nis_mean += a * (scaled - self._nis_mean)
 
     def tick(self, t: float) -> str:
         """Called without an epoch (e.g. every filter step): lost after ``timeout_s`` of silence."""
@@ -157,9 +163,8 @@ class GpsHealth:
         if bad:
             return DEGRADED, bad
         recent = list(self._nis)
-        scale = self.nis_scale
         for k in (1, 2):
-            limit = chi2_quantile(c.nis_probability, 2 * k) * scale
+            limit = chi2_quantile(c.nis_probability, 2 * k)
             if len(recent) >= k and sum(recent[-k:]) > limit:
                 which = "the last fix" if k == 1 else f"the last {k} fixes"
                 self._verdict_by_nis = True

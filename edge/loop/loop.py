@@ -76,6 +76,7 @@ COMPASS_RECENT_S = 1.0        # a compass heading this recent may set the headin
 PRIOR_MAX_SIGMA_M = 10.0      # the filter offers vision its position while at least this certain
 GPS_PLACES_S = 3.0            # a GPS fix this recent says where the robot is, for the map's footprint
 OFF_MAP_SIGMAS = 3.0          # off the map: farther than this many of the source's sigmas past its edge
+GPS_SCALE_REPORT = 1.5        # the GPS model's learned scale past this is reported (once): the preset does not fit
 ODOMETRY_RUN_GAP_S = 3.0      # odometry steps this close (s) make one run: the motion measured all along
                               # (a car or a pedestrian over the ground hides it for a second or so)
 FIRST_VISION_S = 10.0         # a configured camera without a frame (or a vision result: the first may
@@ -283,6 +284,8 @@ class Loop:
         self._speed_mps = 0.0                    # the filter's speed at the newest compass measurement
         self._odometry_since: float | None = None   # the start of the current run of fused odometry steps
         self._reanchored_at: float | None = None    # the last re-anchor on disputed GPS, until vision confirms one
+        self.gps_scale_seen = {"max": 1.0, "seconds_scaled": 0.0, "reported_at": None}   # health.nis_adapt_tau_s
+        self._gps_last_scaled: float | None = None
         self._published = 0
 
     # -- the one dispatch ----------------------------------------------------------------------
@@ -389,13 +392,15 @@ class Loop:
                 self._placed_by_vision = False
                 self.counts["initialised_by_gps"] += 1
             return False
-        test = self.filter.test(r.position)
+        position = self._gps_scaled(r.position)
+        test = self.filter.test(position)
         disagreement = None
         if self._vision_last is not None and r.t_valid - self._vision_last[0] <= 1.0:
             _, ve, vn, vs = self._vision_last
             disagreement = math.hypot(r.east_m - ve, r.north_m - vn) / math.hypot(r.sigma_m, vs)
         self.gps_health.assess(r.epoch, nis=test.nis if np.isfinite(test.nis) else None,
                                vision_disagreement_sigma=disagreement)
+        self._learned_gps_scale(r)
         self._log_transitions()
         if not self.gps_health.trusted:
             since = self.gps_health.nis_degraded_since
@@ -407,7 +412,8 @@ class Loop:
             if since is not None and r.t_arrival - since >= quiet and \
                     r.t_valid - self.last_update.get("vision", -math.inf) > quiet:
                 # only the filter's own dead reckoning disputes a receiver that says it is fine
-                self.filter.initialise(r.t_valid, r.east_m, r.north_m, r.sigma_m, reason="re-anchored on GPS",
+                self.filter.initialise(r.t_valid, r.east_m, r.north_m,
+                                       r.sigma_m * math.sqrt(self.filter.gps_scale), reason="re-anchored on GPS",
                                        keep_motion=True)
                 self.gps_health.forget_innovations()
                 self._reanchored_at = r.t_valid
@@ -417,11 +423,34 @@ class Loop:
                                                "with nothing else placing the filter: re-anchored on GPS"))
             self.counts["gps_left_out"] += 1
             return False
-        if not self._update(r.position).accepted:
+        if not self._update(position).accepted:
             return False                                 # a refused position: its velocity is suspect too
         self.last_update["gps"] = r.t_valid
         self._placed_by_vision = False
         return True
+
+    def _learned_gps_scale(self, r: GpsReading) -> None:
+        """The monitor's scale, learned from this fix, into the filter's GPS model for the next one;
+        kept for the report, and said once where it passes ``GPS_SCALE_REPORT``."""
+        scale = self.gps_health.nis_scale
+        seen = self.gps_scale_seen
+        if self.filter.gps_scale > 1.0 and self._gps_last_scaled is not None:
+            seen["seconds_scaled"] += min(max(r.t_valid - self._gps_last_scaled, 0.0), self.config.health.timeout_s)
+        self._gps_last_scaled = r.t_valid
+        self.filter.gps_scale = scale
+        seen["max"] = max(seen["max"], scale)
+        if scale > GPS_SCALE_REPORT and seen["reported_at"] is None:
+            seen["reported_at"] = r.t_arrival
+            self.events.append(HealthEvent(r.t_arrival, "filter", "gps preset", "gps scaled",
+                                           f"the receiver scatters {math.sqrt(scale):.1f} times as widely as the "
+                                           f"{self.config.gps.receiver} preset says: its variance in the filter x"
+                                           f"{scale:.1f} (a preset that fits it does better; docs/profiles.md)"))
+
+    def _gps_scaled(self, m: Measurement) -> Measurement:
+        """A GPS position with its noise times the filter's learned ``gps_scale`` (the monitor's
+        ``health.nis_adapt_tau_s``; 1 where that is off)."""
+        scale = self.filter.gps_scale
+        return m if scale == 1.0 else replace(m, r=m.r * scale)
 
     def _anchor_trusted(self, since: float) -> bool:
         """Whether the filter's dead reckoning may referee GPS disputed since ``since`` (s) for the
