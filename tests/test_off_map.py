@@ -122,3 +122,21 @@ def test_vision_alone_needs_strong_evidence_to_place_the_filter():
     fix = vision(1.5, rng)
     loop.handle(seen(1.5, fix))
     assert loop.initialised and loop.counts["initialised_by_vision"] == 1
+
+
+def test_after_a_re_anchor_on_gps_the_filter_is_no_longer_vision_placed():
+    """Vision places the filter (no GPS for 20 s); then vision stops and GPS comes back 30 m along
+    the street (on the map), disputed by the filter: the loop re-anchors on it. From then on the
+    filter's place is the GPS's, so the next fix, 45 m across the street (off the map), is judged
+    as GPS against GPS, not as overruling a placement by vision."""
+    rng = np.random.default_rng(5)
+    loop = Loop(DATUM, LoopConfig(), footprint=_street())
+    drive(loop, 20, rng, gps_error=lambda t: False)
+    assert loop.counts["initialised_by_vision"] == 1
+    h = math.radians(60.0)
+    along, across = (30 * math.sin(h), 30 * math.cos(h)), (45 * math.cos(h), -45 * math.sin(h))
+    drive(loop, 40, rng, start=20, vision_on=False,
+          gps_error=lambda t: across if loop.counts["reanchored_on_gps"] else along)
+    assert loop.counts["reanchored_on_gps"] >= 1
+    assert loop.counts.get("vision_placement_overruled", 0) == 0
+    assert loop.where(60.0) == "off"                  # the GPS places it off the map: vision sleeps

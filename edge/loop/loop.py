@@ -417,6 +417,7 @@ class Loop:
                                        keep_motion=True)
                 self.gps_health.forget_innovations()
                 self._reanchored_at = r.t_valid
+                self._placed_by_vision = False           # the filter's place is now the GPS's
                 self.counts["reanchored_on_gps"] += 1
                 self.events.append(HealthEvent(r.t_arrival, "filter", "dead-reckoning", "gps",
                                                f"GPS disputed by innovations alone for {r.t_arrival - since:.0f} s "
