@@ -275,7 +275,8 @@ def test_a_receiver_noisier_than_its_preset_is_learned_into_the_filters_gps_mode
     learned = results[300.0][2]
     assert 1.8 < learned.filter.gps_scale < 4.0                 # the NIS its learning ends on: consistent
     assert results[300.0][1] < 0.7 * results[0.0][1]
-    assert [e for e in learned.events if e.sensor == "filter" and e.new == "gps scaled"]
+    said = [e for e in learned.events if e.sensor == "filter" and e.new == "gps scaled"]
+    assert len(said) == 1 and said[0].t >= 300.0          # once, and only after a whole window learned
     assert learned.gps_scale_seen["seconds_scaled"] > 600
 
 

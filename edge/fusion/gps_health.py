@@ -117,6 +117,11 @@ class GpsHealth:
         return self._move(epoch.t, verdict, reason)
 
     @property
+    def nis_seen_s(self) -> float:
+        """How long (s of trusted fixes) the scale has learned."""
+        return self._nis_seen_s
+
+    @property
     def nis_scale(self) -> float:
         """How much noisier than its configuration says the receiver has been (1: as configured):
         the mean NIS of the fixes that passed the tests over ``nis_adapt_tau_s``, each taken at the

@@ -76,7 +76,8 @@ COMPASS_RECENT_S = 1.0        # a compass heading this recent may set the headin
 PRIOR_MAX_SIGMA_M = 10.0      # the filter offers vision its position while at least this certain
 GPS_PLACES_S = 3.0            # a GPS fix this recent says where the robot is, for the map's footprint
 OFF_MAP_SIGMAS = 3.0          # off the map: farther than this many of the source's sigmas past its edge
-GPS_SCALE_REPORT = 1.5        # the GPS model's learned scale past this is reported (once): the preset does not fit
+GPS_SCALE_REPORT = 1.5        # the GPS model's learned scale past this, once learned over a whole window
+                              # (health.nis_adapt_tau_s), is reported (once): the preset does not fit
 ODOMETRY_RUN_GAP_S = 3.0      # odometry steps this close (s) make one run: the motion measured all along
                               # (a car or a pedestrian over the ground hides it for a second or so)
 FIRST_VISION_S = 10.0         # a configured camera without a frame (or a vision result: the first may
@@ -440,12 +441,17 @@ class Loop:
         self._gps_last_scaled = r.t_valid
         self.filter.gps_scale = scale
         seen["max"] = max(seen["max"], scale)
-        if scale > GPS_SCALE_REPORT and seen["reported_at"] is None:
+        window = self.config.health.nis_adapt_tau_s
+        if scale > GPS_SCALE_REPORT and seen["reported_at"] is None and self.gps_health.nis_seen_s >= window:
+            # a whole window learned: a street's multipath that the tests let through, or a short drive's
+            # first minutes, can move the scale for a while without the preset being wrong
             seen["reported_at"] = r.t_arrival
             self.events.append(HealthEvent(r.t_arrival, "filter", "gps preset", "gps scaled",
-                                           f"the receiver scatters {math.sqrt(scale):.1f} times as widely as the "
-                                           f"{self.config.gps.receiver} preset says: its variance in the filter x"
-                                           f"{scale:.1f} (a preset that fits it does better; docs/profiles.md)"))
+                                           f"over the last {window:.0f} s of trusted fixes the receiver scattered "
+                                           f"{math.sqrt(scale):.1f} times as widely as the {self.config.gps.receiver} "
+                                           f"preset says: its variance in the filter x{scale:.1f} (where this holds "
+                                           "in open sky, a preset that fits the receiver does better; "
+                                           "docs/profiles.md)"))
 
     def _gps_scaled(self, m: Measurement) -> Measurement:
         """A GPS position with its noise times the filter's learned ``gps_scale`` (the monitor's
