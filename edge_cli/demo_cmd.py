@@ -227,6 +227,7 @@ def demo_map(out: Path, session: Path, seed: int, models: str) -> dict:
     # fused: on a one-survey map it carries the survey GPS's bias, docs/maps.md); not the `edge`
     # diagnostic, whose association search on a triangulated map can take seconds a frame
     cfg.vision.methods = ["place", "landmarks", "structure"]
+    cfg.vision.on_map = "configured"
     run = replay_session(session, cfg, models_dir=models)
     report = build_report(run)
     replay_dir = out / "against-map"

@@ -17,7 +17,8 @@ def register(groups) -> None:
     pace = p.add_mutually_exclusive_group()
     pace.add_argument("--speed", type=float, help="pace against the wall clock (1 = real time)")
     pace.add_argument("--fast", action="store_true", help="as fast as the machine allows (the default)")
-    p.add_argument("--methods", help="vision methods to run, comma-separated (default: the configuration's)")
+    p.add_argument("--methods", help="vision methods to run, comma-separated (default: the configuration's; "
+                   "against a map that holds structure, structure alone: vision.on_map)")
     p.add_argument("--fuse", metavar="METHOD[,FALLBACK...]",
                    help="the vision method fused, then the fallbacks where it gives none (default: the configuration's "
                         "vision.fuse and vision.fuse_fallback; e.g. structure,landmarks against a map with structure)")
@@ -51,6 +52,8 @@ def cmd_replay(args) -> int:
     cfg = load_config(args.config, args.receiver) if args.config else default_config(args.receiver)
     if args.map:
         cfg.vision.map = args.map
+    if args.methods or args.fuse:
+        cfg.vision.on_map = "configured"          # asked for by name: they hold on a map too
     if args.methods:
         cfg.vision.methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     if args.fuse:

@@ -41,6 +41,7 @@ def test_the_shipped_example_is_valid_and_complete():
     ({"filter": {"gps_bias_tau_s": 0}}, ["gps_bias_tau_s"]),
     ({"vision": {"reset_after": 0}}, ["reset_after"]),
     ({"vision": {"fuse": "cnn", "methods": ["cnn"]}}, ["states its uncertainty"]),
+    ({"vision": {"on_map": "landmarks"}}, ["vision.on_map", "structure, configured"]),
 ])
 def test_bad_configurations_are_refused_with_the_reason(raw, words):
     with pytest.raises(ConfigError) as err:
@@ -59,6 +60,23 @@ def test_one_set_of_defaults():
     cfg = LoopConfig()
     assert cfg.filter == FilterConfig() and cfg.health == HealthConfig()
     assert cfg.compass_health == CompassHealthConfig()
+
+
+def test_on_a_map_with_structure_vision_is_structure_alone_unless_the_file_chose():
+    cfg = config_from_dict({})
+    street = (list(cfg.vision.methods), cfg.vision.fuse)
+    assert cfg.vision.for_map(False) is None and (cfg.vision.methods, cfg.vision.fuse) == street
+    assert "structure" in cfg.vision.for_map(True)
+    assert cfg.vision.methods == ["structure"] and cfg.vision.fuse_order == ("structure",)
+    for raw in ({"methods": ["place", "landmarks"]}, {"fuse": "place"}, {"fuse_fallback": ["place"]}):
+        chose = config_from_dict({"vision": raw})
+        assert chose.vision.on_map == "configured"
+        before = (list(chose.vision.methods), chose.vision.fuse_order)
+        assert chose.vision.for_map(True) is None
+        assert (chose.vision.methods, chose.vision.fuse_order) == before
+    kept = config_from_dict({"vision": {"methods": ["place", "landmarks"], "on_map": "structure"}})
+    kept.vision.for_map(True)
+    assert kept.vision.methods == ["structure"]          # said in so many words: the map's way wins
 
 
 def test_a_latency_table_keeps_the_stages_it_does_not_name():

@@ -106,12 +106,27 @@ def test_a_replay_against_the_map_localizes_in_it(survey):
                     "--json", "--quiet"])
     rep = json.loads(out)
     assert rc == 0 and rep["map"]["name"] == "street" and rep["reference"] == "truth"
+    assert rep["map"]["refused_off_map"] == 0
+    assert rep["vision_fused"]["wrong_place"] == 0
+    # by default, a map that holds structure is localized in by its 3D points alone (vision.on_map);
+    # one without, by the place match and its landmarks. Either way the map is the survey GPS's,
+    # bias and all: vision in it is about as good as that GPS was
+    if "structure" in MapFolder.load(work / "street").manifest["files"]:
+        assert rep["fused_vision_method"] == "structure" and set(rep["vision"]) == {"structure"}
+        assert rep["vision"]["structure"]["position_error_m"]["n"] > 10
+        assert rep["vision"]["structure"]["position_error_m"]["mean"] < 8.0
+    else:
+        assert rep["fused_vision_method"] == "landmarks"
+        assert rep["vision"]["place"]["position_error_m"]["n"] > 10
+        assert rep["vision"]["place"]["position_error_m"]["mean"] < 8.0
+    # methods asked for by name hold on a map too: the place match is run and reported beside them
+    rc, out = run_cli(["replay", str(session), "--map", str(work / "street"), "--models", str(ROOT / "models"),
+                       "--json", "--quiet", "--methods", "edge_cnn,place,landmarks"])
+    rep = json.loads(out)
+    assert rc == 0 and rep["fused_vision_method"] == "landmarks"
     assert "edge_cnn" in rep["map"]["models_left_out"]           # trained on the models' own street
     assert rep["vision"]["place"]["position_error_m"]["n"] > 10
-    assert rep["map"]["refused_off_map"] == 0
-    # the map is the survey GPS's, bias and all: vision in it is about as good as that GPS was
     assert rep["vision"]["place"]["position_error_m"]["mean"] < 8.0
-    assert rep["vision_fused"]["wrong_place"] == 0
     # structure fused where asked: its PnP pose where the map holds structure, else said and landmarks
     rc, out = run_cli(["replay", str(session), "--map", str(work / "street"), "--models", str(ROOT / "models"),
                        "--json", "--quiet", "--methods", "structure,place,landmarks", "--fuse", "structure,landmarks"])

@@ -138,6 +138,10 @@ DEFAULT_STAGE_LATENCY_MS = {"decode": 1.0, "detector": 11.0, "edge_cnn": 1.7, "p
 class VisionConfig:
     models: str = "models"
     map: str = ""               # a map folder (edge map build); empty: the models' own simulated street
+    on_map: str = "structure"   # a map that holds structure: "structure" localizes against its 3D points alone
+                                # (methods, fuse and fuse_fallback set so; see VisionConfig.for_map);
+                                # "configured": the methods below. Giving methods, fuse or fuse_fallback
+                                # in the file (or edge replay --methods / --fuse) means "configured"
     min_support: int = 8        # a fused vision fix needs this frame's place match with this many inliers
                                 # (detections alone never confirm a fix)
     init_min_support: int = 40  # ... and this many to place a filter that nothing else placed
@@ -165,6 +169,16 @@ class VisionConfig:
     latency: str = "modelled"   # replay: "modelled" (each stage's latency_ms: the same report on any
                                 # machine) or "measured" (this machine's, for load studies)
     latency_ms: dict = field(default_factory=lambda: dict(DEFAULT_STAGE_LATENCY_MS))
+
+    def for_map(self, holds_structure: bool) -> str | None:
+        """Set the methods for a map (``on_map``): where it holds structure, its 2D-3D matches and
+        PnP alone, fused with no fallback (on the simulated maps the only vision with no
+        wrong-place fix fused, and the fastest: docs/maps.md); else nothing changes. Returns
+        what it did, in words, or None."""
+        if not holds_structure or self.on_map != "structure":
+            return None
+        self.methods, self.fuse, self.fuse_fallback = ["structure"], "structure", []
+        return "the map holds structure: vision localizes against its 3D points alone (vision.on_map)"
 
     @property
     def fuse_order(self) -> tuple[str, ...]:
@@ -259,10 +273,12 @@ CHOICES = {
     "vision.precision": ("int8", "fp32"), "compass.chip": ("hmc5883l", "qmc5883l"),
     "imu.chip": ("", "mpu6050"), "imu.range_g": (2.0, 4.0, 8.0, 16.0), "output.talker": ("GP", "GN"),
     "output.vision_quality": (1, 6), "vision.latency": ("modelled", "measured"), "gps.baud": (0, *SERIAL_BAUDS),
+    "vision.on_map": ("structure", "configured"),
 }
 # gps.receiver: the names of the shipped presets (receiver_names()), checked when it is loaded
 CHIP_RATES_HZ = {"hmc5883l": HMC_RATES_HZ, "qmc5883l": QMC_RATES_HZ}
 CHIP_ADDRESSES = {"hmc5883l": HMC_ADDRESS, "qmc5883l": QMC_ADDRESS}
+VISION_CHOICE_KEYS = ("methods", "fuse", "fuse_fallback")   # any of these given: vision.on_map = "configured"
 FUSABLE = ("landmarks", "edge", "place", "geometric", "edge_cnn", "structure")   # methods that state their uncertainty
 
 
@@ -351,6 +367,9 @@ def config_from_dict(raw: dict, where: str = "configuration", receiver: str | No
                               f"not {name!r}")
     _apply(cfg, load_receiver(name), f"receiver preset {name}")
     _apply(cfg, raw, where)
+    v = raw.get("vision")
+    if isinstance(v, dict) and "on_map" not in v and any(k in v for k in VISION_CHOICE_KEYS):
+        cfg.vision.on_map = "configured"          # the file chose its methods: they hold on a map too
     cfg.gps.receiver = name
     _cross_checks(cfg, where)
     return cfg

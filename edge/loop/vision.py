@@ -14,6 +14,7 @@ frames, on any machine. The measured times are kept for the report either way.
 
 from __future__ import annotations
 
+import logging
 import time
 from collections import defaultdict, deque
 from dataclasses import dataclass, field
@@ -22,8 +23,11 @@ import cv2
 import numpy as np
 
 from ..localization.suite import LocalizationSuite, Prior, find_suite
+from ..map.folder import map_holds
 from .config import VisionConfig
 from .scheduler import LATENCY_HISTORY, SchedulerConfig, VisionScheduler
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -44,6 +48,9 @@ class VisionStage:
             raise ValueError(f"latency must be measured or modelled, not {latency!r}")
         self.config = cfg
         self.latency = latency
+        self.on_map = cfg.for_map(map_holds(map_dir or cfg.map, "structure"))
+        if self.on_map:
+            log.info(self.on_map)
         self.suite = LocalizationSuite(find_suite(models_dir or cfg.models), precision=cfg.precision,
                                        threads=cfg.threads, methods=tuple(dict.fromkeys(cfg.methods)),
                                        map_dir=map_dir or cfg.map or None)

@@ -80,6 +80,18 @@ class MapFolder:
         return cls(root, man, datum, decl, {**man["camera"], **cam}, footprint)
 
 
+def map_holds(path, key: str) -> bool:
+    """Whether the map in folder ``path`` (empty: none) names a ``key`` file in its manifest; False
+    where there is no readable manifest (:meth:`MapFolder.load` then says what is wrong)."""
+    if not path:
+        return False
+    try:
+        man = json.loads((Path(path) / MANIFEST).read_text())
+    except (OSError, UnicodeDecodeError, ValueError):
+        return False
+    return isinstance(man, dict) and isinstance(man.get("files"), dict) and key in man["files"]
+
+
 def _number(value, where: str, lo: float, hi: float) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not lo <= value <= hi:
         raise MapError(f"{where}: expected a number from {lo:g} to {hi:g}, not {value!r}")
