@@ -97,8 +97,24 @@ def page(rec: dict) -> str:
         lines.append(f"| {name} | {m['vision_fixes']} / {m['fused']} | {r['frames']['asleep_off_map']} | "
                      f"{m['refused_off_map']}, {m['refused_weak_evidence']} | {', '.join(states)} | "
                      f"{fmt(r['fused']['position_error_m']['mean'])} | {fmt(r['gps']['stated_sigma_m']['mean'])} |")
-    pl = o["vision"].get("place", {}).get("position_error_m", {})
     b = o["build"]
+    sfm = b.get("structure") or {}
+    method = "structure" if "structure" in o["vision"] else "place"
+    pl = o["vision"].get(method, {}).get("position_error_m", {})
+    if method == "structure":
+        placed = (sfm.get("ties") or {}).get("placement_sigma_m", {}).get("median")
+        how = (f"{sfm.get('points', 0)} 3D points; vision localizes against them alone (`structure`, the default on "
+               f"a map that holds structure) and agrees with the GPS to {fmt(pl.get('mean'))} m mean "
+               f"({pl.get('n', 0)} fixes; the same frames it was built from, so this checks the path, not "
+               f"accuracy). Fused: {o['map']['fused']}; "
+               f"{o['counts']['loop'].get('vision_too_uncertain', 0)} fixes were less certain than "
+               f"`vision.max_sigma_m` allows, each carrying the map's placement sigma ({fmt(placed, 1)} m: one "
+               "consumer-GPS pass places the map no better than that).")
+    else:
+        how = (f"place recognition against it agrees with the GPS to {fmt(pl.get('mean'))} m mean "
+               f"({pl.get('n', 0)} fixes; the same frames it was built from, so this checks the path, not "
+               f"accuracy). With no landmarks in that map the fused method (`landmarks`) gives no fix: "
+               f"{o['map']['fused']} fused.")
     lines += [
         "",
         f"GPS states entered against the shipped map: {', '.join(gps_states)} (never suspect or degraded). "
@@ -106,10 +122,7 @@ def page(rec: dict) -> str:
         "",
         f"The map built from the clip (nominal intrinsics, {NOMINAL_HFOV_DEG:g} deg: the camera was never "
         f"calibrated): {b['keyframes']} keyframes, {b['landmarks']['landmarks']} landmarks, built in "
-        f"{b['seconds']} s; place recognition against it agrees with the GPS to {fmt(pl.get('mean'))} m mean "
-        f"({pl.get('n', 0)} fixes; the same frames it was built from, so this checks the path, not accuracy). "
-        f"With no landmarks in that map the fused method (`landmarks`) gives no fix: "
-        f"{o['map']['fused']} fused.",
+        f"{b['seconds']} s; " + how,
         "",
         "Heading: the clip's magnetometer is uncalibrated and its declination (11.5 deg at San Diego) is not "
         "the simulated street's; the fused heading follows the compass, and the GPS course disagrees "

@@ -14,6 +14,7 @@ from conftest import skip_or_fail
 
 from edge.intrinsics import CameraIntrinsics
 from edge_cli.main import main
+from edge.map.folder import MapFolder
 from tests.cli_runner import run_cli
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -63,5 +64,8 @@ def test_a_map_built_from_the_clip_agrees_with_its_gps(clip):
     rc, out = run_cli(["replay", str(clip / "gopro.mcap"), "--map", str(clip / "map"), "--models", str(ROOT / "models"),
                     "--json", "--quiet"])
     rep = json.loads(out)
-    assert rc == 0 and rep["vision"]["place"]["position_error_m"]["n"] >= 5
-    assert rep["vision"]["place"]["position_error_m"]["mean"] < 3.0
+    # the default on a map that holds structure is its 3D points alone (vision.on_map), else the place match
+    method = "structure" if "structure" in MapFolder.load(clip / "map").manifest["files"] else "place"
+    assert rc == 0 and rep["vision"][method]["position_error_m"]["n"] >= 5
+    assert rep["vision"][method]["position_error_m"]["mean"] < 3.0
+    assert rep["vision_fused"]["wrong_place"] == 0
