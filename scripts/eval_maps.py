@@ -174,8 +174,7 @@ def _before_odometry(rec: dict) -> list[str]:
         return []
     return [f"**Stale:** the repeat drives against {', '.join(old)} were replayed before visual odometry "
             "(issue 12, `ebcde5d`) changed the loop; their fused figures, and the vision figures that the "
-            "filter's prior chose candidates for, are not today's. The current structure-alone figures: "
-            "[maps-structure-alone](maps-structure-alone.md).", ""]
+            "filter's prior chose candidates for, are not today's: run `scripts/eval_maps.py` again.", ""]
 
 
 def write_page(rec: dict, path: Path, record: str = "docs/results/maps.json") -> None:
