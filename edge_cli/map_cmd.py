@@ -26,6 +26,9 @@ def register(groups) -> None:
                    help="skip structure from motion (COLMAP; the mapping extra): no 3D points, so no `structure` "
                         "localization against the map")
     p.add_argument("--seed", type=int, default=0, help="the reconstruction's random seed (default 0)")
+    p.add_argument("--threads", type=int, default=-1, metavar="N",
+                   help="COLMAP's threads (default: every core); 1 gives the same map from the same surveys, bit "
+                        "for bit, at the cost of build time")
     p.add_argument("--name", help="the map's name (default: the folder's)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=cmd_build)
@@ -49,7 +52,7 @@ def cmd_build(args) -> int:
     result = build_map(args.sessions, args.out, args.models, intrinsics=intr, declination_deg=args.declination,
                        spacing_m=args.spacing_m, radius_m=args.radius_m, camera_height_m=args.camera_height_m,
                        name=args.name, command="edge " + " ".join(sys.argv[1:]),
-                       structure=not args.no_structure, seed=args.seed,
+                       structure=not args.no_structure, seed=args.seed, threads=args.threads,
                        progress=eprint if not args.json else (lambda *_: None))
     files = write_report(result, args.out)
     rep = report_json(result)

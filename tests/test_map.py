@@ -138,3 +138,16 @@ def test_a_replay_against_the_map_localizes_in_it(survey):
             assert rep["vision"]["structure"]["position_error_m"]["mean"] < 8.0
     else:
         assert rep["map"]["structure"].startswith("left out") and "structure" not in rep["vision"]
+
+
+def test_one_thread_builds_the_same_map_bit_for_bit(survey, tmp_path):
+    """COLMAP's threads make two builds of one survey differ; with --threads 1 (and the same seed)
+    every file of the map is the same."""
+    _, work, session = survey
+    sums = []
+    for k in range(2):
+        rc, _ = run_cli(["map", "build", str(session), "--out", str(tmp_path / f"m{k}"), "--models",
+                         str(ROOT / "models"), "--threads", "1", "--json"])
+        assert rc == 0
+        sums.append({f: e["sha256"] for f, e in MapFolder.load(tmp_path / f"m{k}").manifest["files"].items()})
+    assert sums[0] == sums[1]

@@ -103,7 +103,7 @@ def build_map(sessions, out, models_dir="models", *, intrinsics: CameraIntrinsic
               declination_deg: float | None = None, datum: Datum | None = None, spacing_m: float = 1.0,
               turn_deg: float = 10.0, radius_m: float = DEFAULT_RADIUS_M, camera_height_m: float | None = None,
               features: int = 400, name: str | None = None, command: str = "", structure: bool = True,
-              seed: int = 0, progress=print) -> dict:
+              seed: int = 0, threads: int = -1, progress=print) -> dict:
     started = time.monotonic()
     if structure:
         try:
@@ -180,7 +180,8 @@ def build_map(sessions, out, models_dir="models", *, intrinsics: CameraIntrinsic
         kfs = [Keyframe(nm, g, e, n, heights[si], h, max(stated / 2.0, 0.05), si, t)
                for (nm, g), (e, n, h), si, t in zip(images, poses, drive, when, strict=True)]
         # the survey receiver's bias: its stated sigma, the default receiver's time constant
-        st = reconstruct(kfs, cam_dict, seed=seed, bias_sigma_m=stated, bias_tau_s=SURVEY_BIAS_TAU_S, progress=progress)
+        st = reconstruct(kfs, cam_dict, seed=seed, bias_sigma_m=stated, bias_tau_s=SURVEY_BIAS_TAU_S,
+                         threads=threads, progress=progress)
         smap = StructureMap.from_lists(st.xyz, st.descriptors, st.seen_by, st.centres[:, 2], st.placement_sigma_m)
         out.mkdir(parents=True, exist_ok=True)
         if len(smap):

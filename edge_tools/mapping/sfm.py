@@ -194,18 +194,20 @@ def _write_features(db, image_id: int, grey: np.ndarray, sift: SiftFeatures) -> 
 
 def reconstruct(keyframes: list[Keyframe], camera: dict, *, pair_radius_m: float = 12.0, neighbours: int = 12,
                 features: int = 1000, seed: int = 0, workdir=None, options: dict | None = None,
-                bias_sigma_m: float = 3.5, bias_tau_s: float = 60.0, progress=print) -> Structure:
+                bias_sigma_m: float = 3.5, bias_tau_s: float = 60.0, threads: int = -1,
+                progress=print) -> Structure:
     """The keyframes' structure in the ENU frame; ``camera``: fx, fy, cx, cy, width, height (px);
     ``options``: COLMAP incremental-pipeline options to override (dotted names, e.g.
     ``{"mapper.init_min_tri_angle": 8.0}``); ``bias_sigma_m``, ``bias_tau_s``: the survey
     receiver's slow bias (per axis, first-order Gauss-Markov), which weighs the models when they
-    are tied to each other (:mod:`.tie`)."""
+    are tied to each other (:mod:`.tie`); ``threads``: COLMAP's matching and mapping threads (-1: every
+    core; 1: the same keyframes and seed give the same structure, bit for bit, where threads do not)."""
     import pycolmap
     own = workdir is None
     work = Path(tempfile.mkdtemp(prefix="edge-sfm-")) if own else Path(workdir)
     try:
         return _reconstruct(pycolmap, keyframes, camera, pair_radius_m, neighbours, features, seed, work,
-                            options or {}, (bias_sigma_m, bias_tau_s), progress)
+                            {"num_threads": threads, **(options or {})}, (bias_sigma_m, bias_tau_s), progress)
     finally:
         if own:
             shutil.rmtree(work, ignore_errors=True)
@@ -250,7 +252,9 @@ def _reconstruct(pycolmap, keyframes, camera, pair_radius_m, neighbours, feature
     pairing.max_distance = pair_radius_m
     pairing.max_num_neighbors = neighbours
     pairing.ignore_z = True
-    pycolmap.match_spatial(db_path, pairing_options=pairing, device=pycolmap.Device.cpu)
+    matching = pycolmap.FeatureMatchingOptions()
+    matching.num_threads = int(options.get("num_threads", -1))
+    pycolmap.match_spatial(db_path, matching_options=matching, pairing_options=pairing, device=pycolmap.Device.cpu)
     opts = pycolmap.IncrementalPipelineOptions()
     opts.random_seed = seed
     opts.use_prior_position = False            # placed afterwards (align_to_geotags): see the module's note
