@@ -90,7 +90,7 @@ def cmd_train(args) -> int:
     return 0
 
 
-def _split_file_for(model_path: Path, entry: dict, data: str) -> str | None:
+def split_file_for(model_path: Path, entry: dict, data: str) -> str | None:
     """The split file the model was trained with, when ``data`` is that data set (it holds every
     image the split lists); None for any other folder."""
     name = (entry.get("training") or {}).get("split_file")
@@ -117,7 +117,7 @@ def _resolve_split(args, detector) -> tuple[str, str | None, str]:
     splits of its own, is new to the model, so all of its images are evaluated."""
     from edge_tools.detection.datasets import has_own_splits
 
-    split_file = args.split_file or _split_file_for(Path(args.model), detector.entry, args.data)
+    split_file = args.split_file or split_file_for(Path(args.model), detector.entry, args.data)
     if split_file or has_own_splits(args.data) or args.split is not None:
         return args.split or "test", split_file, ""
     training = detector.entry.get("training") or {}

@@ -20,7 +20,6 @@ from pathlib import Path
 import numpy as np
 
 
-
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", required=True)
@@ -34,9 +33,8 @@ def main() -> int:
     from edge.detection.runtime import Detector
     from edge_tools.detection.datasets import load_detection_set
     from edge_tools.detection.evaluation import run_detector
+    from edge_cli.detector_cmd import split_file_for
     from edge_tools.detection.metrics import iou_matrix
-
-    from edge_cli.detector_cmd import _split_file_for
 
     try:
         det = Detector(args.model, threads=args.threads)
@@ -49,7 +47,7 @@ def main() -> int:
               file=sys.stderr)
         return 2
     try:      # the split the model was trained with, found as `edge eval detector` finds it
-        split_file = _split_file_for(Path(args.model), det.entry, args.data)
+        split_file = split_file_for(Path(args.model), det.entry, args.data)
         data = load_detection_set(args.data, args.split, classes=classes, split_file=split_file)
         gts, dets, _ = run_detector(det, data)
     except (OSError, ValueError) as exc:

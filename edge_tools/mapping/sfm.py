@@ -206,14 +206,15 @@ def reconstruct(keyframes: list[Keyframe], camera: dict, *, pair_radius_m: float
     own = workdir is None
     work = Path(tempfile.mkdtemp(prefix="edge-sfm-")) if own else Path(workdir)
     try:
-        return _reconstruct(pycolmap, keyframes, camera, pair_radius_m, neighbours, features, seed, work,
-                            {"num_threads": threads, **(options or {})}, (bias_sigma_m, bias_tau_s), progress)
+        return _reconstruct(pycolmap, keyframes, camera, pair_radius_m, neighbours, features, seed, threads, work,
+                            options or {}, (bias_sigma_m, bias_tau_s), progress)
     finally:
         if own:
             shutil.rmtree(work, ignore_errors=True)
 
 
-def _reconstruct(pycolmap, keyframes, camera, pair_radius_m, neighbours, features, seed, work, options, bias, progress):
+def _reconstruct(pycolmap, keyframes, camera, pair_radius_m, neighbours, features, seed, threads, work, options, bias,
+                 progress):
     pycolmap.set_random_seed(seed)
     # COLMAP's errors only: its warnings (a bundle adjustment's failed Cholesky step, a model discarded as too
     # small) are its search at work, not the user's to act on, and the progress lines are ours;
@@ -253,10 +254,11 @@ def _reconstruct(pycolmap, keyframes, camera, pair_radius_m, neighbours, feature
     pairing.max_num_neighbors = neighbours
     pairing.ignore_z = True
     matching = pycolmap.FeatureMatchingOptions()
-    matching.num_threads = int(options.get("num_threads", -1))
+    matching.num_threads = threads
     pycolmap.match_spatial(db_path, matching_options=matching, pairing_options=pairing, device=pycolmap.Device.cpu)
     opts = pycolmap.IncrementalPipelineOptions()
     opts.random_seed = seed
+    opts.num_threads = threads
     opts.use_prior_position = False            # placed afterwards (align_to_geotags): see the module's note
     opts.ba_refine_focal_length = False
     opts.ba_refine_principal_point = False
