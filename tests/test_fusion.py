@@ -66,9 +66,11 @@ def test_process_noise_is_symmetric_positive_semidefinite(psi, dt):
     assert np.linalg.eigvalsh(q).min() > -1e-12
 
 
-def pos(t, e, n, sigma, sensor="vision"):
-    """A position-and-heading-free fix for the tests: a POSE with a wide heading sigma."""
-    return Measurement(sensor, Model.POSE, (e, n, 0.0), np.diag([sigma ** 2, sigma ** 2, 1e6]), t, t)
+def pos(t, e, n, sigma, sensor="vision", model=None, map_sigma=1.5):
+    """A position-and-heading-free fix for the tests: a POSE with a wide heading sigma; ``model``:
+    against that map model, whose placement sigma is ``map_sigma``."""
+    return Measurement(sensor, Model.POSE, (e, n, 0.0), np.diag([sigma ** 2, sigma ** 2, 1e6]), t, t,
+                       map_model=model, map_sigma_m=map_sigma if model is not None else 0.0)
 
 
 def gps(t, e, n, sigma):
@@ -164,7 +166,9 @@ def _measurements(rng, n=40):
     for k in range(n):
         t = 0.1 * (k + 1) + rng.uniform(0, 0.05)
         kind = k % 3
-        if kind == 0:
+        if kind == 0 and k % 2:                  # fixes against map models 0-3: slots taken and given up
+            out.append(pos(t, 1.5 * t + rng.normal(0, 1), rng.normal(0, 1), 1.0, model=int(rng.integers(0, 4))))
+        elif kind == 0:
             out.append(pos(t, 1.5 * t + rng.normal(0, 1), rng.normal(0, 1), 1.5))
         elif kind == 1:
             out.append(heading(t, 90 + rng.normal(0, 2), 2.0))
@@ -364,3 +368,46 @@ def test_a_heading_from_the_compass_takes_the_learnt_bias_off():
     assert s.heading_deg == pytest.approx(96.0 - bias, abs=1e-6)
     assert s.heading_sigma_deg == pytest.approx(math.hypot(2.0, s.compass_bias_sigma_deg), rel=1e-6)
     assert np.linalg.eigvalsh(s.p).min() > -1e-12
+
+
+def test_fixes_of_one_map_model_share_its_offset():
+    """A hundred fixes against one map model (placement sigma 2 m) leave the position as unsure
+    as that placement (they share its error), where as white noise they would claim 0.5 m; the
+    next model's fixes 3 m away then move the filter there at once, not over a minute (issue 13)."""
+    shared, white = FusionFilter(), FusionFilter()
+    for f in (shared, white):
+        f.initialise(0.0, 0.0, 0.0, 10.0)
+    for k in range(100):
+        shared.update(pos(0.1 * k, 0.0, 0.0, 0.5, model=7, map_sigma=2.0))
+        white.update(pos(0.1 * k, 0.0, 0.0, math.hypot(0.5, 2.0)))
+    assert 1.9 < shared.state_at(10.0).position_sigma_m < 2.1
+    assert white.state_at(10.0).position_sigma_m < 0.6
+    assert set(shared.map_models()) == {7} and shared.counts["map_offset_starts"] == 1
+    for k in range(5):
+        shared.update(pos(10.0 + 0.1 * k, 3.0, 0.0, 0.5, model=8, map_sigma=1.0))
+        white.update(pos(10.0 + 0.1 * k, 3.0, 0.0, math.hypot(0.5, 1.0)))
+    # 2 m against 1 m of placement: 80 % of the way, where the white filter has not moved 0.5 m
+    assert shared.state_at(10.5).east_m == pytest.approx(3.0 * 4.0 / 5.0, abs=0.25)
+    assert white.state_at(10.5).east_m < 0.5
+    assert set(shared.map_models()) == {7, 8}
+
+
+def test_the_least_recently_used_map_model_gives_its_slot_up():
+    from edge.fusion.measurements import MAP_SLOTS
+
+    f = FusionFilter()
+    f.initialise(0.0, 0.0, 0.0, 10.0)
+    for k in range(MAP_SLOTS + 1):
+        f.update(pos(0.1 * k, 0.0, 0.0, 0.5, model=k))
+    assert set(f.map_models()) == set(range(1, MAP_SLOTS + 1))
+    assert f.counts["map_offset_starts"] == MAP_SLOTS + 1
+    f.update(pos(1.0, 0.0, 0.0, 0.5, model=1))          # held: no new start
+    assert f.counts["map_offset_starts"] == MAP_SLOTS + 1
+    assert f.test(pos(1.1, 0.0, 0.0, 0.5, model=0)).accepted and f.counts["map_offset_starts"] == MAP_SLOTS + 1
+
+
+def test_a_map_model_offset_needs_a_pose_and_its_placement():
+    with pytest.raises(ValueError, match="map_sigma_m"):
+        Measurement("vision", Model.POSE, (0.0, 0.0, 0.0), np.eye(3), 0.0, 0.0, map_model=1)
+    with pytest.raises(ValueError, match="POSE"):
+        Measurement("gps", Model.GPS_POSITION, (0.0, 0.0), np.eye(2), 0.0, 0.0, map_model=1, map_sigma_m=1.0)

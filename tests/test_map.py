@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from edge.geodesy import Datum, geodetic_to_local, local_to_geodetic
+from edge.localization.structure import StructureMap
 from edge.loop.playback import session_start_ns
 from edge.map.folder import MapError, MapFolder
 from edge.session.channels import truth
@@ -53,6 +54,10 @@ def test_the_map_is_a_checked_folder_with_a_report(survey):
     assert ties["shift_m"]["max"] >= ties["shift_m"]["median"] >= 0.0
     if sfm["points"]:
         assert 0.0 < ties["placement_sigma_m"]["median"] <= ties["placement_sigma_m"]["p95"]
+        # which model placed each keyframe: every placed keyframe names one, the others none
+        smap = StructureMap.load(work / "street" / "structure.npz")
+        assert np.array_equal(smap.keyframe_model >= 0, np.isfinite(smap.keyframe_sigma_m))
+        assert len(set(smap.keyframe_model[smap.keyframe_model >= 0].tolist())) == sfm["models"] - sfm["models_refused"]
     assert report["keyframes"] >= 20 and report["gps_fixes"] >= 25
     assert m.manifest["built"]["sessions"] and m.manifest["built"]["commit"]
     assert (work / "street" / "report.png").stat().st_size > 20_000
@@ -114,6 +119,7 @@ def test_a_replay_against_the_map_localizes_in_it(survey):
     if "structure" in MapFolder.load(work / "street").manifest["files"]:
         assert rep["fused_vision_method"] == "structure" and set(rep["vision"]) == {"structure"}
         assert rep["vision"]["structure"]["position_error_m"]["n"] > 10
+        assert rep["counts"]["filter"]["map_offset_starts"] >= 1      # its fixes share their model's offset
         assert rep["vision"]["structure"]["position_error_m"]["mean"] < 8.0
     else:
         assert rep["fused_vision_method"] == "landmarks"

@@ -60,23 +60,26 @@ def street_views():
     return world, renderer, intr, area, heading, images, poses, xyz, desc, seen
 
 
-@pytest.fixture(scope="module")
-def street(street_views, tmp_path_factory):
+def _street_map(street_views, out: Path, keyframe_sigma_m=None, keyframe_model=None):
     world, renderer, intr, area, heading, images, poses, xyz, desc, seen = street_views
-    out = tmp_path_factory.mktemp("structure") / "street"
     out.mkdir()
     cam = {"fx": intr.fx, "fy": intr.fy, "cx": intr.cx, "cy": intr.cy, "width": intr.width, "height": intr.height}
     PlaceDatabase.build(images, np.array(poses), cam).save(out / "place-db.npz")
-    StructureMap.from_lists(np.array(xyz), np.array(desc), seen, np.full(len(poses), HEIGHT_M)).save(
-        out / "structure.npz")
+    StructureMap.from_lists(np.array(xyz), np.array(desc), seen, np.full(len(poses), HEIGHT_M), keyframe_sigma_m,
+                            keyframe_model).save(out / "structure.npz")
     (out / "landmarks.json").write_text(json.dumps({"landmarks": []}))
     (out / "footprint.json").write_text(json.dumps(Footprint(np.array(poses)[:, :2], 15.0).to_json()))
     suite_cfg = json.loads(find_suite(ROOT / "models").read_text())
     write_manifest(out, name="street", datum=Datum(**suite_cfg["datum"]), declination_deg=0.0, camera=cam,
                    files={"place_db": "place-db.npz", "landmarks": "landmarks.json", "footprint": "footprint.json",
                           "structure": "structure.npz"}, built={"command": "tests/test_structure_map.py"}, stats={})
-    suite = LocalizationSuite(find_suite(ROOT / "models"), map_dir=out, methods=("structure",))
-    return suite, renderer, area, heading
+    return LocalizationSuite(find_suite(ROOT / "models"), map_dir=out, methods=("structure",))
+
+
+@pytest.fixture(scope="module")
+def street(street_views, tmp_path_factory):
+    _, renderer, _, area, heading, *_ = street_views
+    return _street_map(street_views, tmp_path_factory.mktemp("structure") / "street"), renderer, area, heading
 
 
 def _query(renderer, area, u, v, heading, seed=99):
@@ -119,6 +122,27 @@ def test_a_place_the_map_does_not_hold_gives_no_fix(street):
     assert "structure" not in suite.localize(img, prior=wrong).estimates
     # the filter right, off the map: no keyframe near, nothing tried
     assert "structure" not in suite.localize(img, prior=Prior(e, n, 3.0, other.heading_of(+1), 10.0)).estimates
+
+
+def test_a_fix_names_the_model_its_inliers_belong_to_and_carries_its_placement(street_views, tmp_path):
+    """A map of two models (keyframes 0-17 and 18-35, placement sigmas 0.8 and 1.6 m): a frame
+    among the second's keyframes is fixed against its points, and the estimate names that model
+    and its placement sigma (the filter holds it as the model's offset, issue 13); the estimate's
+    sigma is the fix's own and the placement together."""
+    _, renderer, _, area, heading, *_ = street_views
+    model = np.repeat([0, 1], 18).astype(np.int32)
+    suite = _street_map(street_views, tmp_path / "two", np.where(model == 0, 0.8, 1.6), model)
+    loaded = StructureMap.load(tmp_path / "two" / "structure.npz")
+    assert np.array_equal(loaded.keyframe_model, model) and loaded.model_sigma_m(1) == pytest.approx(1.6)
+    img, e, n = _query(renderer, area, -24.0 + 26.5, -1.0, heading)       # between keyframes 26 and 27
+    est = suite.localize(img, prior=Prior(e + 2.0, n - 1.0, 3.0, heading, 10.0)).estimates["structure"]
+    assert math.hypot(est.east_m - e, est.north_m - n) < 0.3
+    assert est.map_model == 1 and est.map_sigma_m == pytest.approx(1.6)
+    assert 1.6 < est.sigma_m < math.hypot(1.6, 1.0)
+    # a map that does not say which model placed a keyframe: no model named, the median sigma added
+    plain = _street_map(street_views, tmp_path / "plain", np.full(36, 1.6))
+    est = plain.localize(img, prior=Prior(e + 2.0, n - 1.0, 3.0, heading, 10.0)).estimates["structure"]
+    assert est.map_model is None and est.map_sigma_m is None and est.sigma_m > 1.6
 
 
 def test_two_models_a_survey_bias_apart_are_tied_back(street_views):

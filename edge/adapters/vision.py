@@ -49,7 +49,12 @@ class VisionAdapter:
         verified = is_verified(estimate)
         if estimate.sigma_m > v.max_sigma_m:
             return VisionFix(None, verified, "too uncertain")
-        sigma = max(estimate.sigma_m * v.sigma_scale, v.min_sigma_m)
+        # a fix against a map model that states its placement: the placement is that model's
+        # offset in the filter (shared by every fix against it), the rest is this fix's own
+        model = getattr(estimate, "map_model", None) if v.map_offsets else None
+        placement = float(estimate.map_sigma_m) if model is not None else 0.0
+        own = math.sqrt(max(estimate.sigma_m ** 2 - placement ** 2, 0.0)) if model is not None else estimate.sigma_m
+        sigma = max(own * v.sigma_scale, v.min_sigma_m)
         if not verified:
             if not v.use_unverified or (filter_sigma_m is not None and filter_sigma_m < v.unverified_below_sigma_m):
                 return VisionFix(None, False, "unverified, not needed")
@@ -60,5 +65,6 @@ class VisionAdapter:
         if not self.arm.zero:
             e, n = self.arm.robot_from_camera(e, n, estimate.heading_deg)
             cov = self.arm.robot_covariance(cov, estimate.heading_deg)
-        m = Measurement("vision", Model.POSE, (e, n, math.radians(estimate.heading_deg)), cov, t_frame, t_arrival)
+        m = Measurement("vision", Model.POSE, (e, n, math.radians(estimate.heading_deg)), cov, t_frame, t_arrival,
+                        map_model=model, map_sigma_m=placement)
         return VisionFix(m, verified)

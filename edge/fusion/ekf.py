@@ -2,7 +2,8 @@
 receiver's wandering bias and the compass's, which owns time.
 
 State x = [east m, north m, heading rad (clockwise from true north), speed m/s, yaw rate
-rad/s (clockwise), GPS bias east m, GPS bias north m, compass bias rad], ENU of the map's datum.
+rad/s (clockwise), GPS bias east m, GPS bias north m, compass bias rad, then the map offsets:
+east m, north m of each of :data:`~.measurements.MAP_SLOTS` map models], ENU of the map's datum.
 
 - The GPS bias is a first-order Gauss-Markov process (``gps_bias_sigma_m``, ``gps_bias_tau_s``):
   a consumer receiver's error is mostly a slowly wandering bias, not white noise, and with
@@ -13,6 +14,15 @@ rad/s (clockwise), GPS bias east m, GPS bias north m, compass bias rad], ENU of 
   vision measure the heading itself, so while either does the bias is learnt, and a biased
   compass neither turns the dead-reckoned track aside nor drags the position through the GPS
   bias. In an outage the bias learnt before it is kept (a long ``compass_bias_tau_s``).
+- The map offsets: a map is reconstructed as separate models, each placed on its survey's GPS,
+  so each keeps a shift of its own (its placement sigma, which the map states) that every fix
+  against it shares. Counted as white noise, a hundred fixes of one model would make the filter
+  sure of a position that is off by that shift, and slow to take the next model's word (issue
+  13). A fix that names its model observes position + the model's offset; the offsets of the
+  last :data:`~.measurements.MAP_SLOTS` models live in the state (a slot taken by a new model
+  starts at 0 with the model's placement variance, uncorrelated; the least recently used model
+  gives its slot up), each a slow random walk (``map_offset_walk_m``: a model's rotation and
+  scale errors shift it along its length).
 
 filterpy is used as designed: :class:`CtrvEKF` is filterpy's ``ExtendedKalmanFilter`` with
 ``predict_x`` overridden, as filterpy's documentation says to do for a nonlinear transition;
@@ -42,8 +52,8 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
 from .chi2 import chi2_quantile
-from .measurements import (BIAS_EAST, BIAS_NORTH, COMPASS_BIAS, EAST, HEADING, NORTH, SPEED, STATE_DIM, YAW_RATE,
-                           Measurement)
+from .measurements import (BIAS_EAST, BIAS_NORTH, COMPASS_BIAS, EAST, HEADING, MAP_OFFSET, MAP_SLOTS, NORTH, SPEED,
+                           STATE_DIM, YAW_RATE, Measurement)
 from .motion import DIM as MOTION_DIM
 from .motion import ctrv, ctrv_jacobian, process_noise, wrap_pi
 
@@ -63,6 +73,7 @@ class FilterConfig:
     gps_bias_tau_s: float = 60.0          # its correlation time
     compass_bias_sigma_deg: float = 3.0   # the compass's wandering error (one sigma)
     compass_bias_tau_s: float = 600.0     # its correlation time
+    map_offset_walk_m: float = 0.05       # a map model's offset's random walk (m per sqrt s, per axis)
     gate_gps: float = 0.99                # each sensor's chi-square gate probability on its NIS
     gate_gps_velocity: float = 0.99
     gate_gps_speed: float = 0.99
@@ -160,6 +171,8 @@ def transition_jacobian_and_noise(x: np.ndarray, dt: float, c: FilterConfig,
     phi = math.exp(-dt / c.compass_bias_tau_s)
     f[COMPASS_BIAS, COMPASS_BIAS] = phi
     q[COMPASS_BIAS, COMPASS_BIAS] = math.radians(c.compass_bias_sigma_deg) ** 2 * (1 - phi * phi)
+    i = np.arange(MAP_OFFSET, DIM)
+    q[i, i] = c.map_offset_walk_m ** 2 * dt
     return f, q
 
 
@@ -217,6 +230,15 @@ class _Entry:
     p: np.ndarray
     item: Measurement | Reset
     accepted: bool = True
+    slots: tuple = ()            # the map-offset slots after it (see :meth:`FusionFilter._take_slot`)
+
+
+_NO_SLOTS = (None,) * MAP_SLOTS
+
+
+def _slot_index(slot: int) -> tuple[int, int]:
+    """The state indices (east, north) of map-offset slot ``slot``."""
+    return MAP_OFFSET + 2 * slot, MAP_OFFSET + 2 * slot + 1
 
 
 @dataclass
@@ -233,11 +255,13 @@ class FusionFilter:
         self._initial_p = np.diag([c.initial_sigma_m ** 2, c.initial_sigma_m ** 2,
                                    math.radians(c.initial_heading_sigma_deg) ** 2, 4.0, 0.01,
                                    c.gps_bias_sigma_m ** 2, c.gps_bias_sigma_m ** 2,
-                                   math.radians(c.compass_bias_sigma_deg) ** 2])
+                                   math.radians(c.compass_bias_sigma_deg) ** 2] + [0.0] * (2 * MAP_SLOTS))
         self.kf.x = np.zeros(DIM)
         self.kf.P = self._initial_p.copy()
         self.history: list[_Entry] = []
         self.counts: Counter = Counter()
+        self._slots: tuple = _NO_SLOTS       # per slot: (map model, time last used), or None
+        self._replaying = False
 
     @property
     def gps_scale(self) -> float:
@@ -290,9 +314,17 @@ class FusionFilter:
         del self.history[i:]
         base = self.history[-1]
         self.kf.x, self.kf.P = base.x.copy(), base.p.copy()
+        self._slots = base.slots
         return later
 
     def _replay(self, later: list[_Entry]) -> None:
+        self._replaying = True
+        try:
+            self._replay_entries(later)
+        finally:
+            self._replaying = False
+
+    def _replay_entries(self, later: list[_Entry]) -> None:
         for entry in later:
             self.counts["replayed"] += 1
             if isinstance(entry.item, Reset):
@@ -316,10 +348,47 @@ class FusionFilter:
         return None
 
     # -- measurements ---------------------------------------------------------------------
+    def map_models(self) -> dict[int, tuple[float, float, float]]:
+        """The map models whose offset the filter holds now: model -> (east m, north m, sigma m
+        per axis)."""
+        out = {}
+        for k, slot in enumerate(self._slots):
+            if slot is not None:
+                ie, i_n = _slot_index(k)
+                out[slot[0]] = (float(self.kf.x[ie]), float(self.kf.x[i_n]),
+                                math.sqrt(max(0.5 * (self.kf.P[ie, ie] + self.kf.P[i_n, i_n]), 0.0)))
+        return out
+
+    def _take_slot(self, m: Measurement) -> None:
+        """Give ``m``'s map model a slot (the filter at ``m.t_valid``): its own if it holds one,
+        else a free one or the least recently used one, restarted at offset 0 with the model's
+        placement variance and no correlation."""
+        slots = list(self._slots)
+        held = [k for k, s in enumerate(slots) if s is not None and s[0] == m.map_model]
+        if held:
+            k = held[0]
+        else:
+            free = [k for k, s in enumerate(slots) if s is None]
+            k = free[0] if free else min(range(len(slots)), key=lambda j: slots[j][1])
+            x, p = self.kf.x, self.kf.P
+            for i in _slot_index(k):
+                x[i] = 0.0
+                p[i, :] = 0.0
+                p[:, i] = 0.0
+                p[i, i] = m.map_sigma_m ** 2
+            if not self._replaying:              # counted once, not again as later measurements replay
+                self.counts["map_offset_starts"] += 1
+        slots[k] = (m.map_model, m.t_valid)
+        self._slots = tuple(slots)
+
     def _innovation(self, m: Measurement) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(H, residual y, S, H x) of ``m`` against the filter's state at ``m.t_valid``
-        (the filter already there)."""
+        (the filter already there; a map model's fix: its slot taken)."""
         h = m.model.h
+        if m.map_model is not None:
+            k = next(k for k, s in enumerate(self._slots) if s is not None and s[0] == m.map_model)
+            ie, i_n = _slot_index(k)
+            h[0, ie] = h[1, i_n] = 1.0
         hx = h @ self.kf.x
         y = m.z - hx
         for i in m.model.angle_rows:
@@ -330,6 +399,8 @@ class FusionFilter:
     def _apply(self, m: Measurement) -> UpdateResult:
         """Predict to the measurement's time, gate, update; recorded in the history."""
         self.kf.advance(m.t_valid - self.history[-1].t)
+        if m.map_model is not None:
+            self._take_slot(m)
         h, y, s, hx = self._innovation(m)
         nis = float(y @ np.linalg.solve(s, y))
         accepted = nis <= self.config.gate(m.sensor, m.dof)
@@ -337,7 +408,7 @@ class FusionFilter:
             self.kf.update(m.z, lambda x: h, lambda x: hx, R=m.r, residual=_residual_fn(m.model.angle_rows))
             self._forward()
         self.history.append(_Entry(max(m.t_valid, self.history[-1].t), self.kf.x.copy(), self.kf.P.copy(), m,
-                                   accepted))
+                                   accepted, self._slots))
         return UpdateResult(accepted, nis, reason="" if accepted else "chi-square gate")
 
     def update(self, m: Measurement) -> UpdateResult:
@@ -362,13 +433,16 @@ class FusionFilter:
         why = self._late(m.t_valid)
         if why is not None:
             return UpdateResult(False, float("nan"), why == "too late", why)
-        x, p = self.kf.x.copy(), self.kf.P.copy()
+        x, p, slots = self.kf.x.copy(), self.kf.P.copy(), self._slots
+        counts = self.counts.copy()
         i = self._base(m.t_valid)
         base = self.history[i - 1]
-        self.kf.x, self.kf.P = base.x.copy(), base.p.copy()
+        self.kf.x, self.kf.P, self._slots = base.x.copy(), base.p.copy(), base.slots
         self.kf.advance(m.t_valid - base.t)
+        if m.map_model is not None:
+            self._take_slot(m)
         _, y, s, _ = self._innovation(m)
-        self.kf.x, self.kf.P = x, p
+        self.kf.x, self.kf.P, self._slots, self.counts = x, p, slots, counts
         nis = float(y @ np.linalg.solve(s, y))
         return UpdateResult(nis <= self.config.gate(m.sensor, m.dof), nis, i < len(self.history), "test")
 
@@ -408,7 +482,7 @@ class FusionFilter:
                 p[HEADING, HEADING] = math.radians(sigma) ** 2
         self.kf.x, self.kf.P = x, p
         t = r.t if not self.history else max(r.t, self.history[-1].t)
-        self.history.append(_Entry(t, x.copy(), p.copy(), r))
+        self.history.append(_Entry(t, x.copy(), p.copy(), r, slots=self._slots))
 
     def _reset(self, r: Reset) -> bool:
         if self._late(r.t) == "too late":

@@ -16,18 +16,25 @@ bias):
 - ``HEADING``: z = (true heading,) = heading + the compass's slowly wandering error: the compass
   through the declination (GPS course and vision observe the heading itself, so the compass's
   error is observable while either does);
-- ``POSE``: z = (east, north, true heading): a vision fix with its own covariance.
+- ``POSE``: z = (east, north, true heading): a vision fix with its own covariance. A fix against
+  a map model that states its placement (``map_model``, ``map_sigma_m``) observes position + that
+  model's offset (the survey bias its placement kept, shared by every fix against the model):
+  the filter holds the offsets of the last :data:`MAP_SLOTS` models in the state's tail
+  (:class:`edge.fusion.ekf.FusionFilter`), so fixes of one model are not counted as independent.
 """
 
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 EAST, NORTH, HEADING, SPEED, YAW_RATE, BIAS_EAST, BIAS_NORTH, COMPASS_BIAS = range(8)
-STATE_DIM = 8
+MAP_SLOTS = 3                    # map models whose offset (east, north m) the state holds at once
+MAP_OFFSET = 8                   # slot k's east offset is MAP_OFFSET + 2 k, its north the next
+STATE_DIM = MAP_OFFSET + 2 * MAP_SLOTS
 
 
 _PSI = HEADING      # the state indices under other names: inside the enum's body, ``HEADING`` and
@@ -47,7 +54,7 @@ class Model(enum.Enum):
 
     @property
     def h(self) -> np.ndarray:
-        """The (dim, 8) measurement matrix: each row sums the state entries it names."""
+        """The (dim, STATE_DIM) measurement matrix (no map offset: the filter adds a fix's slot): each row sums the state entries it names."""
         h = np.zeros((self.dim, STATE_DIM))
         for row, entries in enumerate(self.value):
             for k in entries:
@@ -73,6 +80,8 @@ class Measurement:
     t_valid: float
     t_arrival: float
     clock: str = "loop"          # the clock both times are on: monotonic on the robot, session in replay
+    map_model: int | None = None  # a POSE against this map model: z = position + the model's offset
+    map_sigma_m: float = 0.0      # that offset's prior one-sigma per axis (m): the model's placement
 
     def __post_init__(self):
         z = np.array(self.z, dtype=float).reshape(-1)
@@ -84,6 +93,9 @@ class Measurement:
             raise ValueError(f"{self.sensor}: a measurement with a non-finite value or covariance")
         if np.abs(r - r.T).max() > 1e-9 * max(1.0, float(np.abs(r).max())) or np.linalg.eigvalsh(r).min() <= 0.0:
             raise ValueError(f"{self.sensor}: the covariance is not symmetric positive definite")
+        if self.map_model is not None and (self.model is not Model.POSE or not self.map_sigma_m > 0.0
+                                           or not math.isfinite(self.map_sigma_m)):
+            raise ValueError(f"{self.sensor}: a map model's offset needs a POSE and a positive map_sigma_m")
         z.setflags(write=False)
         r.setflags(write=False)
         object.__setattr__(self, "z", z)

@@ -80,10 +80,22 @@ class StructureMap:
     # (k,) one-sigma per axis (m) of where the map placed each keyframe's model (the survey
     # receiver's bias it keeps); None: not stated (a map built before it was), the map's own sigma
     keyframe_sigma_m: np.ndarray | None = None
+    # (k,) which of the map's models placed each keyframe (-1: none); None: not stated (a map
+    # built before it was): then no fix names its model, and the filter holds no map offset
+    keyframe_model: np.ndarray | None = None
+
+    def __post_init__(self):
+        self.point_model = None           # (p,) each point's model, where the map states them
+        if self.keyframe_model is not None:
+            self.point_model = np.full(len(self.xyz), -1, np.int32)
+            for k, m in enumerate(self.keyframe_model):
+                self.point_model[self.seen[self.starts[k]:self.starts[k + 1]]] = m
 
     def save(self, path) -> Path:
         path = Path(path)
         extra = {} if self.keyframe_sigma_m is None else {"keyframe_sigma_m": self.keyframe_sigma_m}
+        if self.keyframe_model is not None:
+            extra["keyframe_model"] = self.keyframe_model
         np.savez_compressed(path, xyz=self.xyz.astype(np.float32), descriptors=self.descriptors,
                             starts=self.starts, seen=self.seen, keyframe_up_m=self.keyframe_up_m, **extra)
         return path
@@ -93,16 +105,18 @@ class StructureMap:
         with np.load(path, allow_pickle=False) as z:
             return cls(z["xyz"].astype(np.float64), z["descriptors"], z["starts"], z["seen"],
                        z["keyframe_up_m"].astype(np.float64),
-                       z["keyframe_sigma_m"].astype(np.float64) if "keyframe_sigma_m" in z.files else None)
+                       z["keyframe_sigma_m"].astype(np.float64) if "keyframe_sigma_m" in z.files else None,
+                       z["keyframe_model"].astype(np.int32) if "keyframe_model" in z.files else None)
 
     @classmethod
     def from_lists(cls, xyz, descriptors, seen_by: list[np.ndarray], keyframe_up_m,
-                   keyframe_sigma_m=None) -> StructureMap:
+                   keyframe_sigma_m=None, keyframe_model=None) -> StructureMap:
         starts = np.concatenate([[0], np.cumsum([len(s) for s in seen_by])]).astype(np.int64)
         seen = np.concatenate(seen_by).astype(np.int32) if seen_by else np.zeros(0, np.int32)
         return cls(np.asarray(xyz, np.float64), np.asarray(descriptors, np.uint8), starts, seen,
                    np.asarray(keyframe_up_m, np.float64),
-                   None if keyframe_sigma_m is None else np.asarray(keyframe_sigma_m, np.float64))
+                   None if keyframe_sigma_m is None else np.asarray(keyframe_sigma_m, np.float64),
+                   None if keyframe_model is None else np.asarray(keyframe_model, np.int32))
 
     def placement_sigma_m(self, keyframes) -> float | None:
         """The median placement sigma (m, per axis) of the given keyframes' models; None where
@@ -112,6 +126,14 @@ class StructureMap:
         s = self.keyframe_sigma_m[np.asarray(keyframes, np.int64)]
         s = s[np.isfinite(s)]
         return float(np.median(s)) if len(s) else None
+
+    def model_sigma_m(self, model: int) -> float | None:
+        """The placement sigma (m, per axis) of one of the map's models; None where not stated."""
+        if self.keyframe_model is None or self.keyframe_sigma_m is None:
+            return None
+        s = self.keyframe_sigma_m[self.keyframe_model == model]
+        s = s[np.isfinite(s)]
+        return float(s[0]) if len(s) else None
 
     def points_of(self, keyframes) -> np.ndarray:
         if len(keyframes) == 0:
@@ -134,6 +156,8 @@ class StructureFix:
     pitch_deg: float
     roll_deg: float
     rms_px: float
+    model: int = -1              # the map model most inliers belong to (-1: the map does not say)
+    model_share: float = 0.0     # the share of the inliers that model holds
 
     @property
     def sigma_m(self) -> float:
@@ -200,7 +224,8 @@ class StructureLocalizer:
         if len(good) < c.min_inliers:
             return None
         q = np.array([g[0] for g in good])
-        obj = self.map.xyz[cand[np.array([g[1] for g in good])]]
+        point = cand[np.array([g[1] for g in good])]
+        obj = self.map.xyz[point]
         img = pts[q].astype(np.float64)
         ok, rvec, tvec, inl = cv2.solvePnPRansac(obj, img, self.k, None, iterationsCount=300,
                                                  reprojectionError=c.reprojection_px, confidence=0.999,
@@ -251,5 +276,12 @@ class StructureLocalizer:
             diff[2] = wrap_180(diff[2])
             g[:, i] = diff / 2e-6
         cov = g @ cov_p @ g.T
+        model, share = -1, 0.0
+        if self.map.point_model is not None:
+            models = self.map.point_model[point[inl]]
+            models = models[models >= 0]
+            if len(models):
+                values, counts = np.unique(models, return_counts=True)
+                model, share = int(values[np.argmax(counts)]), float(counts.max() / n)
         return StructureFix(float(centre[0]), float(centre[1]), float(centre[2]), camera_heading_deg(r),
-                            0.5 * (cov + cov.T), n, len(good), pitch, roll, rms)
+                            0.5 * (cov + cov.T), n, len(good), pitch, roll, rms, model, share)

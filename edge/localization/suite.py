@@ -89,6 +89,8 @@ class Estimate:
     sigma_heading_deg: float | None = None
     source: str = ""
     support: int = 0              # inliers of this frame's place match behind it (0: none)
+    map_model: int | None = None  # the map model the fix was made against, where the map says
+    map_sigma_m: float | None = None  # the part of ``sigma_m`` that is that model's placement (m)
 
 
 @dataclass(frozen=True)
@@ -239,13 +241,17 @@ class LocalizationSuite:
 
     # -- frames -------------------------------------------------------------------------
     def _estimate(self, method: str, pose: Pose, source: str, support: int = 0,
-                  map_sigma_m: float | None = None) -> Estimate:
-        """``map_sigma_m``: the map's own error where the fix was made (default: the map's sigma)."""
+                  map_sigma_m: float | None = None, map_model: int | None = None) -> Estimate:
+        """``map_sigma_m``: the map's own error where the fix was made (default: the map's sigma);
+        ``map_model``: the map model that error belongs to, where the map says (the same error
+        for every fix against it)."""
         m = self.map_sigma_m if map_sigma_m is None else map_sigma_m
         sigma = pose.sigma_m if pose.sigma_m is None else math.hypot(pose.sigma_m, m)
         est = self._from_enu(method, pose.east_m, pose.north_m, pose.heading_deg, sigma,
                              pose.sigma_heading_deg, source)
         est.support = int(support)
+        if map_model is not None and m > 0:
+            est.map_model, est.map_sigma_m = int(map_model), float(m)
         return est
 
     def _from_enu(self, method, e, n, heading_true, sigma=None, sigma_h=None, source="") -> Estimate:
@@ -367,9 +373,14 @@ class LocalizationSuite:
         floor_m, floor_h = self.structure_floor
         pose = Pose(f.east_m, f.north_m, f.heading_deg, max(f.sigma_m, floor_m), max(f.sigma_heading_deg, floor_h))
         # the points' own placement error where the map states it (models tied to the long ones
-        # keep less of the survey's bias than the map's sigma says of every place)
-        est["structure"] = self._estimate("structure", pose, "structure", f.inliers,
-                                          self.structure.map.placement_sigma_m(keyframes))
+        # keep less of the survey's bias than the map's sigma says of every place): the model
+        # most inliers belong to, else the candidate keyframes' median
+        model_sigma = self.structure.map.model_sigma_m(f.model) if f.model >= 0 else None
+        if model_sigma is not None:
+            est["structure"] = self._estimate("structure", pose, "structure", f.inliers, model_sigma, f.model)
+        else:
+            est["structure"] = self._estimate("structure", pose, "structure", f.inliers,
+                                              self.structure.map.placement_sigma_m(keyframes))
 
     def _geometric(self, obs: list[Observation], place: Pose | None, cnn: Pose | None, prior: Prior | None,
                    compass_deg: float | None, est: dict) -> None:

@@ -159,6 +159,9 @@ class VisionConfig:
     sigma_scale: float = 1.4    # frames half a second apart see the same scene: their errors are
                                 # correlated, so each counts as about half an independent fix
     min_sigma_m: float = 0.7
+    map_offsets: bool = True    # a fix against a map model that states its placement: that placement is
+                                # the model's offset in the filter, shared by its fixes (false: white
+                                # noise of every fix, as before 2026-12-24; docs/maps.md)
     prior_sigma_floor_m: float = 5.0   # the filter's position as the place shortlist: never tighter
     use_unverified: bool = False   # fuse fixes no landmark confirmed (place recognition alone)?
     unverified_sigma_floor_m: float = 6.0   # a fix no landmark confirms (place recognition alone):
@@ -256,7 +259,8 @@ RANGES = {
     "filter.history_s": (0.0, 10.0), "filter.initial_sigma_m": (0.1, 1e5),
     "filter.initial_heading_sigma_deg": (1, 360), "filter.gps_bias_sigma_m": (0.1, 100),
     "filter.gps_bias_tau_s": (1, 3600), "filter.compass_bias_sigma_deg": (0.1, 30),
-    "filter.compass_bias_tau_s": (1, 36000), **{f"filter.gate_{s}": (0.5, 0.999999) for s in SENSORS},
+    "filter.compass_bias_tau_s": (1, 36000), "filter.map_offset_walk_m": (0.0, 10.0),
+    **{f"filter.gate_{s}": (0.5, 0.999999) for s in SENSORS},
     "health.timeout_s": (0.5, 60), "health.min_satellites": (0, 99), "health.suspect_satellites": (0, 99),
     "health.hdop_degraded": (0.5, 99.99), "health.hdop_suspect": (0.5, 99.99),
     "health.sigma_degraded_m": (0.1, 1000), "health.sigma_suspect_m": (0.1, 1000),

@@ -629,7 +629,8 @@ class Loop:
             return
         m = vf.measurement
         e, n, h = float(m.z[0]), float(m.z[1]), math.degrees(m.z[2]) % 360.0
-        sigma, sigma_h = math.sqrt(m.r[0, 0]), math.degrees(math.sqrt(m.r[2, 2]))
+        # the fix's whole sigma: its own and, against a map model, the model's placement
+        sigma, sigma_h = math.hypot(math.sqrt(m.r[0, 0]), m.map_sigma_m), math.degrees(math.sqrt(m.r[2, 2]))
         if self.footprint is not None and not self.footprint.contains(e, n):
             self.counts["vision_refused_fix_off_map"] += 1     # a solve extrapolated past the survey
             return

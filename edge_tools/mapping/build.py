@@ -182,7 +182,8 @@ def build_map(sessions, out, models_dir="models", *, intrinsics: CameraIntrinsic
         # the survey receiver's bias: its stated sigma, the default receiver's time constant
         st = reconstruct(kfs, cam_dict, seed=seed, bias_sigma_m=stated, bias_tau_s=SURVEY_BIAS_TAU_S,
                          threads=threads, progress=progress)
-        smap = StructureMap.from_lists(st.xyz, st.descriptors, st.seen_by, st.centres[:, 2], st.placement_sigma_m)
+        smap = StructureMap.from_lists(st.xyz, st.descriptors, st.seen_by, st.centres[:, 2], st.placement_sigma_m,
+                                       st.keyframe_model)
         out.mkdir(parents=True, exist_ok=True)
         if len(smap):
             smap.save(out / "structure.npz")

@@ -79,6 +79,7 @@ class Structure:
     placement_sigma_m: np.ndarray = None  # (k,) each keyframe's model placement one-sigma per axis after tying (nan: not registered)
     links: list = None                    # the ties between models (:class:`.tie.Link`)
     shifts_m: np.ndarray = None           # (kept models, 2) east, north: how far the ties moved each
+    keyframe_model: np.ndarray = None     # (k,) which kept model placed each keyframe (-1: none)
 
 
 
@@ -361,12 +362,14 @@ def _export(pycolmap, models, keyframes, db_path, camera, bias, progress) -> Str
     centres = np.full((k, 3), np.nan)
     headings = np.full(k, np.nan)
     sigma = np.full(k, np.nan)
+    model_of = np.full(k, -1, np.int32)
     xyz, desc, track, seen = [], [], [], [[] for _ in range(k)]
     base = 0
-    for md, s in zip(placed_models, posterior, strict=True):
+    for i, (md, s) in enumerate(zip(placed_models, posterior, strict=True)):
         centres[md.rows] = md.centres
         headings[md.rows] = md.headings_deg
         sigma[md.rows] = s
+        model_of[md.rows] = i
         for r, pts in zip(md.rows, md.seen, strict=True):
             seen[r].extend((pts + base).tolist())
         xyz.append(md.xyz)
@@ -380,4 +383,4 @@ def _export(pycolmap, models, keyframes, db_path, camera, bias, progress) -> Str
                      np.concatenate(desc) if desc else np.zeros((0, 128), np.uint8),
                      np.concatenate(track) if track else np.zeros(0, np.int32),
                      [np.unique(np.asarray(x, np.int32)) for x in seen], reg, centres, headings, resid, len(models),
-                     refused, float(np.mean(reproj)) if reproj else math.nan, log, sigma, links, shifts)
+                     refused, float(np.mean(reproj)) if reproj else math.nan, log, sigma, links, shifts, model_of)
