@@ -411,3 +411,30 @@ def test_a_map_model_offset_needs_a_pose_and_its_placement():
         Measurement("vision", Model.POSE, (0.0, 0.0, 0.0), np.eye(3), 0.0, 0.0, map_model=1)
     with pytest.raises(ValueError, match="POSE"):
         Measurement("gps", Model.GPS_POSITION, (0.0, 0.0), np.eye(2), 0.0, 0.0, map_model=1, map_sigma_m=1.0)
+
+
+def test_a_refused_fix_takes_no_slot_and_a_new_place_forgets_the_offsets():
+    """A wild fix of a new map model, refused by the gate, leaves every slot as it was (it
+    evicts no model's learnt offset); a position reset forgets the offsets, learnt against the
+    place the filter has just lost."""
+    from edge.fusion.measurements import MAP_SLOTS
+
+    f = FusionFilter()
+    f.initialise(0.0, 0.0, 0.0, 10.0)
+    for k in range(MAP_SLOTS):
+        for j in range(5):
+            f.update(pos(0.5 * k + 0.1 * j, 0.5 * k, 0.0, 0.3, model=k, map_sigma=1.5))
+    held = f.map_models()
+    before = f.state_at(1.5)
+    assert not f.update(pos(1.5, 500.0, 0.0, 0.3, model=99, map_sigma=1.5)).accepted
+    now = f.map_models()                 # the same models and offsets (their walk 0.1 s on)
+    assert set(now) == set(held) and f.counts["map_offset_starts"] == MAP_SLOTS
+    assert all(now[k][:2] == held[k][:2] and now[k][2] == pytest.approx(held[k][2], rel=1e-3) for k in held)
+    after = f.state_at(1.5)
+    assert np.array_equal(after.x, before.x) and np.array_equal(after.p, before.p)
+    f.initialise(2.0, 30.0, 0.0, 2.0, reason="re-anchor", keep_motion=True)
+    assert f.map_models() == {}
+    s = f.state_at(2.0)
+    assert np.all(s.x[8:] == 0.0) and np.all(s.p[8:, :] == 0.0)
+    f.update(pos(2.1, 30.0, 0.0, 0.3, model=0, map_sigma=1.5))   # model 0 starts afresh
+    assert set(f.map_models()) == {0} and f.counts["map_offset_starts"] == MAP_SLOTS + 1

@@ -21,8 +21,9 @@ east m, north m of each of :data:`~.measurements.MAP_SLOTS` map models], ENU of 
   13). A fix that names its model observes position + the model's offset; the offsets of the
   last :data:`~.measurements.MAP_SLOTS` models live in the state (a slot taken by a new model
   starts at 0 with the model's placement variance, uncorrelated; the least recently used model
-  gives its slot up), each a slow random walk (``map_offset_walk_m``: a model's rotation and
-  scale errors shift it along its length).
+  gives its slot up; a fix the gate refuses takes none), each a slow random walk
+  (``map_offset_walk_m``: a model's rotation and scale errors shift it along its length). A
+  position reset forgets them: they were learnt against the place the filter has just lost.
 
 filterpy is used as designed: :class:`CtrvEKF` is filterpy's ``ExtendedKalmanFilter`` with
 ``predict_x`` overridden, as filterpy's documentation says to do for a nonlinear transition;
@@ -223,6 +224,9 @@ class Reset:
     from_compass: bool = False
 
 
+_NO_SLOTS = (None,) * MAP_SLOTS
+
+
 @dataclass
 class _Entry:
     t: float
@@ -230,10 +234,7 @@ class _Entry:
     p: np.ndarray
     item: Measurement | Reset
     accepted: bool = True
-    slots: tuple = ()            # the map-offset slots after it (see :meth:`FusionFilter._take_slot`)
-
-
-_NO_SLOTS = (None,) * MAP_SLOTS
+    slots: tuple = _NO_SLOTS     # the map-offset slots after it (see :meth:`FusionFilter._take_slot`)
 
 
 def _slot_index(slot: int) -> tuple[int, int]:
@@ -359,10 +360,10 @@ class FusionFilter:
                                 math.sqrt(max(0.5 * (self.kf.P[ie, ie] + self.kf.P[i_n, i_n]), 0.0)))
         return out
 
-    def _take_slot(self, m: Measurement) -> None:
+    def _take_slot(self, m: Measurement) -> bool:
         """Give ``m``'s map model a slot (the filter at ``m.t_valid``): its own if it holds one,
         else a free one or the least recently used one, restarted at offset 0 with the model's
-        placement variance and no correlation."""
+        placement variance and no correlation. True where a slot was restarted."""
         slots = list(self._slots)
         held = [k for k, s in enumerate(slots) if s is not None and s[0] == m.map_model]
         if held:
@@ -376,10 +377,9 @@ class FusionFilter:
                 p[i, :] = 0.0
                 p[:, i] = 0.0
                 p[i, i] = m.map_sigma_m ** 2
-            if not self._replaying:              # counted once, not again as later measurements replay
-                self.counts["map_offset_starts"] += 1
         slots[k] = (m.map_model, m.t_valid)
         self._slots = tuple(slots)
+        return not held
 
     def _innovation(self, m: Measurement) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(H, residual y, S, H x) of ``m`` against the filter's state at ``m.t_valid``
@@ -399,14 +399,18 @@ class FusionFilter:
     def _apply(self, m: Measurement) -> UpdateResult:
         """Predict to the measurement's time, gate, update; recorded in the history."""
         self.kf.advance(m.t_valid - self.history[-1].t)
-        if m.map_model is not None:
-            self._take_slot(m)
+        before = (self.kf.x.copy(), self.kf.P.copy(), self._slots)
+        started = m.map_model is not None and self._take_slot(m)
         h, y, s, hx = self._innovation(m)
         nis = float(y @ np.linalg.solve(s, y))
         accepted = nis <= self.config.gate(m.sensor, m.dof)
         if accepted:
             self.kf.update(m.z, lambda x: h, lambda x: hx, R=m.r, residual=_residual_fn(m.model.angle_rows))
             self._forward()
+            if started and not self._replaying:  # counted once, not again as later measurements replay
+                self.counts["map_offset_starts"] += 1
+        elif m.map_model is not None:            # a refused fix takes no model's slot from it
+            self.kf.x, self.kf.P, self._slots = before
         self.history.append(_Entry(max(m.t_valid, self.history[-1].t), self.kf.x.copy(), self.kf.P.copy(), m,
                                    accepted, self._slots))
         return UpdateResult(accepted, nis, reason="" if accepted else "chi-square gate")
@@ -469,6 +473,10 @@ class FusionFilter:
                 d[SPEED], d[YAW_RATE] = 4.0, 0.01
                 x[SPEED], x[YAW_RATE] = 0.0, 0.0
             p = np.diag(d)
+            i = np.arange(MAP_OFFSET, DIM)          # a new place: the map offsets learnt against the old
+            x[i] = 0.0                               # one are forgotten (the next fix of a model takes
+            p[i, i] = 0.0                            # its slot afresh)
+            self._slots = _NO_SLOTS
         if r.heading is not None:
             heading, sigma = r.heading
             p[HEADING, :] = 0.0
