@@ -51,9 +51,9 @@ class VisionAdapter:
             return VisionFix(None, verified, "too uncertain")
         # a fix against a map model that states its placement: the placement is that model's
         # offset in the filter (shared by every fix against it), the rest is this fix's own
-        model = getattr(estimate, "map_model", None) if v.map_offsets else None
+        model = estimate.map_model if v.map_offsets else None
         placement = float(estimate.map_sigma_m) if model is not None else 0.0
-        own = math.sqrt(max(estimate.sigma_m ** 2 - placement ** 2, 0.0)) if model is not None else estimate.sigma_m
+        own = math.sqrt(max(estimate.sigma_m ** 2 - placement ** 2, 0.0))
         sigma = max(own * v.sigma_scale, v.min_sigma_m)
         if not verified:
             if not v.use_unverified or (filter_sigma_m is not None and filter_sigma_m < v.unverified_below_sigma_m):

@@ -92,6 +92,7 @@ class UpdateResult:
     nis: float
     late: bool = False
     reason: str = ""
+    map_offset_started: bool = False   # the fix's map model took a slot afresh
 
 
 @dataclass(frozen=True)
@@ -262,7 +263,6 @@ class FusionFilter:
         self.history: list[_Entry] = []
         self.counts: Counter = Counter()
         self._slots: tuple = _NO_SLOTS       # per slot: (map model, time last used), or None
-        self._replaying = False
 
     @property
     def gps_scale(self) -> float:
@@ -319,13 +319,6 @@ class FusionFilter:
         return later
 
     def _replay(self, later: list[_Entry]) -> None:
-        self._replaying = True
-        try:
-            self._replay_entries(later)
-        finally:
-            self._replaying = False
-
-    def _replay_entries(self, later: list[_Entry]) -> None:
         for entry in later:
             self.counts["replayed"] += 1
             if isinstance(entry.item, Reset):
@@ -360,10 +353,10 @@ class FusionFilter:
                                 math.sqrt(max(0.5 * (self.kf.P[ie, ie] + self.kf.P[i_n, i_n]), 0.0)))
         return out
 
-    def _take_slot(self, m: Measurement) -> bool:
+    def _take_slot(self, m: Measurement) -> tuple[int, bool]:
         """Give ``m``'s map model a slot (the filter at ``m.t_valid``): its own if it holds one,
         else a free one or the least recently used one, restarted at offset 0 with the model's
-        placement variance and no correlation. True where a slot was restarted."""
+        placement variance and no correlation. (The slot, whether it was restarted.)"""
         slots = list(self._slots)
         held = [k for k, s in enumerate(slots) if s is not None and s[0] == m.map_model]
         if held:
@@ -379,15 +372,15 @@ class FusionFilter:
                 p[i, i] = m.map_sigma_m ** 2
         slots[k] = (m.map_model, m.t_valid)
         self._slots = tuple(slots)
-        return not held
+        return k, not held
 
-    def _innovation(self, m: Measurement) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def _innovation(self, m: Measurement, slot: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                                             np.ndarray]:
         """(H, residual y, S, H x) of ``m`` against the filter's state at ``m.t_valid``
-        (the filter already there; a map model's fix: its slot taken)."""
+        (the filter already there; a map model's fix: ``slot``, the one it took)."""
         h = m.model.h
-        if m.map_model is not None:
-            k = next(k for k, s in enumerate(self._slots) if s is not None and s[0] == m.map_model)
-            ie, i_n = _slot_index(k)
+        if slot is not None:
+            ie, i_n = _slot_index(slot)
             h[0, ie] = h[1, i_n] = 1.0
         hx = h @ self.kf.x
         y = m.z - hx
@@ -399,21 +392,22 @@ class FusionFilter:
     def _apply(self, m: Measurement) -> UpdateResult:
         """Predict to the measurement's time, gate, update; recorded in the history."""
         self.kf.advance(m.t_valid - self.history[-1].t)
-        before = (self.kf.x.copy(), self.kf.P.copy(), self._slots)
-        started = m.map_model is not None and self._take_slot(m)
-        h, y, s, hx = self._innovation(m)
+        slot, started, before = None, False, None
+        if m.map_model is not None:
+            before = (self.kf.x.copy(), self.kf.P.copy(), self._slots)
+            slot, started = self._take_slot(m)
+        h, y, s, hx = self._innovation(m, slot)
         nis = float(y @ np.linalg.solve(s, y))
         accepted = nis <= self.config.gate(m.sensor, m.dof)
         if accepted:
             self.kf.update(m.z, lambda x: h, lambda x: hx, R=m.r, residual=_residual_fn(m.model.angle_rows))
             self._forward()
-            if started and not self._replaying:  # counted once, not again as later measurements replay
-                self.counts["map_offset_starts"] += 1
-        elif m.map_model is not None:            # a refused fix takes no model's slot from it
+        elif before is not None:                 # a refused fix takes no model's slot from it
             self.kf.x, self.kf.P, self._slots = before
         self.history.append(_Entry(max(m.t_valid, self.history[-1].t), self.kf.x.copy(), self.kf.P.copy(), m,
                                    accepted, self._slots))
-        return UpdateResult(accepted, nis, reason="" if accepted else "chi-square gate")
+        return UpdateResult(accepted, nis, reason="" if accepted else "chi-square gate",
+                            map_offset_started=accepted and started)
 
     def update(self, m: Measurement) -> UpdateResult:
         """Apply ``m`` at its time of validity: gated; a late one by revert and replay."""
@@ -428,6 +422,8 @@ class FusionFilter:
         self._prune()
         result.late = late
         self.counts[f"{m.sensor}_{'accepted' if result.accepted else 'rejected'}"] += 1
+        if result.map_offset_started:            # counted here, once: not again as later measurements replay
+            self.counts["map_offset_starts"] += 1
         if late:
             self.counts[f"{m.sensor}_late_applied"] += 1
         return result
@@ -438,15 +434,13 @@ class FusionFilter:
         if why is not None:
             return UpdateResult(False, float("nan"), why == "too late", why)
         x, p, slots = self.kf.x.copy(), self.kf.P.copy(), self._slots
-        counts = self.counts.copy()
         i = self._base(m.t_valid)
         base = self.history[i - 1]
         self.kf.x, self.kf.P, self._slots = base.x.copy(), base.p.copy(), base.slots
         self.kf.advance(m.t_valid - base.t)
-        if m.map_model is not None:
-            self._take_slot(m)
-        _, y, s, _ = self._innovation(m)
-        self.kf.x, self.kf.P, self._slots, self.counts = x, p, slots, counts
+        slot = self._take_slot(m)[0] if m.map_model is not None else None
+        _, y, s, _ = self._innovation(m, slot)
+        self.kf.x, self.kf.P, self._slots = x, p, slots
         nis = float(y @ np.linalg.solve(s, y))
         return UpdateResult(nis <= self.config.gate(m.sensor, m.dof), nis, i < len(self.history), "test")
 

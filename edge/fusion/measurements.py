@@ -54,7 +54,8 @@ class Model(enum.Enum):
 
     @property
     def h(self) -> np.ndarray:
-        """The (dim, STATE_DIM) measurement matrix (no map offset: the filter adds a fix's slot): each row sums the state entries it names."""
+        """The (dim, STATE_DIM) measurement matrix: each row sums the state entries it names (no map
+        offset: the filter adds the columns of a fix's slot)."""
         h = np.zeros((self.dim, STATE_DIM))
         for row, entries in enumerate(self.value):
             for k in entries:

@@ -86,10 +86,13 @@ class StructureMap:
 
     def __post_init__(self):
         self.point_model = None           # (p,) each point's model, where the map states them
+        self._model_sigma: dict[int, float] = {}   # each model's placement sigma (m), where stated
         if self.keyframe_model is not None:
             self.point_model = np.full(len(self.xyz), -1, np.int32)
             for k, m in enumerate(self.keyframe_model):
                 self.point_model[self.seen[self.starts[k]:self.starts[k + 1]]] = m
+                if m >= 0 and self.keyframe_sigma_m is not None and np.isfinite(self.keyframe_sigma_m[k]):
+                    self._model_sigma.setdefault(int(m), float(self.keyframe_sigma_m[k]))
 
     def save(self, path) -> Path:
         path = Path(path)
@@ -129,11 +132,7 @@ class StructureMap:
 
     def model_sigma_m(self, model: int) -> float | None:
         """The placement sigma (m, per axis) of one of the map's models; None where not stated."""
-        if self.keyframe_model is None or self.keyframe_sigma_m is None:
-            return None
-        s = self.keyframe_sigma_m[self.keyframe_model == model]
-        s = s[np.isfinite(s)]
-        return float(s[0]) if len(s) else None
+        return self._model_sigma.get(model)
 
     def points_of(self, keyframes) -> np.ndarray:
         if len(keyframes) == 0:
@@ -157,7 +156,6 @@ class StructureFix:
     roll_deg: float
     rms_px: float
     model: int = -1              # the map model most inliers belong to (-1: the map does not say)
-    model_share: float = 0.0     # the share of the inliers that model holds
 
     @property
     def sigma_m(self) -> float:
@@ -276,12 +274,11 @@ class StructureLocalizer:
             diff[2] = wrap_180(diff[2])
             g[:, i] = diff / 2e-6
         cov = g @ cov_p @ g.T
-        model, share = -1, 0.0
+        model = -1
         if self.map.point_model is not None:
             models = self.map.point_model[point[inl]]
             models = models[models >= 0]
             if len(models):
-                values, counts = np.unique(models, return_counts=True)
-                model, share = int(values[np.argmax(counts)]), float(counts.max() / n)
+                model = int(np.bincount(models).argmax())
         return StructureFix(float(centre[0]), float(centre[1]), float(centre[2]), camera_heading_deg(r),
-                            0.5 * (cov + cov.T), n, len(good), pitch, roll, rms, model, share)
+                            0.5 * (cov + cov.T), n, len(good), pitch, roll, rms, model)

@@ -375,12 +375,10 @@ class LocalizationSuite:
         # the points' own placement error where the map states it (models tied to the long ones
         # keep less of the survey's bias than the map's sigma says of every place): the model
         # most inliers belong to, else the candidate keyframes' median
-        model_sigma = self.structure.map.model_sigma_m(f.model) if f.model >= 0 else None
-        if model_sigma is not None:
-            est["structure"] = self._estimate("structure", pose, "structure", f.inliers, model_sigma, f.model)
-        else:
-            est["structure"] = self._estimate("structure", pose, "structure", f.inliers,
-                                              self.structure.map.placement_sigma_m(keyframes))
+        model, sigma = f.model, self.structure.map.model_sigma_m(f.model)
+        if sigma is None:
+            model, sigma = None, self.structure.map.placement_sigma_m(keyframes)
+        est["structure"] = self._estimate("structure", pose, "structure", f.inliers, sigma, model)
 
     def _geometric(self, obs: list[Observation], place: Pose | None, cnn: Pose | None, prior: Prior | None,
                    compass_deg: float | None, est: dict) -> None:
