@@ -104,3 +104,27 @@ def test_gaps_blank_frames_and_wrong_sizes_give_no_step(drive):
         VisualOdometry(intr, 0.0)
     with pytest.raises(ValueError, match="sees no ground"):
         VisualOdometry(intr, 1.2, pitch_deg=60.0)
+
+
+def test_replay_odometry_ahead_gives_the_serial_steps_in_stream_order(drive, steps):
+    """The replay's odometry worker (edge/loop/replay.py): steps made on its thread, frames
+    ahead, are the serial odometry's, each beside its own frame among the other events."""
+    from types import SimpleNamespace
+
+    from edge.loop.events import FrameEvent
+    from edge.loop.replay import odometry_ahead
+
+    serial, _ = steps
+    vo = VisualOdometry(CameraIntrinsics.from_json(Intrinsics().to_json()), HEIGHT_M)
+    events = []
+    for t, jpeg, _, _ in drive:
+        events += [("gps", t), FrameEvent(t, jpeg), ("compass", t + 0.05)]
+    out = list(odometry_ahead(iter(events), SimpleNamespace(odometry=vo), depth=3))
+    assert [ev for ev, _ in out] == events                   # every event, in order
+    made = [job.result() for ev, job in out if isinstance(ev, FrameEvent)]
+    assert all(job is None for ev, job in out if not isinstance(ev, FrameEvent))
+    assert made[0] is None and len(made) == len(serial) + 1
+    for a, b in zip(made[1:], serial):
+        assert (a.t0, a.t1, a.motion.forward_m, a.motion.right_m, a.motion.yaw_rad, a.motion.points) == \
+            (b.t0, b.t1, b.motion.forward_m, b.motion.right_m, b.motion.yaw_rad, b.motion.points)
+        np.testing.assert_array_equal(a.motion.cov, b.motion.cov)

@@ -66,6 +66,7 @@ from ..map.footprint import DEFAULT_RADIUS_M, Footprint
 from .regressors import EdgeCNN, PaperFFNN, WholeImageRegressor
 
 PAPER_METHODS = ("frcnn_ffnn", "cnn", "alexnet")
+PLACE_USERS = frozenset({"place", "edge", "edge_compass", "landmarks"})   # the methods that use the place fix
 EDGE_METHODS = ("edge_cnn", "place", "geometric", "edge", "edge_compass", "landmarks", "structure")
 ALL_METHODS = PAPER_METHODS + EDGE_METHODS
 PLACE_BOUND = ("frcnn_ffnn", "cnn", "alexnet", "edge_cnn")   # trained on the suite's street: its coordinates
@@ -215,6 +216,9 @@ class LocalizationSuite:
             self.structure = StructureLocalizer(StructureMap.load(self.map.file("structure")), self.map.camera,
                                                 StructureConfig(**st.get("localizer", {})))
             self.structure_candidates = int(st.get("candidates", 20))
+            # without a prior, the place matches that name structure's candidates: the most voted
+            # this many verified (the 12 of a place fix cost 50 ms a frame; 3 fix as often, as well)
+            self.structure_place_matches = int(st.get("place_matches", 3))
             self.structure_floor = (float(st.get("min_sigma_m", 0.3)), float(st.get("min_sigma_heading_deg", 0.5)))
             self.keyframe_poses = db.poses
             self.keyframe_has_points = np.diff(self.structure.map.starts) > 0   # reconstructed and kept
@@ -299,10 +303,11 @@ class LocalizationSuite:
                 cnn = self._edge_cnn(image_bgr, out.estimates)
         place, place_matches = None, []
         # with structure and a prior, the place match is needed only by the methods that use it
-        place_needed = bool(set(self.methods) & {"place", "edge", "edge_compass", "landmarks"}) or prior is None
-        if self.place is not None and "place" not in skip and place_needed:
+        place_used = bool(set(self.methods) & PLACE_USERS)
+        if self.place is not None and "place" not in skip and (place_used or prior is None):
             with _timed(spent, "place"):
-                place, place_matches = self._place(image_bgr, exclude_survey_image, prior, cnn, out.estimates)
+                place, place_matches = self._place(image_bgr, exclude_survey_image, prior, cnn, out.estimates,
+                                                   candidates_only=not place_used)
         if self.structure is not None:
             with _timed(spent, "structure"):
                 self._structure(image_bgr, prior, place_matches, out.estimates)
@@ -331,14 +336,16 @@ class LocalizationSuite:
         return pose
 
     def _place(self, image_bgr, exclude: str | None, prior: Prior | None, cnn: Pose | None,
-               est: dict) -> tuple[Pose | None, list]:
-        """The place fix as a pose, and the verified matches behind it (structure's candidates)."""
+               est: dict, candidates_only: bool = False) -> tuple[Pose | None, list]:
+        """The place fix as a pose, and the verified matches behind it (structure's candidates).
+        ``candidates_only``: no method uses the fix, only structure its matches (fewer verified)."""
         fix = None
         if prior is not None:                    # the filter's position shortlists, weighs nothing
             fix = self.place.query(image_bgr, exclude=exclude, shortlist=prior.position)
         if fix is None:                          # nothing near the filter's position: look everywhere
             hint = None if cnn is None else (cnn.east_m, cnn.north_m, cnn.sigma_m)
-            fix = self.place.query(image_bgr, exclude=exclude, prior=hint)
+            enough = self.structure_place_matches if candidates_only and self.structure is not None else None
+            fix = self.place.query(image_bgr, exclude=exclude, prior=hint, enough=enough)
         if fix is None:
             return None, []
         pose = Pose(fix.east_m, fix.north_m, fix.heading_deg, fix.sigma_m * self.k_place_pos,

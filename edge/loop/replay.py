@@ -7,7 +7,10 @@ latency, modelled by default (``vision.latency_ms`` per stage that ran: two repl
 session give the same report on any machine, apart from wall times) or measured on this
 machine (``latency="measured"``, for load studies). Output epochs run at ``output.rate_hz``.
 ``speed`` paces the replay against the wall clock (1.0: real time); None runs as fast as the
-machine allows, with the same results.
+machine allows, with the same results. Visual odometry runs on a worker thread, as the robot's
+odometry thread runs beside vision: each frame's step starts when the frame is read, a few
+frames ahead, and reaches the loop at that frame's place in the stream, so the loop sees the
+steps a serial replay would.
 """
 
 from __future__ import annotations
@@ -17,6 +20,8 @@ import heapq
 import math
 import sys
 import time
+from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -34,6 +39,7 @@ from .runtime import Runtime, build_runtime
 from .vision import VisionResult, VisionStage
 
 PROGRESS_EVERY_S = 30.0
+ODOMETRY_AHEAD = 4        # frames whose odometry step is under way before the loop takes the first
 
 
 @dataclass(frozen=True)
@@ -191,19 +197,21 @@ class ReplayDriver:
                 self.rt.loop.publish(self.next_out, {"vision_level": self.rt.vision.scheduler.level})
                 self.next_out += self.period
 
-    def feed(self, event) -> None:
+    def feed(self, event, odometry: Future | None = None) -> None:
+        """One event; ``odometry``: the frame's odometry step under way (:func:`odometry_ahead`),
+        else the step is made here."""
         if isinstance(event, FrameEvent):
             self.trace.frames += 1
             self.latest = event              # a frame never taken is simply replaced (frames - frames_taken)
             self.rt.loop.handle(FrameEvent(event.t, None))      # the camera is alive (the loop's watch)
             if self.rt.odometry is not None:   # every frame, at once: its few ms are not modelled
-                self._odometry(event)
+                self._odometry(event, odometry)
         else:
             self.rt.loop.handle(event)
 
-    def _odometry(self, event: FrameEvent) -> None:
+    def _odometry(self, event: FrameEvent, under_way: Future | None) -> None:
         try:
-            step = self.rt.odometry.step(event.frame, event.t)
+            step = under_way.result() if under_way is not None else self.rt.odometry.step(event.frame, event.t)
         except ValueError as exc:          # frames its intrinsics do not describe: off, said once
             print(f"edge replay: visual odometry off: {exc}", file=sys.stderr)
             self.rt.loop.counts["odometry_off"] += 1
@@ -219,6 +227,34 @@ class ReplayDriver:
         while self.pending:
             t_done, _, result = heapq.heappop(self.pending)
             self.rt.loop.handle(VisionEvent(t_done, result))
+
+
+def odometry_ahead(events, runtime: Runtime, depth: int = ODOMETRY_AHEAD):
+    """(event, the frame's odometry step under way or None) for each event, in order: frames'
+    steps run on one worker thread (in frame order, so the odometry's state is a serial run's),
+    ``depth`` frames ahead of the consumer; none once ``runtime.odometry`` is off."""
+    if runtime.odometry is None:
+        yield from ((ev, None) for ev in events)
+        return
+    pool = ThreadPoolExecutor(1, thread_name_prefix="odometry")
+    buf: deque = deque()
+    frames = 0
+    try:
+        for ev in events:
+            job = None
+            if isinstance(ev, FrameEvent) and runtime.odometry is not None:
+                job = pool.submit(runtime.odometry.step, ev.frame, ev.t)
+                frames += 1
+            buf.append((ev, job))
+            while frames > depth:
+                item = buf.popleft()
+                frames -= item[1] is not None
+                yield item
+        while buf:
+            yield buf.popleft()
+        pool.shutdown(wait=True)                 # every step handed out is made
+    finally:                                     # closed early: the steps not begun are dropped
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def replay_session(path: str | Path, cfg: LoopConfig | None = None, models_dir: str | None = None,
@@ -256,7 +292,7 @@ def replay_session(path: str | Path, cfg: LoopConfig | None = None, models_dir: 
     next_progress = PROGRESS_EVERY_S
     try:
         trace.nmea_in = NmeaReader()
-        for ev in merged(reader, t0_ns, camera=camera, nmea=trace.nmea_in):
+        for ev, step in odometry_ahead(merged(reader, t0_ns, camera=camera, nmea=trace.nmea_in), rt):
             if ev.t > duration + 1.0:
                 break
             driver.run_until(ev.t)
@@ -264,7 +300,7 @@ def replay_session(path: str | Path, cfg: LoopConfig | None = None, models_dir: 
                 lag = wall0 + ev.t / speed - time.perf_counter()
                 if lag > 0:
                     time.sleep(lag)
-            driver.feed(ev)
+            driver.feed(ev, step)
             if progress and ev.t >= next_progress:
                 _progress(ev.t, duration, time.perf_counter() - wall0, rt.loop)
                 next_progress += PROGRESS_EVERY_S
