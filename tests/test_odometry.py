@@ -118,7 +118,7 @@ def test_replay_odometry_ahead_gives_the_serial_steps_in_stream_order(drive, ste
     vo = VisualOdometry(CameraIntrinsics.from_json(Intrinsics().to_json()), HEIGHT_M)
     events = []
     for t, jpeg, _, _ in drive:
-        events += [("gps", t), FrameEvent(t, jpeg), ("compass", t + 0.05)]
+        events += [SimpleNamespace(t=t, kind="gps"), FrameEvent(t, jpeg), SimpleNamespace(t=t + 0.05, kind="compass")]
     out = list(odometry_ahead(iter(events), SimpleNamespace(odometry=vo), depth=3))
     assert [ev for ev, _ in out] == events                   # every event, in order
     made = [job.result() for ev, job in out if isinstance(ev, FrameEvent)]
@@ -128,3 +128,35 @@ def test_replay_odometry_ahead_gives_the_serial_steps_in_stream_order(drive, ste
         assert (a.t0, a.t1, a.motion.forward_m, a.motion.right_m, a.motion.yaw_rad, a.motion.points) == \
             (b.t0, b.t1, b.motion.forward_m, b.motion.right_m, b.motion.yaw_rad, b.motion.points)
         np.testing.assert_array_equal(a.motion.cov, b.motion.cov)
+
+
+def test_replay_odometry_ahead_holds_back_little_and_stops_its_worker_when_closed(drive):
+    """A stretch without frames is handed on within ``span_s`` of the stream, not held for
+    frames that do not come; closing the generator early drops the steps not begun and ends
+    the worker thread."""
+    import threading
+    from types import SimpleNamespace
+
+    from edge.loop.events import FrameEvent
+    from edge.loop.replay import odometry_ahead
+
+    vo = VisualOdometry(CameraIntrinsics.from_json(Intrinsics().to_json()), HEIGHT_M)
+    read = []
+
+    def stream():
+        for k in range(200):                                 # 10 s of compass, then the frames
+            read.append(k)
+            yield SimpleNamespace(t=0.05 * k, kind="compass")
+        for t, jpeg, _, _ in drive:
+            yield FrameEvent(10.0 + t, jpeg)
+
+    gen = odometry_ahead(stream(), SimpleNamespace(odometry=vo), depth=4, span_s=1.0)
+    first, job = next(gen)
+    assert first.t == 0.0 and job is None
+    assert len(read) <= 1.0 / 0.05 + 2                       # a second of the stream read ahead, no more
+    for ev, job in gen:
+        if isinstance(ev, FrameEvent):
+            assert job.result() is None                      # the first frame: nothing to pair with
+            break
+    gen.close()
+    assert not any(t.name.startswith("odometry") for t in threading.enumerate())

@@ -172,3 +172,23 @@ def test_two_models_a_survey_bias_apart_are_tied_back(street_views):
     shifts, post = solve_shifts(np.array([m.sigma_m for m in models]), links)
     assert shifts[1] == pytest.approx(-bias[:2], abs=0.4) and np.hypot(*shifts[0]) < 0.2
     assert post[1] < 1.0
+
+
+def test_without_a_prior_structure_alone_verifies_only_its_few_candidates(street):
+    """The global search that names structure's keyframes stops at ``structure.place_matches``
+    (3) verified places when no configured method uses the place fix; with ``place`` configured
+    the fix is the full search's. The real recognizer runs; the calls are only recorded."""
+    suite, renderer, area, heading = street
+    img, e, n = _query(renderer, area, -6.5, -1.0, heading)
+    both = LocalizationSuite(find_suite(ROOT / "models"), map_dir=suite.map.root, methods=("structure", "place"))
+    asked = []
+    for s in (suite, both):
+        real = s.place.query
+        s.place.query = lambda *a, _real=real, **k: asked.append(k.get("enough")) or _real(*a, **k)
+        try:
+            out = s.localize(img).estimates
+        finally:
+            del s.place.query
+        assert math.hypot(out["structure"].east_m - e, out["structure"].north_m - n) < 0.3
+    assert asked == [3, None]
+    assert "place" in out                      # the configured place method still gets its fix

@@ -15,8 +15,10 @@ steps a serial replay would.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import heapq
+import itertools
 import math
 import sys
 import time
@@ -40,6 +42,7 @@ from .vision import VisionResult, VisionStage
 
 PROGRESS_EVERY_S = 30.0
 ODOMETRY_AHEAD = 4        # frames whose odometry step is under way before the loop takes the first
+ODOMETRY_AHEAD_S = 1.0    # ... and at most this much of the stream (s) held back for them
 
 
 @dataclass(frozen=True)
@@ -229,10 +232,12 @@ class ReplayDriver:
             self.rt.loop.handle(VisionEvent(t_done, result))
 
 
-def odometry_ahead(events, runtime: Runtime, depth: int = ODOMETRY_AHEAD):
+def odometry_ahead(events, runtime: Runtime, depth: int = ODOMETRY_AHEAD, span_s: float = ODOMETRY_AHEAD_S):
     """(event, the frame's odometry step under way or None) for each event, in order: frames'
     steps run on one worker thread (in frame order, so the odometry's state is a serial run's),
-    ``depth`` frames ahead of the consumer; none once ``runtime.odometry`` is off."""
+    up to ``depth`` frames and ``span_s`` seconds of events ahead of the consumer (a stream
+    without frames is not held back); none once ``runtime.odometry`` is off. Close it (it is a
+    generator) to stop the worker: the steps not begun are dropped."""
     if runtime.odometry is None:
         yield from ((ev, None) for ev in events)
         return
@@ -246,14 +251,14 @@ def odometry_ahead(events, runtime: Runtime, depth: int = ODOMETRY_AHEAD):
                 job = pool.submit(runtime.odometry.step, ev.frame, ev.t)
                 frames += 1
             buf.append((ev, job))
-            while frames > depth:
+            while buf and (frames > depth or ev.t - buf[0][0].t > span_s):
                 item = buf.popleft()
                 frames -= item[1] is not None
                 yield item
         while buf:
             yield buf.popleft()
         pool.shutdown(wait=True)                 # every step handed out is made
-    finally:                                     # closed early: the steps not begun are dropped
+    finally:
         pool.shutdown(wait=True, cancel_futures=True)
 
 
@@ -292,18 +297,21 @@ def replay_session(path: str | Path, cfg: LoopConfig | None = None, models_dir: 
     next_progress = PROGRESS_EVERY_S
     try:
         trace.nmea_in = NmeaReader()
-        for ev, step in odometry_ahead(merged(reader, t0_ns, camera=camera, nmea=trace.nmea_in), rt):
-            if ev.t > duration + 1.0:
-                break
-            driver.run_until(ev.t)
-            if speed is not None:
-                lag = wall0 + ev.t / speed - time.perf_counter()
-                if lag > 0:
-                    time.sleep(lag)
-            driver.feed(ev, step)
-            if progress and ev.t >= next_progress:
-                _progress(ev.t, duration, time.perf_counter() - wall0, rt.loop)
-                next_progress += PROGRESS_EVERY_S
+        # the stream is cut before the odometry reads ahead: nothing past the end is read or stepped
+        stream = itertools.takewhile(lambda e: e.t <= duration + 1.0,
+                                     merged(reader, t0_ns, camera=camera, nmea=trace.nmea_in))
+        events = odometry_ahead(stream, rt) if camera else ((ev, None) for ev in stream)
+        with contextlib.closing(events):
+            for ev, step in events:
+                driver.run_until(ev.t)
+                if speed is not None:
+                    lag = wall0 + ev.t / speed - time.perf_counter()
+                    if lag > 0:
+                        time.sleep(lag)
+                driver.feed(ev, step)
+                if progress and ev.t >= next_progress:
+                    _progress(ev.t, duration, time.perf_counter() - wall0, rt.loop)
+                    next_progress += PROGRESS_EVERY_S
         driver.finish(duration)
     finally:
         trace.wall_s = time.perf_counter() - wall0
