@@ -184,6 +184,7 @@ class LocalizationSuite:
                                        "the map holds no structure (edge map build with the mapping extra)")
             wanted.discard("structure")
         self.methods = [m for m in ALL_METHODS if m in wanted]
+        self.place_used = bool(wanted & PLACE_USERS)   # a method uses the place fix itself
         needs_detector = wanted & {"frcnn_ffnn", "geometric", "edge", "edge_compass", "landmarks"}
         self.detector = Detector(member("detector"), threads=threads) if needs_detector else None
         self.score_threshold = float(cfg.get("score_threshold", 0.5))
@@ -302,12 +303,12 @@ class LocalizationSuite:
             with _timed(spent, "edge_cnn"):
                 cnn = self._edge_cnn(image_bgr, out.estimates)
         place, place_matches = None, []
-        # with structure and a prior, the place match is needed only by the methods that use it
-        place_used = bool(set(self.methods) & PLACE_USERS)
-        if self.place is not None and "place" not in skip and (place_used or prior is None):
+        # the place match where a method uses it, or (its matches) where structure has no prior
+        candidates_only = not self.place_used and self.structure is not None and prior is None
+        if self.place is not None and "place" not in skip and (self.place_used or candidates_only):
             with _timed(spent, "place"):
                 place, place_matches = self._place(image_bgr, exclude_survey_image, prior, cnn, out.estimates,
-                                                   candidates_only=not place_used)
+                                                   candidates_only=candidates_only)
         if self.structure is not None:
             with _timed(spent, "structure"):
                 self._structure(image_bgr, prior, place_matches, out.estimates)
@@ -344,8 +345,8 @@ class LocalizationSuite:
             fix = self.place.query(image_bgr, exclude=exclude, shortlist=prior.position)
         if fix is None:                          # nothing near the filter's position: look everywhere
             hint = None if cnn is None else (cnn.east_m, cnn.north_m, cnn.sigma_m)
-            enough = self.structure_place_matches if candidates_only and self.structure is not None else None
-            fix = self.place.query(image_bgr, exclude=exclude, prior=hint, enough=enough)
+            fix = self.place.query(image_bgr, exclude=exclude, prior=hint,
+                                   enough=self.structure_place_matches if candidates_only else None)
         if fix is None:
             return None, []
         pose = Pose(fix.east_m, fix.north_m, fix.heading_deg, fix.sigma_m * self.k_place_pos,

@@ -201,20 +201,20 @@ class ReplayDriver:
                 self.next_out += self.period
 
     def feed(self, event, odometry: Future | None = None) -> None:
-        """One event; ``odometry``: the frame's odometry step under way (:func:`odometry_ahead`),
-        else the step is made here."""
+        """One event; ``odometry``: a frame's odometry step under way (:func:`odometry_ahead`;
+        None where odometry is off)."""
         if isinstance(event, FrameEvent):
             self.trace.frames += 1
             self.latest = event              # a frame never taken is simply replaced (frames - frames_taken)
             self.rt.loop.handle(FrameEvent(event.t, None))      # the camera is alive (the loop's watch)
-            if self.rt.odometry is not None:   # every frame, at once: its few ms are not modelled
+            if self.rt.odometry is not None and odometry is not None:   # every frame: its few ms are not modelled
                 self._odometry(event, odometry)
         else:
             self.rt.loop.handle(event)
 
-    def _odometry(self, event: FrameEvent, under_way: Future | None) -> None:
+    def _odometry(self, event: FrameEvent, under_way: Future) -> None:
         try:
-            step = under_way.result() if under_way is not None else self.rt.odometry.step(event.frame, event.t)
+            step = under_way.result()
         except ValueError as exc:          # frames its intrinsics do not describe: off, said once
             print(f"edge replay: visual odometry off: {exc}", file=sys.stderr)
             self.rt.loop.counts["odometry_off"] += 1
