@@ -33,7 +33,8 @@ the member models, the fusion settings and its own street (the datum and declina
 intrinsics, the landmark map and the place database the simulated street's models were trained
 with). A map (:class:`~edge.map.folder.MapFolder`, ``edge map build``) replaces the place: its
 datum, declination, camera, landmarks, place database and footprint; the models trained on the
-suite's street (``PLACE_BOUND``: they regress its coordinates) are then left out.
+suite's street (``PLACE_BOUND``: they regress its coordinates) are then left out, unless the map
+is of that street (its footprint holds the suite's survey places: the shipped ``maps/sim-street``).
 
 Evidence: ``landmarks`` associates detections with a prior (the caller's, else this frame's
 place match), never with a regressor's guess, so detections alone never make a fix; every
@@ -70,6 +71,7 @@ PLACE_USERS = frozenset({"place", "edge", "edge_compass", "landmarks"})   # the 
 EDGE_METHODS = ("edge_cnn", "place", "geometric", "edge", "edge_compass", "landmarks", "structure")
 ALL_METHODS = PAPER_METHODS + EDGE_METHODS
 PLACE_BOUND = ("frcnn_ffnn", "cnn", "alexnet", "edge_cnn")   # trained on the suite's street: its coordinates
+STREET_COVERED = 0.9   # of the suite's survey places inside a map's footprint: the map is of its street
 
 
 @dataclass
@@ -173,8 +175,11 @@ class LocalizationSuite:
         self.missing = {m: member(m) for m in PAPER_METHODS
                         if methods is None and not member(m).is_file()}
         wanted -= set(self.missing)
-        # on a map of another place, the models that regress the suite's street say nothing
-        self.place_bound_left_out = sorted(wanted & set(PLACE_BOUND)) if self.map is not None else []
+        # on a map of another place, the models that regress the suite's street say nothing; on a
+        # map of their street (the shipped one, built from its surveys) they are kept
+        self.map_of_street = self.map is not None and self._map_covers_street(cfg, root)
+        self.place_bound_left_out = sorted(wanted & set(PLACE_BOUND)) \
+            if self.map is not None and not self.map_of_street else []
         wanted -= set(self.place_bound_left_out)
         # structure needs a map that holds it: left out otherwise (the reason kept for the report)
         has_structure = self.map is not None and "structure" in self.map.manifest["files"]
@@ -196,7 +201,8 @@ class LocalizationSuite:
         self.alexnet = WholeImageRegressor(member("alexnet"), threads=threads) if "alexnet" in wanted else None
         needs_edge_cnn = wanted & {"edge_cnn", "place", "edge", "edge_compass", "landmarks"}   # place: its prior
         # its guess is the place search's hint on its own street only; on a map of another place it says nothing
-        self.edge_cnn = EdgeCNN(member("edge_cnn"), threads=threads) if needs_edge_cnn and self.map is None else None
+        self.edge_cnn = EdgeCNN(member("edge_cnn"), threads=threads) \
+            if needs_edge_cnn and (self.map is None or self.map_of_street) else None
         place_cfg = cfg.get("place", {})
         self.place = None
         if self.map is not None:
@@ -243,6 +249,34 @@ class LocalizationSuite:
         self.camera_width = int(cam["width"])
         self.camera = CameraIntrinsics.from_json(cam)        # of the frames it localizes
         self.combine = CombineSettings.from_suite(cfg)
+
+    def _map_covers_street(self, cfg: dict, root: Path) -> bool:
+        """Is the map of the suite's own street? Where :data:`STREET_COVERED` of the places
+        the suite's survey images were taken (its place database's poses, the street the
+        regressors learnt) lie inside the map's footprint."""
+        db_file = root / cfg["models"]["place"]
+        if not db_file.is_file():
+            return False
+        d = cfg["datum"]
+        street = Datum(float(d["lat_deg"]), float(d["lon_deg"]), float(d.get("alt_m", 0.0)))
+        with np.load(db_file, allow_pickle=False) as z:
+            poses = np.asarray(z["poses"], np.float64)
+        if not len(poses):
+            return False
+        inside = 0
+        for e, n in poses[:, :2]:
+            lat, lon = local_to_geodetic(float(e), float(n), street)
+            inside += self.map.footprint.contains(*geodetic_to_local(lat, lon, self.datum))
+        self._street_datum = street
+        return inside >= STREET_COVERED * len(poses)
+
+    def _street_to_map(self, east_m: float, north_m: float) -> tuple[float, float]:
+        """ENU metres of the suite's street's datum to those of the map's (an identity without a map)."""
+        if self.map is None:
+            return east_m, north_m
+        lat, lon = local_to_geodetic(east_m, north_m, self._street_datum)
+        e, n = geodetic_to_local(lat, lon, self.datum)
+        return float(e), float(n)
 
     # -- frames -------------------------------------------------------------------------
     def _estimate(self, method: str, pose: Pose, source: str, support: int = 0,
@@ -331,7 +365,8 @@ class LocalizationSuite:
 
     def _edge_cnn(self, image_bgr, est: dict) -> Pose:
         c = self.edge_cnn.estimate(image_bgr)
-        pose = Pose(c["east_m"], c["north_m"], c["heading_deg"], c["sigma_m"], c["sigma_heading_deg"])
+        e, n = self._street_to_map(c["east_m"], c["north_m"])    # it regresses its street's ENU
+        pose = Pose(e, n, c["heading_deg"], c["sigma_m"], c["sigma_heading_deg"])
         if "edge_cnn" in self.methods:
             est["edge_cnn"] = self._estimate("edge_cnn", pose, "edge_cnn")
         return pose

@@ -104,7 +104,7 @@ def _compass(cfg: LoopConfig) -> list[str]:
 
 def _models(cfg: LoopConfig) -> list[str]:
     from ..detection.manifest import entry_for, load_manifest, manifest_path_for
-    from ..localization.suite import find_suite
+    from ..localization.suite import PAPER_METHODS, find_suite
 
     models = cfg.vision.models
     if not Path(models).is_dir():
@@ -113,8 +113,24 @@ def _models(cfg: LoopConfig) -> list[str]:
         suite = find_suite(models)
         load_manifest(manifest_path_for(suite))
         entry_for(suite)
-    except (OSError, ValueError) as exc:
+        members = json.loads(Path(suite).read_text())
+        names = {k: v for k, v in members["models"].items() if k not in PAPER_METHODS}   # theirs may be left out
+        names["landmark_map"] = members["landmark_map"]
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
         return [f"vision.models {models}: {exc}"]
+    # every member the street's methods load, whether this configuration's methods use it or not
+    # (a map with structure needs none of them: a folder that breaks on a change of methods is
+    # refused now, not then)
+    missing = []
+    for key, name in names.items():
+        try:
+            f = Path(models) / str(name).format(precision=cfg.vision.precision)
+        except (KeyError, IndexError, ValueError):
+            return [f"vision.models {models}: member {key!r} ({name!r}) is not a file name"]
+        if not f.is_file():
+            missing.append(f"{key} ({f.name})")
+    if missing:
+        return [f"vision.models {models}: the suite's members missing: {', '.join(missing)}"]
     return []
 
 
