@@ -24,21 +24,29 @@ sys.path.insert(0, str(ROOT / "scripts"))
 from eval_maps import MAPS, edge, render  # noqa: E402
 
 
+def _from_root(path: Path) -> Path:
+    """``path`` as the edge commands, run from the repository root, are given it: relative there
+    where it lies inside the repository (the map's manifest records it), else absolute."""
+    path = path.resolve()
+    return path.relative_to(ROOT) if path.is_relative_to(ROOT) else path
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--out", default="out/maps-default/sim-street", help="the map folder (replaced)")
-    ap.add_argument("--sessions", default="data/sessions", help="where the survey drives are (rendered if missing)")
+    ap.add_argument("--out", default=str(ROOT / "out" / "maps-default" / "sim-street"), help="the map folder (replaced)")
+    ap.add_argument("--sessions", default=str(ROOT / "data" / "sessions"),
+                    help="where the survey drives are (rendered if missing)")
     ap.add_argument("--workers", type=int, default=2, help="rendering processes")
     args = ap.parse_args(argv)
-    sessions = Path(args.sessions)
+    sessions = Path(args.sessions).resolve()
     sessions.mkdir(parents=True, exist_ok=True)
-    surveys = [render(sessions, seed, grade, args.workers) for seed, grade in MAPS["rtk"]]
-    out = Path(args.out)
+    surveys = [_from_root(render(sessions, seed, grade, args.workers)) for seed, grade in MAPS["rtk"]]
+    out = Path(args.out).resolve()
     if out.exists():
         shutil.rmtree(out)
     print(f"building {out} from {', '.join(str(p) for p in surveys)} (COLMAP on one thread)...",
           file=sys.stderr, flush=True)
-    r = edge("map", "build", *surveys, "--out", out, "--threads", 1, "--name", "sim-street")
+    r = edge("map", "build", *surveys, "--out", _from_root(out), "--threads", 1, "--name", "sim-street")
     sys.stderr.write(r.stderr[-2000:])
     print(r.stdout, end="")
     return r.returncode

@@ -34,7 +34,8 @@ intrinsics, the landmark map and the place database the simulated street's model
 with). A map (:class:`~edge.map.folder.MapFolder`, ``edge map build``) replaces the place: its
 datum, declination, camera, landmarks, place database and footprint; the models trained on the
 suite's street (``PLACE_BOUND``: they regress its coordinates) are then left out, unless the map
-is of that street (its footprint holds the suite's survey places: the shipped ``maps/sim-street``).
+is of that street (its footprint holds the suite's survey places: one built from the street's
+survey drives, ``scripts/build_street_map.py``).
 
 Evidence: ``landmarks`` associates detections with a prior (the caller's, else this frame's
 place match), never with a regressor's guess, so detections alone never make a fix; every
@@ -141,30 +142,20 @@ class LocalizationSuite:
             raise ValueError(f"{self.file}: no member {', '.join(unknown)} to replace "
                              f"(members: {', '.join(cfg['models'])})")
         cfg["models"] = {**cfg["models"], **members}
-        for key, name in cfg["models"].items():
-            if not isinstance(name, str) or not name:
-                raise ValueError(f"{self.file}: member {key!r} is not a file name")
-            try:
-                name.format(precision=precision)
-            except (KeyError, IndexError, ValueError):
-                raise ValueError(f"{self.file}: member {key!r} ({name!r}) may hold no placeholder but "
-                                 "{precision}") from None
+        files = member_files(self.file, cfg["models"], precision)
         self.config = cfg
         root = self.file.parent
         self.map = MapFolder.load(map_dir) if map_dir else None
+        d = cfg["datum"]
+        self.street_datum = Datum(float(d["lat_deg"]), float(d["lon_deg"]), float(d.get("alt_m", 0.0)))  # its ENU
         if self.map is not None:
             self.datum, self.declination_deg = self.map.datum, self.map.declination_deg
         else:
-            d = cfg["datum"]
-            self.datum = Datum(float(d["lat_deg"]), float(d["lon_deg"]), float(d.get("alt_m", 0.0)))
-            self.declination_deg = float(cfg["declination_deg"])
+            self.datum, self.declination_deg = self.street_datum, float(cfg["declination_deg"])
         self.precision = precision
         # a built map's own error (its survey GPS's bias, averaged): part of every fix made in it
         self.map_sigma_m = float((self.map.manifest.get("stats") or {}).get("georegistration_sigma_m", 0.0)) \
             if self.map is not None else 0.0
-
-        def member(name):
-            return root / cfg["models"][name].format(precision=precision)
 
         wanted = set(methods or ALL_METHODS)
         unknown = wanted - set(ALL_METHODS)
@@ -172,8 +163,8 @@ class LocalizationSuite:
             raise ValueError(f"unknown methods {sorted(unknown)}; known: {', '.join(ALL_METHODS)}")
         # by default, a paper method whose model is not in the folder (AlexNet's is too big to
         # ship) is left out and named in ``missing``; asked for by name, it is an error
-        self.missing = {m: member(m) for m in PAPER_METHODS
-                        if methods is None and not member(m).is_file()}
+        self.missing = {m: files[m] for m in PAPER_METHODS
+                        if methods is None and not files[m].is_file()}
         wanted -= set(self.missing)
         # on a map of another place, the models that regress the suite's street say nothing; on a
         # map of their street (the shipped one, built from its surveys) they are kept
@@ -191,17 +182,17 @@ class LocalizationSuite:
         self.methods = [m for m in ALL_METHODS if m in wanted]
         self.place_used = bool(wanted & PLACE_USERS)   # a method uses the place fix itself
         needs_detector = wanted & {"frcnn_ffnn", "geometric", "edge", "edge_compass", "landmarks"}
-        self.detector = Detector(member("detector"), threads=threads) if needs_detector else None
+        self.detector = Detector(files["detector"], threads=threads) if needs_detector else None
         self.score_threshold = float(cfg.get("score_threshold", 0.5))
-        self.ffnn = PaperFFNN(member("frcnn_ffnn"), threads=threads) if "frcnn_ffnn" in wanted else None
+        self.ffnn = PaperFFNN(files["frcnn_ffnn"], threads=threads) if "frcnn_ffnn" in wanted else None
         if self.ffnn is not None and list(self.ffnn.entry.get("classes", [])) != list(self.detector.classes):
             raise ValueError(f"{self.ffnn.path.name} was trained on the classes {self.ffnn.entry.get('classes')}, "
                              f"the detector finds {self.detector.classes}: its 72 input slots would not match")
-        self.cnn = WholeImageRegressor(member("cnn"), threads=threads) if "cnn" in wanted else None
-        self.alexnet = WholeImageRegressor(member("alexnet"), threads=threads) if "alexnet" in wanted else None
+        self.cnn = WholeImageRegressor(files["cnn"], threads=threads) if "cnn" in wanted else None
+        self.alexnet = WholeImageRegressor(files["alexnet"], threads=threads) if "alexnet" in wanted else None
         needs_edge_cnn = wanted & {"edge_cnn", "place", "edge", "edge_compass", "landmarks"}   # place: its prior
         # its guess is the place search's hint on its own street only; on a map of another place it says nothing
-        self.edge_cnn = EdgeCNN(member("edge_cnn"), threads=threads) \
+        self.edge_cnn = EdgeCNN(files["edge_cnn"], threads=threads) \
             if needs_edge_cnn and (self.map is None or self.map_of_street) else None
         place_cfg = cfg.get("place", {})
         self.place = None
@@ -257,24 +248,19 @@ class LocalizationSuite:
         db_file = root / cfg["models"]["place"]
         if not db_file.is_file():
             return False
-        d = cfg["datum"]
-        street = Datum(float(d["lat_deg"]), float(d["lon_deg"]), float(d.get("alt_m", 0.0)))
         with np.load(db_file, allow_pickle=False) as z:
-            poses = np.asarray(z["poses"], np.float64)
+            poses = np.asarray(z["poses"], np.float64).reshape(-1, 3)
         if not len(poses):
             return False
-        inside = 0
-        for e, n in poses[:, :2]:
-            lat, lon = local_to_geodetic(float(e), float(n), street)
-            inside += self.map.footprint.contains(*geodetic_to_local(lat, lon, self.datum))
-        self._street_datum = street
+        east, north = geodetic_to_local(*local_to_geodetic(poses[:, 0], poses[:, 1], self.street_datum), self.datum)
+        inside = sum(self.map.footprint.contains(float(e), float(n)) for e, n in zip(east, north))
         return inside >= STREET_COVERED * len(poses)
 
     def _street_to_map(self, east_m: float, north_m: float) -> tuple[float, float]:
         """ENU metres of the suite's street's datum to those of the map's (an identity without a map)."""
-        if self.map is None:
+        if self.datum == self.street_datum:
             return east_m, north_m
-        lat, lon = local_to_geodetic(east_m, north_m, self._street_datum)
+        lat, lon = local_to_geodetic(east_m, north_m, self.street_datum)
         e, n = geodetic_to_local(lat, lon, self.datum)
         return float(e), float(n)
 
@@ -465,6 +451,22 @@ def _timed(spent: dict, stage: str):
         yield
     finally:
         spent[stage] = time.perf_counter() - t0
+
+
+def member_files(suite_file, models: dict, precision: str) -> dict[str, Path]:
+    """Each member's file (key as in the suite file's ``models``; in its folder, ``{precision}``
+    filled in); ValueError naming the member where a name is not a file name."""
+    suite_file = Path(suite_file)
+    out = {}
+    for key, name in models.items():
+        if not isinstance(name, str) or not name:
+            raise ValueError(f"{suite_file}: member {key!r} is not a file name")
+        try:
+            out[key] = suite_file.parent / name.format(precision=precision)
+        except (KeyError, IndexError, ValueError):
+            raise ValueError(f"{suite_file}: member {key!r} ({name!r}) may hold no placeholder but "
+                             "{precision}") from None
+    return out
 
 
 def find_suite(models_dir) -> Path:

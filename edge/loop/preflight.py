@@ -104,7 +104,7 @@ def _compass(cfg: LoopConfig) -> list[str]:
 
 def _models(cfg: LoopConfig) -> list[str]:
     from ..detection.manifest import entry_for, load_manifest, manifest_path_for
-    from ..localization.suite import PAPER_METHODS, find_suite
+    from ..localization.suite import PAPER_METHODS, find_suite, member_files
 
     models = cfg.vision.models
     if not Path(models).is_dir():
@@ -114,21 +114,14 @@ def _models(cfg: LoopConfig) -> list[str]:
         load_manifest(manifest_path_for(suite))
         entry_for(suite)
         members = json.loads(Path(suite).read_text())
-        names = {k: v for k, v in members["models"].items() if k not in PAPER_METHODS}   # theirs may be left out
-        names["landmark_map"] = members["landmark_map"]
+        files = member_files(suite, {**members["models"], "landmark_map": members["landmark_map"]},
+                             cfg.vision.precision)
     except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
         return [f"vision.models {models}: {exc}"]
     # every member the street's methods load, whether this configuration's methods use it or not
     # (a map with structure needs none of them: a folder that breaks on a change of methods is
-    # refused now, not then)
-    missing = []
-    for key, name in names.items():
-        try:
-            f = Path(models) / str(name).format(precision=cfg.vision.precision)
-        except (KeyError, IndexError, ValueError):
-            return [f"vision.models {models}: member {key!r} ({name!r}) is not a file name"]
-        if not f.is_file():
-            missing.append(f"{key} ({f.name})")
+    # refused now, not then); the paper's may be left out
+    missing = [f"{key} ({f.name})" for key, f in files.items() if key not in PAPER_METHODS and not f.is_file()]
     if missing:
         return [f"vision.models {models}: the suite's members missing: {', '.join(missing)}"]
     return []
