@@ -42,6 +42,7 @@ from .tie import PlacedModel, find_links, placement_sigma_m, solve_shifts
 
 MIN_TRACK = 3               # observations a 3D point needs to enter the map
 MAX_POINT_ERROR_PX = 2.0    # mean reprojection error a 3D point may have
+MIN_TRIANGULATION_DEG = 0.5  # the angle between a new 3D point's rays COLMAP needs (its default: 1.5)
 MIN_KEPT_KEYFRAMES = 10     # a model left with fewer keyframes placed consistently is refused
 HEADING_RESIDUAL_DEG = 3.0  # a keyframe whose placed heading is further than this (or 3 robust sigma of the
                             # model's) from its compass heading is where the model bends: left out
@@ -267,6 +268,11 @@ def _reconstruct(pycolmap, keyframes, camera, pair_radius_m, neighbours, feature
     opts.mapper.abs_pose_refine_focal_length = False
     opts.mapper.abs_pose_refine_extra_params = False
     opts.mapper.init_min_tri_angle = 4.0        # a street drive looks forward: small angles
+    # a point seen along the drive's own axis has a small angle between its rays: COLMAP's 1.5 degree
+    # minimum kept 60-110 points a keyframe on the simulated street, and the robot's matches fell
+    # short of a fix where the map was thin (docs/maps.md); 0.5 degrees keeps more of them
+    opts.mapper.filter_min_tri_angle = MIN_TRIANGULATION_DEG
+    opts.triangulation.min_angle = MIN_TRIANGULATION_DEG
     opts.mapper.init_min_num_inliers = 50
     opts.mapper.abs_pose_min_num_inliers = 20
     opts.min_model_size = 10
