@@ -13,7 +13,7 @@ def register(groups) -> None:
     p.add_argument("--receiver", metavar="PRESET", help="the GPS receiver preset (bu353s4, ublox-m8, phone-grade; "
                    "default: the configuration's gps.receiver, else bu353s4)")
     p.add_argument("--map", metavar="MAPDIR", help="the map to localize in (edge map build; default: the "
-                   "configuration's vision.map, else the models' own simulated street)")
+                   "configuration's vision.map, shipped: maps/sim-street; '': the models' own street)")
     pace = p.add_mutually_exclusive_group()
     pace.add_argument("--speed", type=float, help="pace against the wall clock (1 = real time)")
     pace.add_argument("--fast", action="store_true", help="as fast as the machine allows (the default)")
@@ -50,7 +50,7 @@ def cmd_replay(args) -> int:
         eprint(f"edge replay: {args.session}: {integrity.summary()}; replaying the {integrity.messages} "
                f"messages intact")
     cfg = load_config(args.config, args.receiver) if args.config else default_config(args.receiver)
-    if args.map:
+    if args.map is not None:                      # --map '': the models' own street
         cfg.vision.map = args.map
     if args.methods or args.fuse:
         cfg.vision.on_map = "configured"          # asked for by name: they hold on a map too

@@ -1,11 +1,10 @@
-"""The simulated street as a built map (issue 13): the candidate for the street the default
-configuration localizes in (today the models' own: docs/maps.md, Known limits), built by the
-user's own command, ``edge map build``, from two simulated survey drives of the street's
-sidewalks (seed 100: area1, seed 101: area2) recorded with an RTK-grade receiver (``edge
-simulate session --scenario survey --gps-grade rtk``, 5 frames/s, as long as each seed's route
-takes).
+"""The simulated street as a built map (issue 13): the shipped map, ``maps/sim-street``, the
+street the default configuration localizes in (``vision.map``), built by the user's own
+command, ``edge map build``, from two simulated survey drives of the street's sidewalks (seed
+100: area1, seed 101: area2) recorded with an RTK-grade receiver (``edge simulate session
+--scenario survey --gps-grade rtk``, 5 frames/s, as long as each seed's route takes).
 
-    .venv/bin/python scripts/build_street_map.py [--out out/maps-default/sim-street] [--sessions data/sessions]
+    .venv/bin/python scripts/build_street_map.py [--out maps/sim-street] [--sessions data/sessions]
 
 The surveys are rendered where missing (``scripts/eval_maps.py``'s ``rtk`` map, the same
 files). COLMAP runs on one thread, so the same surveys give the same map, bit for bit; the
@@ -33,7 +32,7 @@ def _from_root(path: Path) -> Path:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--out", default=str(ROOT / "out" / "maps-default" / "sim-street"), help="the map folder (replaced)")
+    ap.add_argument("--out", default=str(ROOT / "maps" / "sim-street"), help="the map folder (replaced)")
     ap.add_argument("--sessions", default=str(ROOT / "data" / "sessions"),
                     help="where the survey drives are (rendered if missing)")
     ap.add_argument("--workers", type=int, default=2, help="rendering processes")
