@@ -411,6 +411,16 @@ def test_a_bad_map_option_is_checked_like_the_key(rig, capsys):
     assert rc == 2 and len(lines) == 1 and lines[0].startswith("edge run: vision.map: ")
 
 
+def test_an_empty_map_option_picks_the_models_own_street(rig, capsys):
+    """``--map ''`` overrides the configured map (here one that is not there) with none: the
+    models' own street, which the check loads."""
+    path = rig.write(with_(rig, vision={"models": str(MODELS), "map": str(rig.tmp / "no-map")}))
+    rc, lines = _check(rig, path, capsys, "--check")
+    assert rc == 2 and lines[0].startswith("edge run: vision.map: "), lines
+    rc, lines = _check(rig, path, capsys, "--check", "--map", "")
+    assert rc == 0 and lines == [f"edge run: {path} is valid and every device is present"], lines
+
+
 START_SAMPLE = ("tcp-99999", "serial-baud-zero", "qmc-at-75-hz", "rate-nan", "stage-latency-nan", "sink-twice",
                 "manifest-sha-not-hex", "manifest-a-list", "map-sha-not-hex", "calibration-not-json",
                 "calibration-incomplete", "output-folder-missing", "pty-over-a-file", "mcap-folder-missing",
