@@ -26,6 +26,8 @@ MIN_DEPRESSION = 0.02    # rays less than about 1 deg below the horizon: left ou
 PLAIN_ITERATIONS = 3     # Gauss-Newton's first steps unweighted, then Huber's weights
 CONVERGED = 1e-7         # a step below this (m, rad) ends the iterations
 NOT_CONVERGED = 1e-4     # a last step above this after all of them: no solution
+HALVINGS = 12            # a step that raises the loss is halved up to this often (from far off, a full
+                         # Gauss-Newton step overshoots and the iterations wander)
 MAX_CONDITION = 1e10     # the normal equations' condition number beyond which the points fix nothing
 
 
@@ -102,6 +104,14 @@ def _yaw(w: np.ndarray, f_axis: np.ndarray, r_axis: np.ndarray) -> float:
     return math.atan2(float(forward2 @ r_axis), float(forward2 @ f_axis))
 
 
+def _loss(r: np.ndarray, huber: float | None) -> float:
+    """Half the sum of squares of the residuals ``r``, or Huber's loss with that threshold."""
+    a = np.abs(r)
+    if huber is None:
+        return 0.5 * float(a @ a)
+    return float(np.sum(np.where(a <= huber, 0.5 * a * a, huber * a - 0.5 * huber * huber)))
+
+
 def solve_planar_motion(pts1: np.ndarray, xy2: np.ndarray, normal: np.ndarray, huber: float = 2e-3,
                         iterations: int = 20) -> PlanarMotion | None:
     """The motion that takes frame 1's ground points ``pts1`` (camera frame 1, m) to their images
@@ -134,6 +144,13 @@ def solve_planar_motion(pts1: np.ndarray, xy2: np.ndarray, normal: np.ndarray, h
         if not np.all(np.isfinite(lhs)) or np.linalg.cond(lhs) > MAX_CONDITION:
             return None
         step = -np.linalg.solve(lhs, jac.T @ (w * r0))
+        threshold = None if it <= PLAIN_ITERATIONS else huber
+        loss = _loss(r0, threshold)
+        for _ in range(HALVINGS):
+            trial = _project(p + step, pts1, f_axis, r_axis)
+            if np.all(np.isfinite(trial)) and _loss((trial - xy2).ravel(), threshold) <= loss:
+                break
+            step = 0.5 * step
         p += step
         if np.abs(step).max() < CONVERGED:
             break
