@@ -13,7 +13,7 @@ def register(groups) -> None:
     p.add_argument("--receiver", metavar="PRESET", help="the GPS receiver preset (bu353s4, ublox-m8, phone-grade; "
                    "default: the configuration's gps.receiver, else bu353s4)")
     p.add_argument("--map", metavar="MAPDIR", help="the map to localize in (edge map build; default: the "
-                   "configuration's vision.map, else the models' own simulated street; '': that street)")
+                   "configuration's vision.map, shipped: maps/sim-street; '': the models' own street)")
     pace = p.add_mutually_exclusive_group()
     pace.add_argument("--speed", type=float, help="pace against the wall clock (1 = real time)")
     pace.add_argument("--fast", action="store_true", help="as fast as the machine allows (the default)")

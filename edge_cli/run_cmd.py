@@ -36,7 +36,7 @@ def cmd_bench_service(args) -> int:
 def register(groups) -> None:
     p = groups.add_parser("run", help="run the loop on the robot: camera, GPS, compass in; NMEA out")
     p.add_argument("--config", required=True, help="the loop configuration (TOML; see systemd/edge.toml)")
-    p.add_argument("--map", metavar="MAPDIR", help="the map to localize in (edge map build; overrides vision.map; '': the models' own street)")
+    p.add_argument("--map", metavar="MAPDIR", help="the map to localize in (edge map build; overrides vision.map, shipped: maps/sim-street; '': the models' own street)")
     p.add_argument("--receiver", metavar="PRESET", help="the GPS receiver preset (bu353s4, ublox-m8, phone-grade; "
                    "overrides gps.receiver): sets the GPS noise, the filter's bias model and the alarm rate")
     p.add_argument("--check", action="store_true", help="validate the configuration and what it needs here (devices, files, "

@@ -1,9 +1,8 @@
-"""The simulated street as a built map (issue 13): ``maps/sim-street``, shipped beside the
-models' own street, which the default configuration still localizes in (``vision.map`` empty;
-why: docs/maps.md, Known limits), built by the user's own command, ``edge map build``, from
-two simulated survey drives of the street's sidewalks (seed 100: area1, seed 101: area2)
-recorded with an RTK-grade receiver (``edge simulate session --scenario survey --gps-grade
-rtk``, 5 frames/s, as long as each seed's route takes).
+"""The simulated street as a built map (issue 13): the shipped map, ``maps/sim-street``, the
+street the default configuration localizes in (``vision.map``), built by the user's own
+command, ``edge map build``, from two simulated survey drives of the street's sidewalks (seed
+100: area1, seed 101: area2) recorded with an RTK-grade receiver (``edge simulate session
+--scenario survey --gps-grade rtk``, 5 frames/s, as long as each seed's route takes).
 
     .venv/bin/python scripts/build_street_map.py [--out maps/sim-street] [--sessions data/sessions]
 

@@ -1,5 +1,7 @@
-"""``edge replay`` on a simulated session, through the shipped models: the report's numbers,
-its plots, and an output session that Foxglove can open."""
+"""``edge replay`` on a simulated session, through the shipped models on their own street
+(``--map ''``: the street methods, the detector and the landmarks, which the default map's
+structure alone does not run; the default map is the demo's, tests/test_cli.py): the report's
+numbers, its plots, and an output session that Foxglove can open."""
 
 from __future__ import annotations
 
@@ -26,7 +28,7 @@ def replayed(tmp_path_factory):
     out = work / "out.mcap"
     stdout = io.StringIO()
     with contextlib.redirect_stdout(stdout):          # the command in-process: no process boundary tested
-        rc = main(["replay", str(session), "--models", str(ROOT / "models"), "--fast", "--out", str(out),
+        rc = main(["replay", str(session), "--models", str(ROOT / "models"), "--map", "", "--fast", "--out", str(out),
                    "--report", str(work / "report"), "--json", "--quiet"])
     assert rc == 0
     return json.loads(stdout.getvalue()), work, summary

@@ -44,14 +44,16 @@ def test_gpsd_reads_the_service_as_a_fix_and_sigterm_stops_it(tmp_path):
     listener = threading.Thread(target=listen, daemon=True)
     listener.start()
     try:
-        result = run_check(seconds=12, models=str(ROOT / "models"), workdir=str(tmp_path / "work"),
+        # 14 s: on the shipped map the clip's 6 s stretch (area 1's first metres) gives vision no
+        # fix strong enough to place the filter, so the first fix waits for GPS's 5 s of good epochs
+        result = run_check(seconds=14, models=str(ROOT / "models"), workdir=str(tmp_path / "work"),
                            progress=lambda *a: None, notify_socket=sock_path, watchdog_s=2.0)
     finally:
         done.set()
         listener.join(1.0)
         sock.close()
-    # no fix until the filter has a trusted source (GPS after 5 s of good epochs, or a landmark
-    # fix), then a 3D fix in every report
+    # no fix until the filter has a trusted source (GPS after 5 s of good epochs, or a vision fix
+    # strong enough to place it), then a 3D fix in every report
     assert result["tpv_with_fix"] >= 20 and result["modes_after_first_fix"] == [3], result
     assert result["tpv_before_first_fix"] <= 8 * 5, result       # within 8 s at 5 Hz
     assert result["fix_span_s"] >= 6 and result["max_offset_from_gps_m"] < 30

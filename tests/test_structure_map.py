@@ -2,13 +2,14 @@
 simulator's own geometry (each keyframe's SIFT features at the depth the renderer saw, so the
 map is exact and what is tested is the localization, not the reconstruction), loaded by the
 localization suite, and frames between the keyframes localized against it: with the filter's
-prior, without one (the place match chooses the keyframes), and refused in a place the map does
-not hold."""
+prior, without one (a vote of the frame's features over every map point chooses the keyframes),
+with a prior that is wrong, and refused in a place the map does not hold."""
 
 from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -93,6 +94,7 @@ def _query(renderer, area, u, v, heading, seed=99):
 def test_a_frame_between_keyframes_is_localized_with_the_filters_prior(street):
     suite, renderer, area, heading = street
     assert suite.structure is not None and suite.methods == ["structure"]
+    assert suite.place is None                                   # structure alone runs no place search
     for u, v, dh in ((-10.5, -0.4, 3.0), (2.3, -1.8, -4.0)):
         img, e, n = _query(renderer, area, u, v, heading + dh)
         prior = Prior(e + 3.0, n - 2.0, 4.0, heading, 10.0)      # the filter a few metres off
@@ -101,16 +103,41 @@ def test_a_frame_between_keyframes_is_localized_with_the_filters_prior(street):
         assert math.hypot(est.east_m - e, est.north_m - n) < 0.3
         assert abs((est.heading_deg - (heading + dh) + 180) % 360 - 180) < 1.0
         assert est.source == "structure" and est.support >= 20 and 0.3 <= est.sigma_m < 1.0
-        assert "place" not in timings                            # the prior chose the keyframes
+        assert set(timings) == {"detector", "structure"}
 
 
-def test_without_a_prior_the_place_match_chooses_the_keyframes(street):
+def test_without_a_prior_the_vote_over_every_map_point_chooses_the_keyframes(street):
     suite, renderer, area, heading = street
-    img, e, n = _query(renderer, area, -6.5, -1.0, heading)
-    timings = {}
-    est = suite.localize(img, timings=timings).estimates.get("structure")
-    assert "place" in timings
+    u = -6.5                                                     # keyframe 17 and 18 are at -7 and -6
+    img, e, n = _query(renderer, area, u, -1.0, heading)
+    pts, desc = suite.structure.features(img)
+    places = suite.structure.candidates_anywhere(desc)
+    assert places and 17 in places[0] and 18 in places[0] and len(places[0]) == 7
+    est = suite.localize(img).estimates.get("structure")
     assert est is not None and math.hypot(est.east_m - e, est.north_m - n) < 0.3
+
+
+def test_a_filter_placed_wrong_does_not_hide_the_right_place(street):
+    """The filter placed 25 m up the street with a confident sigma (a multipath fix it started
+    on): the keyframes near it do not see this view, and the vote still finds where it is."""
+    suite, renderer, area, heading = street
+    img, e, n = _query(renderer, area, 5.0, -1.0, heading)
+    wrong = Prior(*area.to_enu(-20.0, -1.0).tolist(), 3.0, heading, 5.0)
+    assert set(suite.structure_keyframes(wrong)).isdisjoint(range(26, 33))
+    est = suite.localize(img, prior=wrong).estimates["structure"]
+    assert math.hypot(est.east_m - e, est.north_m - n) < 0.3
+
+
+def test_where_the_vote_names_no_place_the_prior_chooses(street_views, tmp_path):
+    """With no voted place to try (``vote_places`` 0: the configured search, not a stand-in), the
+    keyframes near the filter's prior are the candidates; with neither, no fix."""
+    _, renderer, _, area, heading, *_ = street_views
+    suite = _street_map(street_views, tmp_path / "street")
+    suite.structure.cfg = replace(suite.structure.cfg, vote_places=0)
+    img, e, n = _query(renderer, area, -10.5, -0.4, heading)
+    assert "structure" not in suite.localize(img).estimates
+    est = suite.localize(img, prior=Prior(e + 3.0, n - 2.0, 4.0, heading, 10.0)).estimates["structure"]
+    assert math.hypot(est.east_m - e, est.north_m - n) < 0.3
 
 
 def test_a_place_the_map_does_not_hold_gives_no_fix(street):
@@ -174,21 +201,11 @@ def test_two_models_a_survey_bias_apart_are_tied_back(street_views):
     assert post[1] < 1.0
 
 
-def test_without_a_prior_structure_alone_verifies_only_its_few_candidates(street):
-    """The global search that names structure's keyframes stops at ``structure.place_matches``
-    (3) verified places when no configured method uses the place fix; with ``place`` configured
-    the fix is the full search's. The real recognizer runs; the calls are only recorded."""
+def test_with_the_place_method_configured_its_fix_comes_beside_structures(street):
     suite, renderer, area, heading = street
     img, e, n = _query(renderer, area, -6.5, -1.0, heading)
     both = LocalizationSuite(find_suite(ROOT / "models"), map_dir=suite.map.root, methods=("structure", "place"))
-    asked = []
-    for s in (suite, both):
-        real = s.place.query
-        s.place.query = lambda *a, _real=real, **k: asked.append(k.get("enough")) or _real(*a, **k)
-        try:
-            out = s.localize(img).estimates
-        finally:
-            del s.place.query
-        assert math.hypot(out["structure"].east_m - e, out["structure"].north_m - n) < 0.3
-    assert asked == [3, None]
-    assert "place" in out                      # the configured place method still gets its fix
+    timings = {}
+    out = both.localize(img, timings=timings).estimates
+    assert "place" in timings and "place" in out
+    assert math.hypot(out["structure"].east_m - e, out["structure"].north_m - n) < 0.3

@@ -176,6 +176,10 @@ class StructureConfig:
     max_height_error_m: float = 1.0  # against the keyframes' camera height
     pixel_sigma_floor: float = 0.7   # px: the residual sigma is at least this
     features: int = 1000
+    # the search without a prior (:meth:`StructureLocalizer.candidates_anywhere`)
+    vote_ratio: float = 0.9          # a feature votes where its nearest map point beats the second by this
+    vote_neighbours: int = 3         # a voted place: a keyframe and this many survey neighbours either side
+    vote_places: int = 2             # the best voted places tried, in order
 
 
 def _pose_outputs(rvec: np.ndarray, tvec: np.ndarray) -> np.ndarray:
@@ -193,20 +197,58 @@ class StructureLocalizer:
         self.sift = SiftFeatures(self.cfg.features)
         self.matcher = cv2.BFMatcher(cv2.NORM_L2)
         self._desc = structure.descriptors.astype(np.float32)
+        self._index = None                      # every map point's descriptor (built on the first search)
+        self._keyframe_of_seen = np.repeat(np.arange(len(structure.starts) - 1), np.diff(structure.starts))
+
+    def candidates_anywhere(self, desc: np.ndarray) -> list[np.ndarray]:
+        """Keyframe sets to try without a prior, the best first: each feature's nearest map point
+        (of all of them; an approximate k-d tree search) votes for the keyframes that see it, where
+        it is nearer than ``vote_ratio`` times the second nearest; a place is a window of
+        ``vote_neighbours`` survey neighbours either side, scored by the votes it holds, and the
+        ``vote_places`` best that do not overlap are returned. The pose is still the PnP's: the vote
+        only says where to look. (On the shipped street's repeat drives it names the candidates
+        that fix a pose more often than the keyframes nearest the true position do, in half the
+        time of a place search.)"""
+        c, k = self.cfg, len(self.map.starts) - 1
+        if len(desc) < 2 or len(self.map) < 2 or k == 0:
+            return []
+        if self._index is None:
+            cv2.setRNGSeed(0)                   # the trees' random splits: the same search on every run
+            self._index = cv2.flann_Index(self._desc, {"algorithm": 1, "trees": 4})
+        idx, dist = self._index.knnSearch(desc.astype(np.float32), 2, params={"checks": 32})
+        ok = (idx[:, 0] >= 0) & (dist[:, 0] < c.vote_ratio ** 2 * dist[:, 1])    # squared L2 distances
+        voted = np.zeros(len(self.map), bool)
+        voted[idx[ok, 0]] = True
+        votes = np.bincount(self._keyframe_of_seen[voted[self.map.seen]], minlength=k).astype(np.float64)
+        w = c.vote_neighbours
+        score = np.convolve(votes, np.ones(2 * w + 1), mode="same")
+        out = []
+        for _ in range(c.vote_places):
+            best = int(np.argmax(score))
+            if score[best] < c.min_inliers:     # fewer votes than a fix needs inliers
+                break
+            out.append(np.arange(max(best - w, 0), min(best + w + 1, k)))
+            score[max(best - 2 * w, 0):best + 2 * w + 1] = 0.0
+        return out
 
     def locate(self, image: np.ndarray, keyframes) -> StructureFix | None:
         """The camera's pose from the points the given keyframes see; None where the matches do
         not fix it (too few, inconsistent, or a pose no robot's camera takes)."""
-        c = self.cfg
+        keyframes = np.asarray(keyframes, np.int64)
+        cand = self.map.points_of(keyframes)
+        if len(cand) < self.cfg.min_inliers:       # no features computed for keyframes that hold too few points
+            return None
+        pts, desc = self.features(image)
+        return self._solve(pts, desc, keyframes, cand)
+
+    def features(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """An image's SIFT points (n, 2) px (continuous, in the map camera's pixels: the image
+        is resized to its width) and descriptors (n, 128) uint8, for :meth:`solve`."""
         if image.shape[1] != self.width:
             h = round(image.shape[0] * self.width / image.shape[1])
             image = cv2.resize(image, (self.width, h), interpolation=cv2.INTER_AREA)
-        keyframes = np.asarray(keyframes, np.int64)
-        cand = self.map.points_of(keyframes)
-        if len(cand) < c.min_inliers:              # no features computed for keyframes that hold too few points
-            return None
         pts, desc, _, _ = self.sift.detect(image)
-        return self._solve(pts, desc, keyframes, cand)
+        return pts, desc
 
     def solve(self, pts: np.ndarray, desc: np.ndarray, keyframes) -> StructureFix | None:
         """The pose from features (points (n, 2) px, continuous; descriptors (n, 128) uint8)."""

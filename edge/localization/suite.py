@@ -16,9 +16,10 @@ Methods (keys):
   compass;
 - ``edge_compass``: the same with the compass reading as the heading measurement;
 - ``structure``: the camera's pose from the image's features matched to a built map's 3D points
-  (PnP with RANSAC, :mod:`.structure`); the keyframes whose points are candidates are those
-  near the caller's prior, else those this frame's place match found; the pose is the matches'
-  alone. Only with a map that holds structure (``edge map build``, COLMAP);
+  (PnP with RANSAC, :mod:`.structure`); the keyframes whose points are candidates are those a
+  vote of the frame's features over every map point names, else those near the caller's prior;
+  the pose is the matches' alone. Only with a map that holds structure (``edge map build``,
+  COLMAP);
 - ``landmarks``: the pose the detected landmarks alone fix, the association (which mapped
   landmark each detection is) chosen with a prior (the caller's filter prior, else the place
   fix) and vetoed where the landmarks alone put the pose outside that
@@ -204,9 +205,10 @@ class LocalizationSuite:
                 entry_for(db_file)
             entry_for(map_file)                      # the surveyed map is checked like a model
         db = None
-        if wanted & {"place", "edge", "edge_compass", "landmarks", "structure"}:   # structure: candidates without a prior
+        if wanted & {"place", "edge", "edge_compass", "landmarks", "structure"}:   # structure: the keyframes' poses
             db = PlaceDatabase.load(db_file)
-            self.place = PlaceRecognizer(db, **place_cfg.get("recognizer", {}))
+            if self.place_used:
+                self.place = PlaceRecognizer(db, **place_cfg.get("recognizer", {}))
         self.landmarks = load_landmark_map(map_file)
         self.structure = None
         if "structure" in wanted:
@@ -214,9 +216,6 @@ class LocalizationSuite:
             self.structure = StructureLocalizer(StructureMap.load(self.map.file("structure")), self.map.camera,
                                                 StructureConfig(**st.get("localizer", {})))
             self.structure_candidates = int(st.get("candidates", 20))
-            # without a prior, the place matches that name structure's candidates: the most voted
-            # this many verified (the 12 of a place fix cost 50 ms a frame; 3 fix as often, as well)
-            self.structure_place_matches = int(st.get("place_matches", 3))
             self.structure_floor = (float(st.get("min_sigma_m", 0.3)), float(st.get("min_sigma_heading_deg", 0.5)))
             self.keyframe_poses = db.poses
             self.keyframe_has_points = np.diff(self.structure.map.starts) > 0   # reconstructed and kept
@@ -322,16 +321,13 @@ class LocalizationSuite:
         if self.edge_cnn is not None and "edge_cnn" not in skip:
             with _timed(spent, "edge_cnn"):
                 cnn = self._edge_cnn(image_bgr, out.estimates)
-        place, place_matches = None, []
-        # the place match where a method uses it, or (its matches) where structure has no prior
-        candidates_only = not self.place_used and self.structure is not None and prior is None
-        if self.place is not None and "place" not in skip and (self.place_used or candidates_only):
+        place = None
+        if self.place is not None and "place" not in skip and self.place_used:
             with _timed(spent, "place"):
-                place, place_matches = self._place(image_bgr, exclude_survey_image, prior, cnn, out.estimates,
-                                                   candidates_only=candidates_only)
+                place = self._place(image_bgr, exclude_survey_image, prior, cnn, out.estimates)
         if self.structure is not None:
             with _timed(spent, "structure"):
-                self._structure(image_bgr, prior, place_matches, out.estimates)
+                self._structure(image_bgr, prior, out.estimates)
         if self.detector is not None or "geometric" in self.methods:
             with _timed(spent, "geometric"):
                 self._geometric(obs, place, cnn, prior, compass_deg, out.estimates)
@@ -358,45 +354,53 @@ class LocalizationSuite:
         return pose
 
     def _place(self, image_bgr, exclude: str | None, prior: Prior | None, cnn: Pose | None,
-               est: dict, candidates_only: bool = False) -> tuple[Pose | None, list]:
-        """The place fix as a pose, and the verified matches behind it (structure's candidates).
-        ``candidates_only``: no method uses the fix, only structure its matches (fewer verified)."""
+               est: dict) -> Pose | None:
+        """The place fix as a pose (the filter's prior shortlists its candidates, else the edge
+        CNN's guess weighs them)."""
         fix = None
         if prior is not None:                    # the filter's position shortlists, weighs nothing
             fix = self.place.query(image_bgr, exclude=exclude, shortlist=prior.position)
         if fix is None:                          # nothing near the filter's position: look everywhere
             hint = None if cnn is None else (cnn.east_m, cnn.north_m, cnn.sigma_m)
-            fix = self.place.query(image_bgr, exclude=exclude, prior=hint,
-                                   enough=self.structure_place_matches if candidates_only else None)
+            fix = self.place.query(image_bgr, exclude=exclude, prior=hint)
         if fix is None:
-            return None, []
+            return None
         pose = Pose(fix.east_m, fix.north_m, fix.heading_deg, fix.sigma_m * self.k_place_pos,
                     fix.sigma_heading_deg * self.k_place_heading, fix.support)
         if "place" in self.methods:
             est["place"] = self._estimate("place", pose, "place", fix.support)
-        return pose, fix.matches
+        return pose
 
-    def structure_keyframes(self, prior: Prior | None, place_matches=()) -> np.ndarray:
-        """The keyframes whose 3D points are this frame's candidates: near the prior (within 3
+    def structure_keyframes(self, prior: Prior) -> np.ndarray:
+        """The keyframes near the prior whose 3D points are this frame's candidates: within 3
         sigma + 10 m, facing within 60 degrees where the prior's heading is known to 30, and
-        holding points: reconstructed in a model that was kept), the nearest first; without a
-        prior, the keyframes a place match verified and their neighbours in the survey."""
+        holding points (reconstructed in a model that was kept), the nearest first."""
         poses = self.keyframe_poses
-        if prior is not None:
-            d = np.hypot(poses[:, 0] - prior.east_m, poses[:, 1] - prior.north_m)
-            ok = (d <= 3.0 * prior.sigma_m + 10.0) & self.keyframe_has_points
-            if prior.heading_sigma_deg < 30.0:
-                ok &= np.abs(wrap_180(poses[:, 2] - prior.heading_deg)) < 60.0
-            idx = np.flatnonzero(ok)
-            return idx[np.argsort(d[idx], kind="stable")][: self.structure_candidates]
-        near = {j for m in place_matches for j in range(m.index - 3, m.index + 4) if 0 <= j < len(poses)}
-        return np.array(sorted(near), np.int64)
+        d = np.hypot(poses[:, 0] - prior.east_m, poses[:, 1] - prior.north_m)
+        ok = (d <= 3.0 * prior.sigma_m + 10.0) & self.keyframe_has_points
+        if prior.heading_sigma_deg < 30.0:
+            ok &= np.abs(wrap_180(poses[:, 2] - prior.heading_deg)) < 60.0
+        idx = np.flatnonzero(ok)
+        return idx[np.argsort(d[idx], kind="stable")][: self.structure_candidates]
 
-    def _structure(self, image_bgr, prior: Prior | None, place_matches: list, est: dict) -> None:
-        keyframes = self.structure_keyframes(prior, place_matches if prior is None else ())
-        if len(keyframes) == 0:
-            return
-        f = self.structure.locate(image_bgr, keyframes)
+    def _structure(self, image_bgr, prior: Prior | None, est: dict) -> None:
+        """The structure fix: the candidates a vote of the frame's features over every map point
+        names (:meth:`~.structure.StructureLocalizer.candidates_anywhere`), so a filter that is
+        wrong (placed on a multipath fix, say) cannot hide the right place; where they fix
+        nothing, the keyframes near the filter's prior. Either way the pose is the matches' own."""
+        st = self.structure
+        pts, desc = st.features(image_bgr)
+        tried = np.zeros(0, np.int64)
+        f, keyframes = None, tried
+        for keyframes in st.candidates_anywhere(desc):
+            tried = np.union1d(tried, keyframes)
+            f = st.solve(pts, desc, keyframes)
+            if f is not None:
+                break
+        if f is None and prior is not None:
+            keyframes = self.structure_keyframes(prior)
+            if len(keyframes) and not np.isin(keyframes, tried).all():
+                f = st.solve(pts, desc, keyframes)
         if f is None:
             return
         floor_m, floor_h = self.structure_floor
@@ -404,9 +408,9 @@ class LocalizationSuite:
         # the points' own placement error where the map states it (models tied to the long ones
         # keep less of the survey's bias than the map's sigma says of every place): the model
         # most inliers belong to, else the candidate keyframes' median
-        model, sigma = f.model, self.structure.map.model_sigma_m(f.model)
+        model, sigma = f.model, st.map.model_sigma_m(f.model)
         if sigma is None:
-            model, sigma = None, self.structure.map.placement_sigma_m(keyframes)
+            model, sigma = None, st.map.placement_sigma_m(keyframes)
         est["structure"] = self._estimate("structure", pose, "structure", f.inliers, sigma, model)
 
     def _geometric(self, obs: list[Observation], place: Pose | None, cnn: Pose | None, prior: Prior | None,

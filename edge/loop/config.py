@@ -137,8 +137,8 @@ DEFAULT_STAGE_LATENCY_MS = {"decode": 1.0, "detector": 11.0, "edge_cnn": 1.7, "p
 @dataclass
 class VisionConfig:
     models: str = "models"
-    map: str = ""               # a map folder (edge map build); empty: the models' own simulated street
-                                # (maps/sim-street is that street built from surveys: docs/maps.md)
+    map: str = "maps/sim-street"   # a map folder (edge map build): the shipped one is the simulated street
+                                # (scripts/build_street_map.py); empty: the models' own street (docs/maps.md)
     on_map: str = "structure"   # a map that holds structure: "structure" localizes against its 3D points alone
                                 # (methods, fuse and fuse_fallback set so; see VisionConfig.for_map);
                                 # "configured": the methods below. Giving methods, fuse or fuse_fallback
