@@ -3,7 +3,10 @@ map with ``edge map build``, measure its georegistration against the simulator's
 repeat drives against it and record the figures (commit, machine, command) as JSON.
 
     .venv/bin/python scripts/eval_maps.py [--maps one,three,rtk] [--repeat clear-s61,urban-canyon-s62]
-        [--render-only] [--record docs/results/maps.json] [--workers 2]
+        [--render-only] [--record docs/results/maps.json] [--workers 2] [--threads 1]
+
+Each map is built with COLMAP on ``--threads`` (default 1: the same map from the same surveys, bit
+for bit, so the record can be made again; every core builds faster and differently each time).
 
 Maps: ``one``: one consumer-GPS survey per area (seeds 100: area1, 101: area2); ``three``: three
 per area (100, 102, 104; 101, 103, 105); ``rtk``: seeds 100 and 101 with an RTK-grade receiver.
@@ -258,6 +261,8 @@ def main() -> int:
     ap.add_argument("--render-only", action="store_true")
     ap.add_argument("--replay-args", default="", help="more arguments for edge replay (e.g. '--methods "
                     "place,landmarks': the fused method and its place match only)")
+    ap.add_argument("--threads", type=int, default=1, help="COLMAP's threads for each build (default 1: the "
+                    "same map from the same surveys, bit for bit; -1: every core, faster, not repeatable)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--replay-workers", type=int, default=2, help="replays run side by side (default 2)")
     ap.add_argument("--ab", action="store_true",
@@ -299,7 +304,7 @@ def main() -> int:
             import shutil
             shutil.rmtree(map_dir)
         print(f"building map {name} from {len(surveys)} surveys...", file=sys.stderr, flush=True)
-        r = edge("map", "build", *surveys, "--out", map_dir, "--json")
+        r = edge("map", "build", *surveys, "--out", map_dir, "--json", "--threads", args.threads)
         if r.returncode:
             raise SystemExit(r.stderr)
         build = json.loads(r.stdout)

@@ -16,8 +16,8 @@ Methods (keys):
   compass;
 - ``edge_compass``: the same with the compass reading as the heading measurement;
 - ``structure``: the camera's pose from the image's features matched to a built map's 3D points
-  (PnP with RANSAC, :mod:`.structure`); the keyframes whose points are candidates are those a
-  vote of the frame's features over every map point names, else those near the caller's prior;
+  (PnP with RANSAC, :mod:`.structure`); the keyframes whose points are candidates are those
+  near the caller's prior, else those a vote of the frame's features over every map point names;
   the pose is the matches' alone. Only with a map that holds structure (``edge map build``,
   COLMAP);
 - ``landmarks``: the pose the detected landmarks alone fix, the association (which mapped
@@ -384,23 +384,26 @@ class LocalizationSuite:
         return idx[np.argsort(d[idx], kind="stable")][: self.structure_candidates]
 
     def _structure(self, image_bgr, prior: Prior | None, est: dict) -> None:
-        """The structure fix: the candidates a vote of the frame's features over every map point
+        """The structure fix: the keyframes near the filter's prior first, where it offers one;
+        where they fix nothing, the candidates a vote of the frame's features over every map point
         names (:meth:`~.structure.StructureLocalizer.candidates_anywhere`), so a filter that is
-        wrong (placed on a multipath fix, say) cannot hide the right place; where they fix
-        nothing, the keyframes near the filter's prior. Either way the pose is the matches' own."""
+        wrong (placed on a multipath fix, say) cannot hide the right place. Either way the pose is
+        the matches' own: the prior chooses where to look and weighs nothing."""
         st = self.structure
         pts, desc = st.features(image_bgr)
-        tried = np.zeros(0, np.int64)
-        f, keyframes = None, tried
-        for keyframes in st.candidates_anywhere(desc):
-            tried = np.union1d(tried, keyframes)
-            f = st.solve(pts, desc, keyframes)
-            if f is not None:
-                break
-        if f is None and prior is not None:
+        f, keyframes = None, np.zeros(0, np.int64)
+        if prior is not None:
             keyframes = self.structure_keyframes(prior)
-            if len(keyframes) and not np.isin(keyframes, tried).all():
+            if len(keyframes):
                 f = st.solve(pts, desc, keyframes)
+        if f is None:
+            tried = keyframes
+            for keyframes in st.candidates_anywhere(desc):
+                if np.isin(keyframes, tried).all():
+                    continue
+                f = st.solve(pts, desc, keyframes)
+                if f is not None:
+                    break
         if f is None:
             return
         floor_m, floor_h = self.structure_floor

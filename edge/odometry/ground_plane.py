@@ -128,8 +128,8 @@ def solve_planar_motion(pts1: np.ndarray, xy2: np.ndarray, normal: np.ndarray, h
     eps = 1e-6
     jac = None
     it = 0
+    proj = _project(p, pts1, f_axis, r_axis)
     for it in range(1, iterations + 1):
-        proj = _project(p, pts1, f_axis, r_axis)
         if not np.all(np.isfinite(proj)):
             return None
         r0 = (proj - xy2).ravel()
@@ -146,18 +146,20 @@ def solve_planar_motion(pts1: np.ndarray, xy2: np.ndarray, normal: np.ndarray, h
         step = -np.linalg.solve(lhs, jac.T @ (w * r0))
         threshold = None if it <= PLAIN_ITERATIONS else huber
         loss = _loss(r0, threshold)
+        accepted = None                             # the projection at the step taken: the next residuals
         for _ in range(HALVINGS):
             trial = _project(p + step, pts1, f_axis, r_axis)
             if np.all(np.isfinite(trial)) and _loss((trial - xy2).ravel(), threshold) <= loss:
+                accepted = trial
                 break
             step = 0.5 * step
         p += step
+        proj = accepted if accepted is not None else _project(p, pts1, f_axis, r_axis)
         if np.abs(step).max() < CONVERGED:
             break
     else:
         if np.abs(step).max() > NOT_CONVERGED:        # Huber's reweighting creeps, it does not wander
             return None
-    proj = _project(p, pts1, f_axis, r_axis)
     r0 = (proj - xy2).ravel()
     # the residuals' scale, robustly (a median of squares: 0.455 is chi-square(1)'s median)
     s2 = float(np.median(r0 ** 2) / 0.455)
