@@ -112,39 +112,3 @@ def test_a_turned_view_reports_the_turn(database):
         # content moved right: the camera turned left by about atan(dx / fx)
         assert fix.matches[0].yaw_deg == pytest.approx(-math.degrees(math.atan(dx / 228.5)), abs=2.5)
     assert checked >= len(gs) // 2
-
-
-def test_enough_stops_at_the_most_voted_verified_candidates(database, tmp_path):
-    """``enough``: the verification stops once that many candidates passed; what it found is
-    among the full search's verified candidates (structure's candidate places), and with
-    ``enough`` at the full count the fix is the full search's. The database: four survey
-    images, each seen four times a few pixels apart (so a query verifies several)."""
-    gs, _ = database
-    views, poses = [], []
-    for k, s in enumerate(gs.samples[:4]):
-        img = cv2.imread(str(s.image))
-        for dx in (0, 6, 12, 18):
-            shifted = cv2.warpAffine(img, np.float32([[1, 0, dx], [0, 1, 0]]), (320, 240), borderMode=cv2.BORDER_REPLICATE)
-            path = tmp_path / f"view-{k}-{dx}.png"
-            cv2.imwrite(str(path), shifted)
-            views.append(path)
-            poses.append((s.east_m, s.north_m, s.true_heading_deg))
-    cam = {"fx": 228.5, "fy": 228.5, "cx": 160.0, "cy": 120.0, "width": 320, "height": 240}
-    db = PlaceDatabase.build(views, np.array(poses), cam)
-    rec = PlaceRecognizer(db, candidates=8, use=8, cluster_m=1e9)   # one cluster: the fix keeps all
-    compared = 0
-    for s in gs.samples[:4]:
-        img = cv2.warpAffine(cv2.imread(str(s.image)), np.float32([[1, 0, 3], [0, 1, 0]]), (320, 240),
-                             borderMode=cv2.BORDER_REPLICATE)
-        full = rec.query(img)
-        some = rec.query(img, enough=2)
-        if full is None:
-            assert some is None
-            continue
-        verified = {m.index for m in full.matches}
-        assert some is not None and len(some.matches) == min(2, len(verified))
-        assert {m.index for m in some.matches} <= verified
-        again = rec.query(img, enough=len(verified))
-        assert [m.index for m in again.matches] == [m.index for m in full.matches]
-        compared += len(verified) > 2
-    assert compared >= 2

@@ -181,7 +181,7 @@ class PlaceRecognizer:
 
     def query(self, image_bgr: np.ndarray, exclude: str | None = None,
               prior: tuple[float, float, float] | None = None,
-              shortlist: tuple[float, float, float] | None = None, enough: int | None = None) -> PlaceFix | None:
+              shortlist: tuple[float, float, float] | None = None) -> PlaceFix | None:
         """The place of an image; ``exclude`` names a database image to leave out (a survey
         image queried against the others, for calibration and tests); ``prior`` (east m,
         north m, sigma m), an estimate independent of the caller's filter (the edge CNN's),
@@ -189,9 +189,7 @@ class PlaceRecognizer:
         the filter's estimate): only survey images within 3 sigma + ``cluster_m`` of it are
         candidates, and at most ``shortlist_candidates`` of them are verified (the loop's frame
         budget); it chooses candidates only and weighs nothing, so the fix stays a measurement
-        of its own. ``enough``: stop verifying (most voted first) once that many candidates
-        passed, for a caller that wants candidate places rather than the best fix (each check
-        is an essential matrix and a homography)."""
+        of its own."""
         if image_bgr.shape[1] != self.width:
             h = round(image_bgr.shape[0] * self.width / image_bgr.shape[1])
             image_bgr = cv2.resize(image_bgr, (self.width, h), interpolation=cv2.INTER_AREA)
@@ -216,8 +214,6 @@ class PlaceRecognizer:
         cands = [int(c) for c in np.argsort(-votes, kind="stable")[:n_cands] if votes[c] > 0]
         matches = []
         for c in cands:
-            if enough is not None and len(matches) >= enough:
-                break
             p_db, d_db = self.db.image(c)
             if len(d_db) < 8:
                 continue

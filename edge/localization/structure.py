@@ -231,16 +231,6 @@ class StructureLocalizer:
             score[max(best - 2 * w, 0):best + 2 * w + 1] = 0.0
         return out
 
-    def locate(self, image: np.ndarray, keyframes) -> StructureFix | None:
-        """The camera's pose from the points the given keyframes see; None where the matches do
-        not fix it (too few, inconsistent, or a pose no robot's camera takes)."""
-        keyframes = np.asarray(keyframes, np.int64)
-        cand = self.map.points_of(keyframes)
-        if len(cand) < self.cfg.min_inliers:       # no features computed for keyframes that hold too few points
-            return None
-        pts, desc = self.features(image)
-        return self._solve(pts, desc, keyframes, cand)
-
     def features(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """An image's SIFT points (n, 2) px (continuous, in the map camera's pixels: the image
         is resized to its width) and descriptors (n, 128) uint8, for :meth:`solve`."""
