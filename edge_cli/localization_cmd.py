@@ -36,6 +36,10 @@ def register(train_sub, eval_sub, bench_sub) -> None:
                         "standardised by their training mean and deviation (MATLAB's advice; folded back at export)")
     p.add_argument("--solver", choices=("sgdm", "adam"), default="sgdm",
                    help="cnn, alexnet: the optimiser (default sgdm, the paper's; adam: MATLAB's adam defaults)")
+    p.add_argument("--augment", choices=("none", "yaw-shift"), default="none",
+                   help="cnn, alexnet: none (default, the paper as written) or yaw-shift: each training image "
+                        "jittered in brightness and colour and shifted as a camera yawing in place sees it, the "
+                        "compass response turned by the same angle")
     p.add_argument("--lr", type=float, default=0.0,
                    help="cnn, alexnet: initial learning rate (default 1e-6, the paper's); divided by 10 every 20 epochs")
     p.add_argument("--labels", choices=("truth", "geotag"), default="truth",
@@ -109,7 +113,8 @@ def cmd_train(args) -> int:
         from edge_train.localization.cnn import CNNTrainConfig, CNNTrainer
         cfg = CNNTrainConfig(data=args.data, arch=method, work=str(work), epochs=args.epochs or 48,
                              seed=args.seed, threads=args.threads, stop_after=args.stop_after,
-                             responses=args.responses, lr=args.lr or 1e-6, solver=args.solver)
+                             responses=args.responses, lr=args.lr or 1e-6, solver=args.solver,
+                             augment=args.augment)
         if _trained(CNNTrainer(cfg), work):
             pipeline.ship_paper_cnn(work, args.data, models, args.name, command, progress=eprint)
     elif method == "edge-cnn":

@@ -143,6 +143,36 @@ def test_cnn_with_normalised_responses_and_adam_ships_degrees_and_its_training_h
     assert entries[0]["parity"]["fp32_vs_torch_max_abs"] < 1e-3          # degrees (the compass's at most)
 
 
+def test_cnn_yaw_shift_augmentation_turns_only_the_compass_response(tiny_sim_dataset, tmp_path):
+    """``augment="yaw-shift"``: every batch is new images with the same positions and a compass
+    response turned by at most the shift's angle at the network's input width; the setting is
+    part of the run (a resume with another refuses) and of the shipped procedure."""
+    from edge_train.localization.pipeline import ship_paper_cnn
+    work = tmp_path / "work"
+    cfg = CNNTrainConfig(data=str(tiny_sim_dataset), work=str(work), epochs=1, batch=4, lr=1e-3,
+                         responses="normalised", augment="yaw-shift")
+    t = CNNTrainer(cfg)
+    idx = np.arange(4)
+    x, y = t.batch(idx, np.random.default_rng(3))
+    x0, y0 = t.batch(idx, np.random.default_rng(4))
+    assert x.shape == (4, 3, 240, 320) and not torch.equal(x, x0)          # each draw augments anew
+    raw = y.numpy().astype(np.float64) * t.response_std + t.response_mean
+    assert np.allclose(raw[:, :2], t.raw[idx, :2], rtol=0, atol=1e-9)     # latitude, longitude untouched
+    turn = (raw[:, 2] - t.raw[idx, 2] + 180) % 360 - 180
+    assert np.all(np.abs(turn) <= math.degrees(math.atan(16 / t.fx_px)) + 1e-3) and np.any(np.abs(turn) > 0.01)
+    t.run()
+    with pytest.raises(ValueError, match="other settings"):
+        CNNTrainer(CNNTrainConfig(data=str(tiny_sim_dataset), work=str(work), epochs=1, batch=4, lr=1e-3,
+                                  responses="normalised"))
+    with pytest.raises(ValueError, match="augment must be"):
+        CNNTrainer(CNNTrainConfig(data=str(tiny_sim_dataset), work=str(tmp_path / "w2"), augment="flip"))
+    models = tmp_path / "models"
+    models.mkdir()
+    training = ship_paper_cnn(work, tiny_sim_dataset, models, "tiny", "edge train localizer ...",
+                              progress=lambda m: None)[0]["training"]
+    assert training["augment"] == "yaw-shift" and "augmented (yaw-shift" in training["procedure"]
+
+
 def test_a_diverging_cnn_run_is_a_one_line_error(tiny_sim_dataset, tmp_path):
     cfg = CNNTrainConfig(data=str(tiny_sim_dataset), work=str(tmp_path), epochs=1, batch=4, lr=1e6)
     with pytest.raises(ValueError, match="diverged"):

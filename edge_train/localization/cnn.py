@@ -31,6 +31,7 @@ from torch import nn
 
 from ..progress import log_line as _log
 from ..progress import start_run
+from .edge_cnn import augment, dataset_fx_320
 
 CNN_CONVS = [  # (filters, kernel, stride, padding); a pool follows the conv of the same index in CNN_POOLS
     (24, 5, 2, 2), (32, 5, 1, 2), (32, 4, 2, 1), (48, 3, 1, 1), (48, 3, 1, 1),
@@ -154,11 +155,17 @@ class CNNTrainConfig:
     responses: str = "raw"           # "raw": degrees as recorded (the paper as written); "normalised":
     #                                  each response standardised by its training mean and standard
     #                                  deviation (MATLAB's documented advice), folded back at export
+    augment: str = "none"            # "none" (the paper as written) or "yaw-shift": each training image
+    #                                  jittered in brightness, contrast and saturation and shifted as a
+    #                                  camera yawing in place would see it, the compass response turned by
+    #                                  the same angle (edge_cnn.augment); MATLAB's imageDataAugmenter's
+    #                                  translation, with the label kept exact
 
 
 RESPONSES = ("raw", "normalised")
+AUGMENTS = ("none", "yaw-shift")
 RESUME_MUST_MATCH = ("data", "arch", "epochs", "batch", "lr", "lr_drop_every", "lr_drop", "momentum", "l2",
-                     "seed", "limit", "responses", "solver")
+                     "seed", "limit", "responses", "solver", "augment")
 SOLVERS = ("sgdm", "adam")
 
 
@@ -180,7 +187,13 @@ class CNNTrainer:
             self.response_mean, self.response_std = raw.mean(axis=0), np.maximum(raw.std(axis=0), 1e-12)
         else:
             self.response_mean, self.response_std = np.zeros(raw.shape[1]), np.ones(raw.shape[1])
+        self.raw = raw
         self.targets = ((raw - self.response_mean) / self.response_std).astype(np.float32)
+        if cfg.augment not in AUGMENTS:
+            raise ValueError(f"augment must be one of {AUGMENTS}, not {cfg.augment!r}")
+        if cfg.augment != "none" and "compass_deg" not in cfg.targets:
+            raise ValueError("augment yaw-shift turns the compass response: the targets must include compass_deg")
+        self.fx_px = dataset_fx_320(cfg.data) * arch.input_hw[1] / 320.0   # at the network's input width
         mean = torch.from_numpy(self.images.mean(axis=0)).permute(2, 0, 1).float()
         self.model = arch(mean)
         if cfg.solver not in SOLVERS:
@@ -216,8 +229,7 @@ class CNNTrainer:
             losses = []
             for it in range(per_epoch):
                 idx = order[it * cfg.batch:(it + 1) * cfg.batch]
-                x = to_tensor(self.images[idx])
-                t = torch.from_numpy(self.targets[idx])
+                x, t = self.batch(idx, rng)
                 y = self.model(x)
                 loss = 0.5 * ((y - t) ** 2).sum(dim=1).mean()     # MATLAB regressionLayer: half-MSE
                 if not torch.isfinite(loss):
@@ -239,6 +251,18 @@ class CNNTrainer:
                            f"~{dt * (cfg.epochs - self.epoch) / 60:.0f} min left)")
             self.save()
         return self.model
+
+    def batch(self, idx: np.ndarray, rng: np.random.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+        """Images (N, 3, H, W) and training responses (N, outputs) of the samples ``idx``,
+        augmented where the configuration says so."""
+        if self.cfg.augment == "none":
+            return to_tensor(self.images[idx]), torch.from_numpy(self.targets[idx])
+        k = self.cfg.targets.index("compass_deg")
+        images, raw = np.empty_like(self.images[idx]), self.raw[idx].copy()
+        for j, i in enumerate(idx):
+            images[j], raw[j, k] = augment(self.images[i], float(self.raw[i, k]), rng, self.fx_px)
+        targets = ((raw - self.response_mean) / self.response_std).astype(np.float32)
+        return to_tensor(images), torch.from_numpy(targets)
 
     @property
     def finished(self) -> bool:
@@ -280,7 +304,8 @@ class CNNTrainer:
             w.writerows(self.history)
         units = "degrees²" if self.cfg.responses == "raw" else "normalised units²"
         plot_history(self.history, self.out / "curves.png",
-                     f"{self.cfg.arch}, {self.cfg.solver} lr {self.cfg.lr:g}, {self.cfg.responses} responses", units)
+                     f"{self.cfg.arch}, {self.cfg.solver} lr {self.cfg.lr:g}, {self.cfg.responses} responses"
+                     + (f", {self.cfg.augment}" if self.cfg.augment != "none" else ""), units)
 
 
 def plot_history(history, path: Path, title: str, units: str = "degrees²") -> None:

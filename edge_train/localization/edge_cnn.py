@@ -97,6 +97,18 @@ def yaw_shift(rgb: np.ndarray, heading_deg: float, dx_px: float, dy_px: float, f
     return out, (heading_deg - math.degrees(math.atan2(dx_px, fx_px))) % 360.0
 
 
+def dataset_fx_320(data) -> float:
+    """The data set's focal length in pixels at a 320 px wide image (its ``dataset.json``
+    camera; the simulated C920's 228.5 px where none is recorded)."""
+    import json
+    meta = Path(data) / "dataset.json"
+    if meta.is_file():
+        cam = json.loads(meta.read_text()).get("camera", {})
+        if "fx" in cam:
+            return float(cam["fx"]) * 320.0 / float(cam.get("width", 320))
+    return 228.5
+
+
 def augment(rgb: np.ndarray, heading_deg: float, rng: np.random.Generator, fx_px: float, max_shift_px: float = 16.0):
     """Photometric jitter, noise and a yaw-equivalent horizontal shift (heading follows)."""
     img = rgb.astype(np.float32)
@@ -177,19 +189,10 @@ class EdgeCNNTrainer:
         self.val_names = [s.image.name for s in va]
         centre = tuple(float(v) for v in self.y_tr[:, :2].mean(axis=0))
         self.model = EdgeLocalizerCNN(centre, cfg.pos_scale_m)
-        self.fx_small = self._fx() * INPUT_HW[1] / 320.0
+        self.fx_small = dataset_fx_320(cfg.data) * INPUT_HW[1] / 320.0
         self.opt = torch.optim.AdamW(self.model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
         self.epoch, self.history, self.elapsed_s, self.best = 0, [], 0.0, None
         self._resume()
-
-    def _fx(self) -> float:
-        import json
-        meta = Path(self.cfg.data) / "dataset.json"
-        if meta.is_file():
-            cam = json.loads(meta.read_text()).get("camera", {})
-            if "fx" in cam:
-                return float(cam["fx"]) * 320.0 / float(cam.get("width", 320))
-        return 228.5
 
     def _lr(self, it: int, total: int) -> float:
         warm = 100

@@ -159,14 +159,19 @@ def ship_paper_cnn(work, data, models, name: str, command: str, progress=print) 
                                                     "momentum", "l2", "seed")})
         responses = cfg.get("responses", "raw")
         solver = cfg.get("solver", "sgdm")
-        as_written = responses == "raw" and cfg["lr"] == 1e-6 and cfg["epochs"] == 48 and solver == "sgdm"
-        e["training"].update({"solver": solver, "loss": "half mean squared error (MATLAB regressionLayer)",
+        augment = cfg.get("augment", "none")
+        as_written = (responses == "raw" and cfg["lr"] == 1e-6 and cfg["epochs"] == 48 and solver == "sgdm"
+                      and augment == "none")
+        e["training"].update({"solver": solver, "augment": augment, "loss": "half mean squared error (MATLAB regressionLayer)",
                               "procedure": "the paper as written" if as_written else
                               "documented deviation: " + ", ".join(
                                   ([f"responses {responses} (training mean {np.round(state['response_mean'], 6).tolist()}, "
                                     f"deviation {np.round(state['response_std'], 6).tolist()}; undone after the last layer, in float64)"]
                                    if responses != "raw" else [])
                                   + ([f"solver {solver} (MATLAB's defaults)"] if solver != "sgdm" else [])
+                                  + (["training images augmented (yaw-shift: brightness and colour jitter, a shift "
+                                      "of up to 16 px as a camera yawing in place sees it, the compass response "
+                                      "turned by the same angle)"] if augment != "none" else [])
                                   + ([f"initial learning rate {cfg['lr']:g}"] if cfg["lr"] != 1e-6 else [])
                                   + ([f"{cfg['epochs']} epochs"] if cfg["epochs"] != 48 else [])),
                               "targets": f"recorded geotags, {responses} degrees", "train_images": len(gs),
