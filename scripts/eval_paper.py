@@ -130,7 +130,8 @@ def table2(data: str) -> dict:
                 "methods": {m: {k: v for k, v in r.items() if k in ("images", "coverage", "distance_m", "compass_deg",
                                                                     "latitude_deg", "longitude_deg")}
                             for m, r in res["methods"].items()},
-                "by_area": res.get("by_area"), "by_landmarks_in_view": res.get("by_landmarks_in_view"), "members": res.get("members"), "notes": res.get("notes"),
+                "by_area": res.get("by_area"), "by_landmarks_in_view": res.get("by_landmarks_in_view"),
+                "by_area_classes_in_view": res.get("by_area_classes_in_view"), "members": res.get("members"), "notes": res.get("notes"),
                 "refused_training_images": res.get("refused_training_images"), "images": res["images"]}
             for m in res["methods"]:
                 f = res["members"][{"frcnn_ffnn": "frcnn_ffnn"}.get(m, m)].format(precision=precision)
@@ -227,6 +228,16 @@ def write_page(rec: dict, page: Path, png: Path) -> None:
                 for g, v in groups.items():
                     lines.append(f"| {run} | {m} | {g} | {v['images']} | {_m(v['distance_mean_m'])} | "
                                  f"{_m(v['compass_mean_deg'])} |")
+        lines += ["", "### By what the labelled landmarks in view say about the area", "",
+                  "A class of one area only names the area (in this data set's world: "
+                  + _area_named(t2) + "); the other classes stand in both areas.", "",
+                  "| run | method | landmarks in view | images | mean distance (m) | mean compass (deg) |",
+                  "| --- | --- | --- | --- | --- | --- |"]
+        for run, r in t2["runs"].items():
+            for m, groups in ((r.get("by_area_classes_in_view") or {}).get("methods") or {}).items():
+                for g, v in groups.items():
+                    lines.append(f"| {run} | {m} | {g} | {v['images']} | {_m(v['distance_mean_m'])} | "
+                                 f"{_m(v['compass_mean_deg'])} |")
         sep = next((r["by_area"].get("centre_separation_m") for r in t2["runs"].values() if r.get("by_area")), None)
         if sep:
             lines += ["", f"The two areas' centres lie {sep:.0f} m apart."]
@@ -236,6 +247,17 @@ def write_page(rec: dict, page: Path, png: Path) -> None:
         lines += account(t2)
     lines += rec.get("notes_md", [])
     page.write_text("\n".join(lines) + "\n")
+
+
+def _area_classes(t2: dict) -> dict:
+    return next(((r.get("by_area_classes_in_view") or {}).get("classes") for r in t2["runs"].values()
+                 if (r.get("by_area_classes_in_view") or {}).get("classes")), {}) or {}
+
+
+def _area_named(t2: dict) -> str:
+    where = _area_classes(t2)
+    one = [f"{c} ({a[0]})" for c, a in where.items() if len(a) == 1]
+    return (", ".join(one) if one else "none") + f"; {sum(len(a) > 1 for a in where.values())} of {len(where)} classes in both"
 
 
 def account(t2: dict) -> list[str]:
@@ -267,6 +289,26 @@ def account(t2: dict) -> list[str]:
         out += ["", "Per area: " + "; ".join(f"{a}: {v['distance_mean_m']:.1f} m, "
                                              f"{100 * v['nearer_another_area']:.0f} % of estimates nearer the other "
                                              "area" for a, v in areas.items()) + "."]
+    named = ((run.get("by_area_classes_in_view") or {}).get("methods") or {}).get("frcnn_ffnn", {})
+    if named:
+        where = _area_classes(t2)
+        both = [c for c, a in where.items() if len(a) > 1]
+        out += ["", "The paper chose its areas so that their landmarks tell them apart: \"There are different "
+                "types of landmarks available in each area, which distinguished one experimental area from the "
+                f"another\" (Section 3.1.1). The simulated world does not: {len(both)} of its {len(where)} classes "
+                f"stand in both areas ({', '.join(both)}), and only {_area_named(t2).split(';')[0]} name one. "
+                "The FFNN's input is those classes' boxes, so where only classes of both areas are in view it "
+                "must guess between two places 250 m apart: " + "; ".join(
+                    f"{g}: {v['images']} images, {v['distance_mean_m']:.1f} m" for g, v in named.items()) + "."]
+        one = named.get("a class of one area only")
+        if one:
+            met = one["distance_mean_m"] <= 43.0
+            out += ["", f"With a class that names its area in view the FFNN is {one['distance_mean_m']:.1f} m off on "
+                    f"average ({'within' if met else 'above'} the 43 m target; the paper's figure is 28.5 m)"
+                    + (": the method works where the world gives it what the paper's world gave it. Over the whole "
+                       "test split the target is out of reach of a method that reads only the classes and boxes, "
+                       "because the simulated world's geometry, not the FFNN, decides which place a box of a "
+                       "shared class stands for." if met else ".")]
     return out
 
 

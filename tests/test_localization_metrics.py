@@ -66,3 +66,26 @@ def test_calibration_factor_makes_68_percent_fall_within(true_scale, seed):
     k = calibration_factor(err, sigma)
     assert within_sigma(err, k * sigma) == pytest.approx(0.6827, abs=0.01)
     assert k == pytest.approx(true_scale, rel=0.1)          # a Gaussian's 68 % point is one sigma
+
+
+def test_area_class_groups_say_which_images_the_classes_alone_place(tmp_path):
+    """A class that stands in one area only names that area; an image with only classes of
+    both areas cannot be placed by its classes; a data set without landmarks.json has no
+    grouping; the breakdown counts every scored image once."""
+    import json
+    from pathlib import Path
+    from types import SimpleNamespace
+
+    from edge_tools.localization.evaluation import AREA_CLASS_GROUPS, area_class_groups, group_breakdown
+    (tmp_path / "landmarks.json").write_text(json.dumps({"classes": ["Shop", "Sign"], "landmarks": [
+        {"cls": "Shop", "area": "area1"}, {"cls": "Sign", "area": "area1"}, {"cls": "Sign", "area": "area2"}]}))
+    samples = [SimpleNamespace(labels=np.array(lab, int)) for lab in ([1], [2, 2], [], [2, 1])]
+    gs = SimpleNamespace(root=tmp_path, classes=["Shop", "Sign"], samples=samples)
+    groups = area_class_groups(gs)
+    assert groups == [AREA_CLASS_GROUPS[0], AREA_CLASS_GROUPS[1], AREA_CLASS_GROUPS[2], AREA_CLASS_GROUPS[0]]
+    assert area_class_groups(SimpleNamespace(root=Path(tmp_path / "none"), classes=[], samples=samples)) is None
+    errors = {"m": {"index": np.array([0, 1, 3]), "distance_m": np.array([10.0, 200.0, 30.0]),
+                    "compass_deg": np.array([1.0, 2.0, 3.0])}}
+    out = group_breakdown(errors, groups, AREA_CLASS_GROUPS)["m"]
+    assert list(out) == [AREA_CLASS_GROUPS[0], AREA_CLASS_GROUPS[1]]        # image 2 gave no estimate
+    assert out[AREA_CLASS_GROUPS[0]] == {"images": 2, "distance_mean_m": 20.0, "compass_mean_deg": 2.0}

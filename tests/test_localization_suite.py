@@ -99,6 +99,10 @@ def test_eval_localization_prints_table2_and_writes_plots(street, tmp_path, caps
     for m, areas in res["by_area"]["methods"].items():
         assert sum(a["images"] for a in areas.values()) == res["methods"][m]["images"]
         assert all(0 <= a["nearer_another_area"] <= 1 for a in areas.values())
+    by_classes = res["by_area_classes_in_view"]                 # the simulator writes landmarks.json
+    assert by_classes["classes"] and all(set(a) <= {"area1", "area2"} and a for a in by_classes["classes"].values())
+    for m, groups in by_classes["methods"].items():
+        assert sum(g["images"] for g in groups.values()) == res["methods"][m]["images"]
     for m in res["methods"].values():
         if not m["images"]:
             continue

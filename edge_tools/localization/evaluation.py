@@ -4,6 +4,7 @@ paper defines it, the calibration of the stated uncertainties, plots."""
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -113,17 +114,60 @@ def area_breakdown(errors: dict, ref: dict[str, np.ndarray], areas: list[str]) -
             "centre_separation_m": spread, "methods": out}
 
 
+def group_breakdown(errors: dict, groups: list[str], order) -> dict:
+    """Per method and image group (``groups``: one label per image; ``order``: the labels in
+    the order to report them, an empty group left out): images and mean distance (m) and
+    compass error (deg)."""
+    groups_a = np.asarray(groups, dtype=object)
+    out = {}
+    for m, err in errors.items():
+        g = groups_a[err["index"]]
+        out[m] = {k: {"images": int(sel.sum()), "distance_mean_m": float(err["distance_m"][sel].mean()),
+                      "compass_mean_deg": float(err["compass_deg"][sel].mean())}
+                  for k in order if (sel := g == k).any()}
+    return out
+
+
 def landmark_breakdown(errors: dict, counts: list[int]) -> dict:
     """Per method, by the number of labelled landmarks in view (0, 1, 2 or more): images and
     mean distance (m) and compass error (deg). What a landmark method can know depends on it."""
-    groups = {"0": lambda c: c == 0, "1": lambda c: c == 1, "2+": lambda c: c >= 2}
-    counts_a = np.asarray(counts)
-    out = {}
-    for m, err in errors.items():
-        c = counts_a[err["index"]]
-        out[m] = {g: {"images": int(sel.sum()), "distance_mean_m": float(err["distance_m"][sel].mean()),
-                      "compass_mean_deg": float(err["compass_deg"][sel].mean())}
-                  for g, f in groups.items() if (sel := f(c)).any()}
+    return group_breakdown(errors, ["0" if c == 0 else "1" if c == 1 else "2+" for c in counts], ("0", "1", "2+"))
+
+
+AREA_CLASS_GROUPS = ("a class of one area only", "only classes of both areas", "no landmark")
+
+
+def area_classes(root) -> dict[str, list[str]] | None:
+    """Per class of a data set's ``landmarks.json`` (the simulator writes it), the areas that
+    hold an instance of it; None where the set has no such file (a user's own photos)."""
+    import json
+    f = Path(root) / "landmarks.json"
+    if not f.is_file():
+        return None
+    doc = json.loads(f.read_text())
+    out: dict[str, set] = {c: set() for c in doc.get("classes", [])}
+    for lm in doc.get("landmarks", []):
+        out.setdefault(lm["cls"], set()).add(lm.get("area", ""))
+    return {c: sorted(a) for c, a in out.items()}
+
+
+def area_class_groups(gs: GeoSet) -> list[str] | None:
+    """Per image, which of :data:`AREA_CLASS_GROUPS` its labelled landmarks fall in: at least
+    one class that only one area holds (the class names the area), only classes that both
+    areas hold (the classes alone cannot tell the areas apart), or none in view. None where
+    the data set does not say where its landmarks are."""
+    where = area_classes(gs.root)
+    if where is None:
+        return None
+    out = []
+    for s in gs.samples:
+        names = {gs.classes[int(lab) - 1] for lab in s.labels}
+        if not names:
+            out.append(AREA_CLASS_GROUPS[2])
+        elif any(len(where.get(c, [])) == 1 for c in names):
+            out.append(AREA_CLASS_GROUPS[0])
+        else:
+            out.append(AREA_CLASS_GROUPS[1])
     return out
 
 
@@ -133,6 +177,9 @@ def evaluate_localization(suite: LocalizationSuite, gs: GeoSet, reference_kind: 
     methods, errors = score(per, ref)
     by_area = area_breakdown(errors, ref, [s.area for s in gs.samples])
     by_landmarks = landmark_breakdown(errors, [len(s.labels) for s in gs.samples])
+    groups = area_class_groups(gs)
+    by_area_classes = ({"classes": area_classes(gs.root), "methods": group_breakdown(errors, groups, AREA_CLASS_GROUPS)}
+                       if groups else {})
     used = "truth" if reference_kind == "truth" and gs.has_truth else "geotag"
     notes = [f"{m}: not evaluated, {path.name} is not in {path.parent} (edge train localizer --method "
              f"{'ffnn' if m == 'frcnn_ffnn' else m} --data ... makes it)" for m, path in suite.missing.items()]
@@ -141,7 +188,8 @@ def evaluate_localization(suite: LocalizationSuite, gs: GeoSet, reference_kind: 
                      "compass error against that reference is not independent")
     return {"data": str(gs.root), "split": gs.split, "images": len(gs), "reference": used, "notes": notes,
             "precision": suite.precision, "ms_per_image_all_methods": float(1e3 * np.mean(seconds)),
-            "methods": methods, "by_area": by_area, "by_landmarks_in_view": by_landmarks, "paper": PAPER_TABLE2, "_errors": errors, "_ref": ref}
+            "methods": methods, "by_area": by_area, "by_landmarks_in_view": by_landmarks,
+            "by_area_classes_in_view": by_area_classes, "paper": PAPER_TABLE2, "_errors": errors, "_ref": ref}
 
 
 def _fmt(v: float, key: str) -> str:
@@ -193,8 +241,6 @@ def plot_localization(res: dict, out_dir, title: str = "") -> list:
     positions coloured by each method's distance error)."""
     import matplotlib
     matplotlib.use("Agg")
-    from pathlib import Path
-
     import matplotlib.pyplot as plt
 
     out = Path(out_dir)
