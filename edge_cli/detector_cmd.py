@@ -53,6 +53,7 @@ def register(train_sub, eval_sub, bench_sub) -> None:
                    help="AP interpolation (default all-point, as Pascal VOC 2010+)")
     p.add_argument("--plots", help="folder for pr-curves.png and examples.png (default out/eval/<model>)")
     p.add_argument("--threads", type=int, default=2, help="onnxruntime threads (default 2)")
+    _tiling_args(p)
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=cmd_eval)
 
@@ -64,8 +65,18 @@ def register(train_sub, eval_sub, bench_sub) -> None:
     p.add_argument("--data", help="images to time on (default: synthetic noise frames)")
     p.add_argument("--frames", type=int, default=200)
     p.add_argument("--threads", type=int, default=2)
+    _tiling_args(p)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench)
+
+
+def _tiling_args(p) -> None:
+    p.add_argument("--tiles", type=int, default=1, metavar="N",
+                   help="also detect on an N x N grid of overlapping crops of each image and merge, for small "
+                        "objects (default 1: the whole image only; 2: the whole image and its four corners, "
+                        "5 passes a frame)")
+    p.add_argument("--tile-fraction", type=float, default=0.6, metavar="F",
+                   help="each crop's share of the image's width and height (default 0.6)")
 
 
 def cmd_train(args) -> int:
@@ -138,7 +149,7 @@ def cmd_eval(args) -> int:
         from edge_tools.detection.report import draw_examples, plot_pr_curves
         from edge_tools.leakage import refuse_training_images
 
-    detector = Detector(args.model, threads=args.threads)
+    detector = Detector(args.model, threads=args.threads, tiles=args.tiles, tile_fraction=args.tile_fraction)
     split, split_file, note = _resolve_split(args, detector)
     dataset = load_detection_set(args.data, split, classes=detector.classes, split_file=split_file)
     # no leaking evaluation: whatever the split says, an image the model was trained on is not scored
@@ -153,6 +164,7 @@ def cmd_eval(args) -> int:
     gts, dets = res.pop("_gts"), res.pop("_dets")
     res["split_file"] = split_file
     res["refused_training_images"] = refused
+    res["tiles"], res["tile_fraction"] = args.tiles, (args.tile_fraction if args.tiles > 1 else None)
     plots = Path(args.plots or f"out/eval/{Path(args.model).stem}")
     plots.mkdir(parents=True, exist_ok=True)
     res["plots"] = [str(plot_pr_curves(gts, dets, detector.classes, plots / "pr-curves.png",
@@ -177,14 +189,15 @@ def cmd_bench(args) -> int:
     if args.fp32 and not Path(args.fp32).is_file():
         raise FileNotFoundError(f"{args.fp32}: no such model file")
     fp32 = Path(args.fp32) if args.fp32 else model.with_name(model.name.replace(".int8.onnx", ".fp32.onnx"))
-    int8 = Detector(model, threads=args.threads)
+    int8 = Detector(model, threads=args.threads, tiles=args.tiles, tile_fraction=args.tile_fraction)
     frames = _bench_frames(args.data, int8.width, int8.height, min(args.frames, 50))
     out = {"cpu": _cpu_name(), "cores": os.cpu_count(), "threads": args.threads, "frames": args.frames,
+           "tiles": args.tiles,
            "input": [int8.width, int8.height],
            "macs": int8.entry.get("macs"), "models": {}}
     runners = {int8.entry.get("precision", "model"): int8}
     if fp32.is_file() and fp32 != model:
-        runners["fp32"] = Detector(fp32, threads=args.threads)
+        runners["fp32"] = Detector(fp32, threads=args.threads, tiles=args.tiles, tile_fraction=args.tile_fraction)
     elif "fp32" not in runners:
         out["fp32"] = f"not measured: {fp32.name} not found (pass --fp32)"
     for name, det in runners.items():
@@ -192,7 +205,9 @@ def cmd_bench(args) -> int:
                                     pre=det.preprocess)
         out["models"][name]["file"] = str(det.path)
     ckpt = args.checkpoint or _manifest_checkpoint(model, int8.entry)
-    if ckpt:
+    if ckpt and args.tiles > 1:
+        out["torch"] = "not measured: the torch path has no tiling"
+    elif ckpt:
         try:
             import torch
 

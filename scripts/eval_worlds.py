@@ -40,15 +40,20 @@ def training_worlds(model: str, models_dir: Path) -> list:
     return [meta.get("seed")]
 
 
-def evaluate(model_path: Path, data: Path, threads: int) -> dict:
+def run_eval_detector(model_path: Path, data: Path, *args: str, plots: Path, who: str) -> dict:
+    """``edge eval detector --data DATA --model MODEL ARGS --json``'s result; a failure ends the
+    script with its last line."""
     r = subprocess.run([sys.executable, "-m", "edge_cli.main", "eval", "detector", "--data", str(data), "--model",
-                        str(model_path), "--split", "all", "--threads", str(threads), "--json",
-                        "--plots", str(ROOT / "out" / "eval" / f"worlds-{model_path.stem}")],
-                       cwd=ROOT, capture_output=True, text=True)
+                        str(model_path), *args, "--json", "--plots", str(plots)], cwd=ROOT, capture_output=True, text=True)
     if r.returncode:
-        raise SystemExit(f"eval_worlds: edge eval detector failed on {model_path.name}: "
+        raise SystemExit(f"{who}: edge eval detector failed on {model_path.name}: "
                          f"{(r.stderr.strip().splitlines() or ['?'])[-1]}")
-    out = json.loads(r.stdout)
+    return json.loads(r.stdout)
+
+
+def evaluate(model_path: Path, data: Path, threads: int) -> dict:
+    out = run_eval_detector(model_path, data, "--split", "all", "--threads", str(threads),
+                            plots=ROOT / "out" / "eval" / f"worlds-{model_path.stem}", who="eval_worlds")
     return {k: out[k] for k in ("ap50", "ap70", "map50", "map70", "images", "refused_training_images",
                                 "ms_per_image")}
 

@@ -59,9 +59,15 @@ def postprocess(rois: np.ndarray, probs: np.ndarray, deltas: np.ndarray, width: 
     boxes, scores, labels = boxes.reshape(-1, 4), scores.reshape(-1), labels.reshape(-1)
     wh = boxes[:, 2:] - boxes[:, :2]
     ok = (scores > score_threshold) & (wh > 1e-2).all(axis=1)
-    boxes, scores, labels = boxes[ok], scores[ok], labels[ok]
+    return class_nms(boxes[ok], scores[ok], labels[ok], nms_threshold, max_detections)
+
+
+def class_nms(boxes: np.ndarray, scores: np.ndarray, labels: np.ndarray, nms_threshold: float,
+              max_detections: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """NMS within each class, then the ``max_detections`` best: boxes (D, 4), scores (D,),
+    labels (D,), in decreasing score (ties in index order)."""
     kept = [np.nonzero(labels == c)[0][nms(boxes[labels == c], scores[labels == c], nms_threshold)]
             for c in np.unique(labels)]
     idx = np.sort(np.concatenate(kept)) if kept else np.zeros(0, np.int64)
-    idx = idx[np.argsort(-scores[idx], kind="stable")][:max_detections]      # ties in index order
+    idx = idx[np.argsort(-scores[idx], kind="stable")][:max_detections]
     return boxes[idx], scores[idx], labels[idx].astype(np.int64)

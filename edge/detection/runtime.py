@@ -12,6 +12,7 @@ from .manifest import entry_for
 from .postprocess import postprocess
 from .preprocess import letterbox, normalise
 from .selection import top_two_per_class
+from .tiling import detect_tiled, windows
 
 
 @dataclass
@@ -37,11 +38,13 @@ class Detections:
 class Detector:
     """Loads ``model_path`` after checking its SHA-256 against the manifest beside it (or the
     one given) and runs it. ``threads`` sets onnxruntime's intra-op threads (default: all
-    cores, at most 4)."""
+    cores, at most 4). ``tiles`` > 1 also runs it on a tiles x tiles grid of crops, each
+    ``tile_fraction`` of the image's sides, for small objects (:mod:`edge.detection.tiling`;
+    1 + tiles^2 passes a frame)."""
 
     def __init__(self, model_path, *, threads: int | None = None, manifest: dict | None = None,
                  score_threshold: float | None = None, nms_threshold: float | None = None,
-                 max_detections: int | None = None):
+                 max_detections: int | None = None, tiles: int = 1, tile_fraction: float = 0.6):
         import onnxruntime as ort
 
         self.path = Path(model_path)
@@ -59,6 +62,10 @@ class Detector:
         self.nms_threshold = post.get("nms_threshold", 0.5) if nms_threshold is None else nms_threshold
         self.max_detections = post.get("max_detections", 100) if max_detections is None else max_detections
         self.weights = tuple(post.get("box_weights", (10.0, 10.0, 5.0, 5.0)))
+        if int(tiles) < 1:
+            raise ValueError(f"tiles must be 1 (the whole image only) or more, not {tiles}")
+        windows(self.width, self.height, int(tiles), tile_fraction)          # refuses a bad fraction now
+        self.tiles, self.tile_fraction = int(tiles), float(tile_fraction)
         options = ort.SessionOptions()
         options.intra_op_num_threads = int(threads) if threads else min(os.cpu_count() or 1, 4)
         options.inter_op_num_threads = 1
@@ -78,11 +85,19 @@ class Detector:
     def detect(self, image_bgr: np.ndarray) -> Detections:
         if image_bgr is None or image_bgr.ndim != 3 or image_bgr.shape[2] != 3:
             raise ValueError("detect() takes a BGR image (H, W, 3)")
+        if self.tiles > 1:
+            boxes, scores, labels = detect_tiled(self._detect_whole, image_bgr, self.tiles, self.tile_fraction,
+                                                 self.nms_threshold, self.max_detections)
+        else:
+            boxes, scores, labels = self._detect_whole(image_bgr)
+        return Detections(boxes, scores, labels, self.classes)
+
+    def _detect_whole(self, image_bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One pass over the whole of ``image_bgr``: boxes in its pixels, scores, labels."""
         x, lb = self.preprocess(image_bgr)
         rois, probs, deltas = self.run_graph(x)
         boxes, scores, labels = postprocess(rois, probs, deltas, self.width, self.height,
                                             score_threshold=self.score_threshold,
                                             nms_threshold=self.nms_threshold,
                                             max_detections=self.max_detections, weights=self.weights)
-        boxes = lb.to_image(boxes.astype(np.float64), image_bgr.shape[1], image_bgr.shape[0])
-        return Detections(boxes, scores, labels, self.classes)
+        return lb.to_image(boxes.astype(np.float64), image_bgr.shape[1], image_bgr.shape[0]), scores, labels
