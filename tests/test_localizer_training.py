@@ -173,6 +173,30 @@ def test_cnn_yaw_shift_augmentation_turns_only_the_compass_response(tiny_sim_dat
     assert training["augment"] == "yaw-shift" and "augmented (yaw-shift" in training["procedure"]
 
 
+def test_a_compass_weight_scales_the_compass_share_of_the_loss_and_is_undone_at_export(tiny_sim_dataset, tmp_path):
+    """``compass_weight=w``: the standardised compass response spreads sqrt(w) times as far as
+    the position's (so its half-MSE share is w times), the shipped graph still writes degrees,
+    and a weight without normalised responses is refused."""
+    from edge_train.localization.pipeline import ship_paper_cnn
+    work = tmp_path / "work"
+    cfg = CNNTrainConfig(data=str(tiny_sim_dataset), work=str(work), epochs=1, batch=4, lr=1e-3,
+                         responses="normalised", compass_weight=9.0)
+    t = CNNTrainer(cfg)
+    assert np.allclose(t.targets.std(axis=0), [1, 1, 3], atol=1e-3)
+    t.run()
+    models = tmp_path / "models"
+    models.mkdir()
+    entry = ship_paper_cnn(work, tiny_sim_dataset, models, "tiny", "edge train localizer ...",
+                           progress=lambda m: None)[0]
+    assert entry["training"]["compass_weight"] == 9.0 and "weighted 9 times" in entry["training"]["procedure"]
+    import cv2
+    gs = load_geo_set(tiny_sim_dataset, "train")
+    est = WholeImageRegressor(models / "cnn-tiny.fp32.onnx").estimate(cv2.imread(str(gs.samples[0].image)))
+    assert abs(est[0] - 35.71) < 0.05 and abs(est[1] - 139.523) < 0.05
+    with pytest.raises(ValueError, match="compass_weight needs normalised"):
+        CNNTrainer(CNNTrainConfig(data=str(tiny_sim_dataset), work=str(tmp_path / "w2"), compass_weight=9.0))
+
+
 def test_a_diverging_cnn_run_is_a_one_line_error(tiny_sim_dataset, tmp_path):
     cfg = CNNTrainConfig(data=str(tiny_sim_dataset), work=str(tmp_path), epochs=1, batch=4, lr=1e6)
     with pytest.raises(ValueError, match="diverged"):

@@ -20,6 +20,7 @@ The networks take RGB float 0..255, NCHW: 240x320 (CNN) or 227x227 (AlexNet, res
 from __future__ import annotations
 
 import csv
+import math
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -155,6 +156,8 @@ class CNNTrainConfig:
     responses: str = "raw"           # "raw": degrees as recorded (the paper as written); "normalised":
     #                                  each response standardised by its training mean and standard
     #                                  deviation (MATLAB's documented advice), folded back at export
+    compass_weight: float = 1.0      # normalised responses only: the compass's standardising deviation divided
+    #                                  by sqrt(w), so its share of the half-MSE is w times a position axis's
     augment: str = "none"            # "none" (the paper as written) or "yaw-shift": each training image
     #                                  jittered in brightness, contrast and saturation and shifted as a
     #                                  camera yawing in place would see it, the compass response turned by
@@ -165,7 +168,7 @@ class CNNTrainConfig:
 RESPONSES = ("raw", "normalised")
 AUGMENTS = ("none", "yaw-shift")
 RESUME_MUST_MATCH = ("data", "arch", "epochs", "batch", "lr", "lr_drop_every", "lr_drop", "momentum", "l2",
-                     "seed", "limit", "responses", "solver", "augment")
+                     "seed", "limit", "responses", "solver", "augment", "compass_weight")
 SOLVERS = ("sgdm", "adam")
 
 
@@ -183,8 +186,13 @@ class CNNTrainer:
         raw = np.array([[getattr(s, k) for k in cfg.targets] for s in samples], np.float64)
         if cfg.responses not in RESPONSES:
             raise ValueError(f"responses must be one of {RESPONSES}, not {cfg.responses!r}")
+        if cfg.compass_weight != 1.0 and (cfg.responses != "normalised" or "compass_deg" not in cfg.targets
+                                          or not cfg.compass_weight > 0):
+            raise ValueError("compass_weight needs normalised responses with a compass target, and a weight above 0")
         if cfg.responses == "normalised":
             self.response_mean, self.response_std = raw.mean(axis=0), np.maximum(raw.std(axis=0), 1e-12)
+            if cfg.compass_weight != 1.0:
+                self.response_std[cfg.targets.index("compass_deg")] /= math.sqrt(cfg.compass_weight)
         else:
             self.response_mean, self.response_std = np.zeros(raw.shape[1]), np.ones(raw.shape[1])
         self.raw = raw

@@ -6,6 +6,7 @@ with the uncertainty calibration measured on validation images."""
 from __future__ import annotations
 
 import json
+import math
 import shutil
 import time
 from pathlib import Path
@@ -160,14 +161,18 @@ def ship_paper_cnn(work, data, models, name: str, command: str, progress=print) 
         responses = cfg.get("responses", "raw")
         solver = cfg.get("solver", "sgdm")
         augment = cfg.get("augment", "none")
+        weight = cfg.get("compass_weight", 1.0)
         as_written = (responses == "raw" and cfg["lr"] == 1e-6 and cfg["epochs"] == 48 and solver == "sgdm"
                       and augment == "none")
-        e["training"].update({"solver": solver, "augment": augment, "loss": "half mean squared error (MATLAB regressionLayer)",
+        e["training"].update({"solver": solver, "augment": augment, "compass_weight": weight, "loss": "half mean squared error (MATLAB regressionLayer)",
                               "procedure": "the paper as written" if as_written else
                               "documented deviation: " + ", ".join(
                                   ([f"responses {responses} (training mean {np.round(state['response_mean'], 6).tolist()}, "
                                     f"deviation {np.round(state['response_std'], 6).tolist()}; undone after the last layer, in float64)"]
                                    if responses != "raw" else [])
+                                  + ([f"the compass response weighted {weight:g} times a position axis in the "
+                                      f"half-MSE (its deviation divided by {math.sqrt(weight):.3g})"]
+                                     if weight != 1.0 else [])
                                   + ([f"solver {solver} (MATLAB's defaults)"] if solver != "sgdm" else [])
                                   + (["training images augmented (yaw-shift: brightness and colour jitter, a shift "
                                       "of up to 16 px as a camera yawing in place sees it, the compass response "
