@@ -80,6 +80,31 @@ def test_nothing_is_learned_slow_turning_or_from_a_wild_course():
     assert learner.correction_deg(10.0, 1.2) == 0.0                   # nothing learned: nothing applied
 
 
+def test_a_reference_that_needs_no_motion_is_learned_at_rest_and_tells_the_motor_term_apart():
+    """``any_speed``: a map's heading is as good stopped as moving, so pairs at rest are learned;
+    along one street (two headings) at rest and at one cruise speed, the once-per-turn term and the
+    motor term, which one speed cannot tell apart, are both taken off at the driven headings and
+    at rest (a course-only fit never sees a speed of zero)."""
+    rng = np.random.default_rng(7)
+
+    def truth(psi, s):
+        return 3.0 * math.cos(math.radians(psi)) + 5.0 * s * math.sin(math.radians(psi))
+
+    vision = CompassLearning()
+    assert not vision.learn(0.0, 10.0, 10.0, 0.0, 0.0)                   # at rest, a course: no
+    assert vision.learn(0.0, 10.0, 10.0, 0.0, 0.0, any_speed=True)       # at rest, a map's heading: yes
+    assert not vision.learn(1.0, 10.0, 10.0, 0.0, 20.0, any_speed=True)  # still not while turning
+    for k in range(800):
+        psi = 80.0 if (k // 100) % 2 == 0 else 260.0
+        s = 0.0 if k % 5 == 0 else 1.2
+        vision.learn(2.0 + k, psi + truth(psi, s) + rng.normal(0, 1.0), psi + rng.normal(0, 0.5), s, 0.0,
+                     any_speed=True)
+    for psi in (80.0, 260.0):
+        for s in (0.0, 1.2):
+            e = truth(psi, s)
+            assert abs(e - vision.correction_deg(psi + e, s)) < 1.0, (psi, s, e)
+
+
 def test_an_old_error_is_forgotten():
     rng = np.random.default_rng(3)
     learner = CompassLearning()

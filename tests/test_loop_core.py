@@ -285,3 +285,31 @@ def test_a_matched_receiver_leaves_the_gps_model_as_configured():
     core = Loop(DATUM, LoopConfig())
     drive(core, 600, rng, vision_on=False)
     assert core.filter.gps_scale == 1.0 and core.gps_scale_seen["max"] == 1.0
+
+
+@pytest.mark.parametrize("learn_from_vision", [False, True])
+def test_the_compass_learns_against_the_maps_heading_where_gps_gives_no_course(learn_from_vision):
+    """``compass.learn_from_vision``: with GPS out from the start, no course to learn against;
+    verified vision fixes sure of their heading (0.5 deg here, as a map's PnP) teach the compass's
+    offset (8 deg) and it is taken off the readings. Without the setting, nothing is learned."""
+    from edge.loop.config import parse_config
+    rng = np.random.default_rng(11)
+    cfg = parse_config(f"[compass]\nlearn_from_vision = {'true' if learn_from_vision else 'false'}\n")
+    core = Loop(DATUM, cfg)
+    for k in range(1, 60 * 75 + 1):
+        t = k / 75
+        core.handle(compass(t, HEADING + 8.0 + rng.normal(0, 0.5), 46.0 + rng.normal(0, 0.2)))
+        if k % 25 == 0:
+            e, n = truth(t - 0.1)
+            fix = Estimate("landmarks", 0.0, 0.0, 0.0, e + rng.normal(0, 0.5), n + rng.normal(0, 0.5),
+                           HEADING + rng.normal(0, 0.5), 0.5, 0.5, "landmarks", support=PLACE_SUPPORT)
+            core.handle(seen(t - 0.1, fix, 0.1))
+        if k % 15 == 0:
+            core.publish(t)
+    learned = core.counts["compass_learned_from_vision"]
+    if not learn_from_vision:
+        assert learned == 0 and core.learning.samples == 0
+        return
+    assert learned >= core.learning.config.min_samples and core.learning.samples == learned
+    assert core.learning.error_deg(HEADING, SPEED)[0] == pytest.approx(8.0, abs=1.0)
+    assert core.counts["compass_corrected"] > 0

@@ -110,12 +110,14 @@ class CompassLearning:
         return max(self.residual_sigma_deg, MIN_RESIDUAL_SIGMA_DEG) if self._w > 0 else 4.0
 
     def learn(self, t: float, compass_true_deg: float, course_deg: float, speed_mps: float,
-              yaw_rate_dps: float) -> bool:
-        """One pair of the compass's true heading and the GPS course at the same time; whether it
-        was learned (moving fast enough, straight enough, a residual that is a compass error)."""
+              yaw_rate_dps: float, any_speed: bool = False) -> bool:
+        """One pair of the compass's true heading and a reference heading at the same time (the
+        GPS course; or, with ``any_speed``, a heading that needs no motion, as a map's pose
+        gives); whether it was learned (moving fast enough unless ``any_speed``, straight enough,
+        a residual that is a compass error)."""
         c = self.config
         residual = float(wrap_180(compass_true_deg - course_deg))
-        if speed_mps < c.min_speed_mps or abs(yaw_rate_dps) > c.max_yaw_rate_dps:
+        if (speed_mps < c.min_speed_mps and not any_speed) or abs(yaw_rate_dps) > c.max_yaw_rate_dps:
             return False
         if abs(residual) > c.max_residual_deg:
             self.skipped += 1

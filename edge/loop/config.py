@@ -100,6 +100,9 @@ class CompassConfig:
     inclination_deg: float = 49.0   # the field's dip here (deg; 49 at Tokyo; the WMM gives yours)
     learn: bool = True          # learn the heading errors of motors and stale hard iron against GPS course
                                 # while driving straight on trusted GPS, and take them off (edge/compass/learning.py)
+    learn_from_vision: bool = False     # ... and against the heading of verified vision fixes (a map's PnP),
+                                # at any speed, where they are sure of it (learn_vision_sigma_deg)
+    learn_vision_sigma_deg: float = 1.5
     update_hz: float = 10.0     # averaged readings enter the filter at this rate
     emulated_heading_deg: float = 90.0  # bus "emulated": the magnetic heading the emulated chip sees
     emulated_fault: str = ""    # bus "emulated": a register fault, KIND@T0[-T1] (seconds after start; freeze,
@@ -250,7 +253,7 @@ RANGES = {
     "gps.course_sigma_deg": (0.1, 90), "gps.plane_far_m": (1000.0, 2.1e7), "gps.max_age_s": (0.0, 10.0),
     "compass.address": (0, 0x77), "compass.rate_hz": (0.75, 200), "compass.declination_deg": (-60, 60),
     "imu.address": (0, 0x77), "imu.rate_hz": (3.9, 1000), "imu.range_g": (2, 16), "imu.tilt_residual_deg": (0.0, 20),
-    "compass.sigma_deg": (0.1, 45), "compass.tilt_sigma_deg": (0.0, 20), "compass.inclination_deg": (-89, 89), "compass.update_hz": (0.5, 50), "compass.emulated_heading_deg": (-360, 360),
+    "compass.sigma_deg": (0.1, 45), "compass.tilt_sigma_deg": (0.0, 20), "compass.learn_vision_sigma_deg": (0.1, 10), "compass.inclination_deg": (-89, 89), "compass.update_hz": (0.5, 50), "compass.emulated_heading_deg": (-360, 360),
     "vision.min_support": (0, 10000), "vision.init_min_support": (0, 10000), "vision.threads": (1, 64),
     "vision.budget_ms": (10, 2000), "vision.max_rate_hz": (0.1, 30), "vision.max_sigma_m": (0.5, 100),
     "vision.sigma_scale": (0.5, 10), "vision.min_sigma_m": (0.0, 20), "vision.prior_sigma_floor_m": (0.5, 50),

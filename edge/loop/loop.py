@@ -585,6 +585,22 @@ class Loop:
                                            f"a field that follows the speed (motors): {motor:.1f} deg at 1.5 m/s, "
                                            "learned against GPS course and taken off each reading"))
 
+    def _learn_from_vision(self, t: float, heading_deg: float, sigma_deg: float) -> None:
+        """A verified vision fix the filter took, sure of its heading: its heading against the raw
+        compass at the frame's time (``compass.learn_from_vision``)."""
+        c = self.config.compass
+        if self.learning is None or not c.learn_from_vision or sigma_deg > c.learn_vision_sigma_deg \
+                or self.compass_health.state != "ok":
+            return
+        near = [m for tc, m in self._compass_raw if abs(tc - t) <= 0.1]
+        if not near:
+            return
+        state = self.filter.state_at(max(t, self.filter.t))
+        learned = self.learning.learn(t, self.compass.true_deg(float(circular_mean_deg(np.array(near)))),
+                                      heading_deg, state.speed_mps, math.degrees(float(state.x[YAW_RATE])),
+                                      any_speed=True)
+        self.counts["compass_learned_from_vision"] += learned
+
     # -- camera and vision ----------------------------------------------------------------------
     def _on_frame(self, ev: FrameEvent) -> None:
         """A frame the driver took (the image is not looked at here): the camera is alive."""
@@ -649,6 +665,7 @@ class Loop:
         if res.accepted:
             if vf.verified:
                 self.resets.clear()
+                self._learn_from_vision(result.t_frame, h, sigma_h)
             self.last_update["vision"] = result.t_frame
             self._vision_last = (result.t_frame, e, n, sigma)
             self._reanchored_at = None                   # vision agrees with the filter: its anchor is confirmed
