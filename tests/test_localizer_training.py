@@ -197,6 +197,39 @@ def test_a_compass_weight_scales_the_compass_share_of_the_loss_and_is_undone_at_
         CNNTrainer(CNNTrainConfig(data=str(tiny_sim_dataset), work=str(tmp_path / "w2"), compass_weight=9.0))
 
 
+def test_a_sine_and_cosine_compass_trains_and_ships_degrees(tiny_sim_dataset, tmp_path):
+    """``compass="sincos"``: four outputs (latitude, longitude, sine, cosine), the augmented
+    compass turned before it is encoded; the shipped graph writes (1, 3) degrees, the compass
+    within 0..360, in fp32 and int8, and the shipped checkpoint loads back to the same network."""
+    from edge_train.localization.cnn import load_cnn_checkpoint
+    from edge_train.localization.pipeline import ship_paper_cnn
+    work = tmp_path / "work"
+    cfg = CNNTrainConfig(data=str(tiny_sim_dataset), work=str(work), epochs=1, batch=4, lr=1e-3,
+                         responses="normalised", compass="sincos", augment="yaw-shift")
+    t = CNNTrainer(cfg)
+    assert t.targets.shape[1] == 4 and np.allclose(np.hypot(t.targets[:, 2], t.targets[:, 3]), 1.0, atol=1e-5)
+    _, y = t.batch(np.arange(4), np.random.default_rng(0))
+    assert np.allclose(np.hypot(y[:, 2].numpy(), y[:, 3].numpy()), 1.0, atol=1e-5)
+    t.run()
+    models = tmp_path / "models"
+    models.mkdir()
+    entry = ship_paper_cnn(work, tiny_sim_dataset, models, "tiny", "edge train localizer ...",
+                           progress=lambda m: None)[0]
+    assert entry["training"]["compass"] == "sincos" and "sine and cosine" in entry["training"]["procedure"]
+    import cv2
+    gs = load_geo_set(tiny_sim_dataset, "train")
+    for precision in ("fp32", "int8"):
+        est = WholeImageRegressor(models / f"cnn-tiny.{precision}.onnx").estimate(cv2.imread(str(gs.samples[0].image)))
+        assert abs(est[0] - 35.71) < 0.05 and abs(est[1] - 139.523) < 0.05 and 0.0 <= est[2] < 360.0
+    shipped, _ = load_cnn_checkpoint(models / entry["training"]["checkpoint"])
+    trained, _ = load_cnn_checkpoint(work / "checkpoint.pt")
+    x = torch.rand(1, 3, 240, 320) * 255
+    with torch.no_grad():
+        assert torch.allclose(shipped(x), trained(x), atol=1e-6)
+    with pytest.raises(ValueError, match="sincos needs normalised"):
+        CNNTrainer(CNNTrainConfig(data=str(tiny_sim_dataset), work=str(tmp_path / "w2"), compass="sincos"))
+
+
 def test_a_diverging_cnn_run_is_a_one_line_error(tiny_sim_dataset, tmp_path):
     cfg = CNNTrainConfig(data=str(tiny_sim_dataset), work=str(tmp_path), epochs=1, batch=4, lr=1e6)
     with pytest.raises(ValueError, match="diverged"):

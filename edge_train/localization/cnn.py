@@ -156,6 +156,9 @@ class CNNTrainConfig:
     responses: str = "raw"           # "raw": degrees as recorded (the paper as written); "normalised":
     #                                  each response standardised by its training mean and standard
     #                                  deviation (MATLAB's documented advice), folded back at export
+    compass: str = "degrees"         # "degrees": one output, the compass in degrees (the paper's FC 3);
+    #                                  "sincos": two outputs, its sine and cosine (FC 4; normalised responses
+    #                                  only), the degrees atan2 of them inside the graph, so 359 and 1 are near
     compass_weight: float = 1.0      # normalised responses only: the compass's standardising deviation divided
     #                                  by sqrt(w), so its share of the half-MSE is w times a position axis's
     augment: str = "none"            # "none" (the paper as written) or "yaw-shift": each training image
@@ -168,7 +171,8 @@ class CNNTrainConfig:
 RESPONSES = ("raw", "normalised")
 AUGMENTS = ("none", "yaw-shift")
 RESUME_MUST_MATCH = ("data", "arch", "epochs", "batch", "lr", "lr_drop_every", "lr_drop", "momentum", "l2",
-                     "seed", "limit", "responses", "solver", "augment", "compass_weight")
+                     "seed", "limit", "responses", "solver", "augment", "compass_weight", "compass")
+COMPASS_ENCODINGS = ("degrees", "sincos")
 SOLVERS = ("sgdm", "adam")
 
 
@@ -189,21 +193,29 @@ class CNNTrainer:
         if cfg.compass_weight != 1.0 and (cfg.responses != "normalised" or "compass_deg" not in cfg.targets
                                           or not cfg.compass_weight > 0):
             raise ValueError("compass_weight needs normalised responses with a compass target, and a weight above 0")
+        if cfg.compass not in COMPASS_ENCODINGS:
+            raise ValueError(f"compass must be one of {COMPASS_ENCODINGS}, not {cfg.compass!r}")
+        if cfg.compass == "sincos" and (cfg.responses != "normalised" or cfg.targets[-1] != "compass_deg"):
+            raise ValueError("compass sincos needs normalised responses and the compass as the last target")
+        columns = encode_compass(raw, cfg.compass)
         if cfg.responses == "normalised":
-            self.response_mean, self.response_std = raw.mean(axis=0), np.maximum(raw.std(axis=0), 1e-12)
+            self.response_mean, self.response_std = columns.mean(axis=0), np.maximum(columns.std(axis=0), 1e-12)
+            if cfg.compass == "sincos":           # the sine and cosine as they are: already of unit size
+                self.response_mean[-2:], self.response_std[-2:] = 0.0, 1.0
             if cfg.compass_weight != 1.0:
-                self.response_std[cfg.targets.index("compass_deg")] /= math.sqrt(cfg.compass_weight)
+                cols = [-2, -1] if cfg.compass == "sincos" else [cfg.targets.index("compass_deg")]
+                self.response_std[cols] /= math.sqrt(cfg.compass_weight)
         else:
-            self.response_mean, self.response_std = np.zeros(raw.shape[1]), np.ones(raw.shape[1])
+            self.response_mean, self.response_std = np.zeros(columns.shape[1]), np.ones(columns.shape[1])
         self.raw = raw
-        self.targets = ((raw - self.response_mean) / self.response_std).astype(np.float32)
+        self.targets = self.encode(raw)
         if cfg.augment not in AUGMENTS:
             raise ValueError(f"augment must be one of {AUGMENTS}, not {cfg.augment!r}")
         if cfg.augment != "none" and "compass_deg" not in cfg.targets:
             raise ValueError("augment yaw-shift turns the compass response: the targets must include compass_deg")
         self.fx_px = dataset_fx_320(cfg.data) * arch.input_hw[1] / 320.0   # at the network's input width
         mean = torch.from_numpy(self.images.mean(axis=0)).permute(2, 0, 1).float()
-        self.model = arch(mean)
+        self.model = arch(mean, outputs=self.targets.shape[1])
         if cfg.solver not in SOLVERS:
             raise ValueError(f"solver must be one of {SOLVERS}, not {cfg.solver!r}")
         if cfg.solver == "adam":     # MATLAB's adam: beta 0.9 / 0.999, epsilon 1e-8
@@ -269,8 +281,11 @@ class CNNTrainer:
         images, raw = np.empty_like(self.images[idx]), self.raw[idx].copy()
         for j, i in enumerate(idx):
             images[j], raw[j, k] = augment(self.images[i], float(self.raw[i, k]), rng, self.fx_px)
-        targets = ((raw - self.response_mean) / self.response_std).astype(np.float32)
-        return to_tensor(images), torch.from_numpy(targets)
+        return to_tensor(images), torch.from_numpy(self.encode(raw))
+
+    def encode(self, raw: np.ndarray) -> np.ndarray:
+        """Recorded responses (N, targets) in degrees -> the network's training responses."""
+        return ((encode_compass(raw, self.cfg.compass) - self.response_mean) / self.response_std).astype(np.float32)
 
     @property
     def finished(self) -> bool:
@@ -361,15 +376,53 @@ class WithResponseMean(nn.Module):
         return self.net(x).double() + self.mean
 
 
+def encode_compass(raw: np.ndarray, compass: str) -> np.ndarray:
+    """Responses with the compass (the last column, degrees) as one column (``degrees``) or as
+    its sine and cosine (``sincos``)."""
+    if compass == "degrees":
+        return np.asarray(raw, np.float64)
+    c = np.radians(raw[:, -1])
+    return np.c_[raw[:, :-1], np.sin(c), np.cos(c)]
+
+
+class WithCompassAngle(nn.Module):
+    """A network whose last two outputs are the compass's sine and cosine, giving degrees:
+    the compass atan2 of them, 0..360 (computed in float32; the output keeps the network's dtype,
+    float64 after :class:`WithResponseMean`)."""
+
+    def __init__(self, net: nn.Module):
+        super().__init__()
+        self.net = net
+        self.input_hw = net.input_hw
+
+    def forward(self, x):
+        y = self.net(x)
+        # float32 (ONNX Runtime has no double Atan; 1e-5 deg is far below the fit's error)
+        deg = torch.remainder(torch.atan2(y[:, -2].float(), y[:, -1].float()) * (180.0 / math.pi), 360.0).to(y.dtype)
+        return torch.cat([y[:, :-2], deg[:, None]], dim=1)
+
+
 def load_cnn_checkpoint(path) -> tuple[nn.Module, dict]:
     """The trained network from a checkpoint, mapping RGB 0..255 to latitude, longitude and
-    compass in degrees (normalised responses undone: :class:`WithResponseMean`)."""
+    compass in degrees (normalised responses undone: :class:`WithResponseMean`; a sine and
+    cosine compass turned to degrees: :class:`WithCompassAngle`). Reads the trainer's
+    checkpoint (``work/checkpoint.pt``) and the shipped one (``models/checkpoints/``: the
+    exported network's weights, the responses already folded in)."""
     state = torch.load(path, map_location="cpu", weights_only=False)
     cfg = state["config"]
-    model = ARCHITECTURES[cfg["arch"]]()
-    model.load_state_dict(state["model"])
-    if cfg.get("responses", "raw") != "raw":
-        model = WithResponseMean(model, state["response_mean"], state["response_std"])
+    sincos = cfg.get("compass", "degrees") == "sincos"
+    outputs = len(cfg["targets"]) + (1 if sincos else 0)
+    normalised = cfg.get("responses", "raw") != "raw"
+    model = ARCHITECTURES[cfg["arch"]](outputs=outputs)
+    trainer = "response_mean" in state
+    if trainer:
+        model.load_state_dict(state["model"])
+    if normalised:
+        model = (WithResponseMean(model, state["response_mean"], state["response_std"]) if trainer else
+                 WithResponseMean(model, np.zeros(outputs), np.ones(outputs)))      # the folded weights load below
+    if sincos:
+        model = WithCompassAngle(model)
+    if not trainer:
+        model.load_state_dict(state["model"])
     model.eval()
     return model, state
-

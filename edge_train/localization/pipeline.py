@@ -162,14 +162,17 @@ def ship_paper_cnn(work, data, models, name: str, command: str, progress=print) 
         solver = cfg.get("solver", "sgdm")
         augment = cfg.get("augment", "none")
         weight = cfg.get("compass_weight", 1.0)
+        compass = cfg.get("compass", "degrees")
         as_written = (responses == "raw" and cfg["lr"] == 1e-6 and cfg["epochs"] == 48 and solver == "sgdm"
-                      and augment == "none")
-        e["training"].update({"solver": solver, "augment": augment, "compass_weight": weight, "loss": "half mean squared error (MATLAB regressionLayer)",
+                      and augment == "none" and compass == "degrees")
+        e["training"].update({"solver": solver, "augment": augment, "compass_weight": weight, "compass": compass, "loss": "half mean squared error (MATLAB regressionLayer)",
                               "procedure": "the paper as written" if as_written else
                               "documented deviation: " + ", ".join(
                                   ([f"responses {responses} (training mean {np.round(state['response_mean'], 6).tolist()}, "
                                     f"deviation {np.round(state['response_std'], 6).tolist()}; undone after the last layer, in float64)"]
                                    if responses != "raw" else [])
+                                  + (["the compass regressed as its sine and cosine (FC 4 for the paper's FC 3; "
+                                      "its degrees atan2 of them inside the graph)"] if compass == "sincos" else [])
                                   + ([f"the compass response weighted {weight:g} times a position axis in the "
                                       f"half-MSE (its deviation divided by {math.sqrt(weight):.3g})"]
                                      if weight != 1.0 else [])
