@@ -96,6 +96,8 @@ def main() -> int:
                     help=f"the camera rate of the drives that have one (default {CAMERA_HZ}; another rate names its sessions)")
     ap.add_argument("--camera-on", default=",".join(WITH_CAMERA),
                     help=f"the scenarios whose drives have the camera (default {','.join(WITH_CAMERA)})")
+    ap.add_argument("--replay-args", default="",
+                    help="more arguments for every edge replay (e.g. '--config calib/learn-from-vision.toml' for an A/B)")
     ap.add_argument("--from-record", metavar="JSON", help="print the table and draw the plot of a record; replay nothing")
     args = ap.parse_args()
     if args.from_record:
@@ -148,7 +150,7 @@ def main() -> int:
         label = f"{s['name']}@{preset}"
         print(f"replaying {label}...", file=sys.stderr, flush=True)
         r = edge("replay", path.resolve(), "--fast", "--receiver", preset, "--report", (out / label).resolve(),
-                 "--json", "--quiet", *([] if s["camera"] else ["--no-camera"]))
+                 "--json", "--quiet", *([] if s["camera"] else ["--no-camera"]), *shlex.split(args.replay_args))
         if r.returncode:
             raise RuntimeError(f"{label}: {r.stderr.strip()}")
         print(f"  done {label}", file=sys.stderr, flush=True)
@@ -168,6 +170,7 @@ def main() -> int:
     plot(table, Path(args.plot))
     if args.record:
         record = {**where, "simulated": True, "camera_hz": args.camera_hz, "camera_on": list(camera_on), "targets": TARGETS,
+                  "replay_args": args.replay_args,
                   "filter_tuned_to_simulator": "the shipped preset (bu353s4) was chosen from the default receiver's "
                                                "constants; the other receivers are not what it assumes",
                   "replays": table}
