@@ -36,6 +36,8 @@ def register(train_sub, eval_sub, bench_sub) -> None:
                         "standardised by their training mean and deviation (MATLAB's advice; folded back at export)")
     p.add_argument("--solver", choices=("sgdm", "adam"), default="sgdm",
                    help="cnn, alexnet: the optimiser (default sgdm, the paper's; adam: MATLAB's adam defaults)")
+    p.add_argument("--l2", type=float, default=1e-4,
+                   help="cnn, alexnet: L2 regularisation (weight decay; default 1e-4, MATLAB's)")
     p.add_argument("--compass", choices=("degrees", "sincos"), default="degrees",
                    help="cnn, alexnet: regress the compass in degrees (default, the paper's FC 3) or as its sine and "
                         "cosine (FC 4, with --responses normalised; the graph still writes degrees)")
@@ -121,7 +123,7 @@ def cmd_train(args) -> int:
                              seed=args.seed, threads=args.threads, stop_after=args.stop_after,
                              responses=args.responses, lr=args.lr or 1e-6, solver=args.solver,
                              augment=args.augment, compass_weight=args.compass_weight,
-                             compass=args.compass)
+                             compass=args.compass, l2=args.l2)
         if _trained(CNNTrainer(cfg), work):
             pipeline.ship_paper_cnn(work, args.data, models, args.name, command, progress=eprint)
     elif method == "edge-cnn":

@@ -164,7 +164,7 @@ def ship_paper_cnn(work, data, models, name: str, command: str, progress=print) 
         weight = cfg.get("compass_weight", 1.0)
         compass = cfg.get("compass", "degrees")
         as_written = (responses == "raw" and cfg["lr"] == 1e-6 and cfg["epochs"] == 48 and solver == "sgdm"
-                      and augment == "none" and compass == "degrees")
+                      and augment == "none" and compass == "degrees" and cfg["l2"] == 1e-4)
         e["training"].update({"solver": solver, "augment": augment, "compass_weight": weight, "compass": compass, "loss": "half mean squared error (MATLAB regressionLayer)",
                               "procedure": "the paper as written" if as_written else
                               "documented deviation: " + ", ".join(
@@ -181,6 +181,8 @@ def ship_paper_cnn(work, data, models, name: str, command: str, progress=print) 
                                       "of up to 16 px as a camera yawing in place sees it, the compass response "
                                       "turned by the same angle)"] if augment != "none" else [])
                                   + ([f"initial learning rate {cfg['lr']:g}"] if cfg["lr"] != 1e-6 else [])
+                                  + ([f"L2 regularisation {cfg['l2']:g} (MATLAB's default: 1e-4)"]
+                                     if cfg["l2"] != 1e-4 else [])
                                   + ([f"{cfg['epochs']} epochs"] if cfg["epochs"] != 48 else [])),
                               "targets": f"recorded geotags, {responses} degrees", "train_images": len(gs),
                               "duration_s": round(state.get("elapsed_s", 0)),
