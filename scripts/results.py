@@ -369,12 +369,15 @@ def profiles_page(rec: dict, faster: list[tuple[str, dict]] = ()) -> str:
     lines += _profiles_table(rec)
     for name, other in faster:
         on = " and ".join(sorted({r["scenario"] for r in other["replays"] if r.get("vision")}))
-        lines += ["", f"## The same seeds, the camera at {other['camera_hz']:g} frames/s on the {on} drives "
-                      f"(`docs/results/{name}`)", "",
+        extra = other.get("replay_args", "")
+        lines += ["", f"## The same seeds, the camera at {other['camera_hz']:g} frames/s on the {on} drives"
+                      + (f", replayed with `{extra}`" if extra else "") + f" (`docs/results/{name}`)", "",
                   f"Simulated; measured at {_where(other)}. "
                   "The same paths, GPS, compass and tilt as the rows above (the GPS means agree); only the "
                   "frames differ. Vision still takes at most 2 frames a second (`vision.max_rate_hz`); visual "
-                  "odometry takes every frame.", ""]
+                  "odometry takes every frame."
+                  + (f" Every replay also took `{extra}`: an A/B against the shipped configuration "
+                     "(docs/profiles.md)." if extra else ""), ""]
         lines += _profiles_table(other)
     return "\n".join(lines) + "\n"
 
