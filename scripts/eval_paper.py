@@ -305,10 +305,12 @@ def account(t2: dict) -> list[str]:
             met = one["distance_mean_m"] <= 43.0
             out += ["", f"With a class that names its area in view the FFNN is {one['distance_mean_m']:.1f} m off on "
                     f"average ({'within' if met else 'above'} the 43 m target; the paper's figure is 28.5 m)"
-                    + (": the method works where the world gives it what the paper's world gave it. Over the whole "
-                       "test split the target is out of reach of a method that reads only the classes and boxes, "
-                       "because the simulated world's geometry, not the FFNN, decides which place a box of a "
-                       "shared class stands for." if met else ".")]
+                    + (": the method works where the world gives it what the paper's world gave it. Where only "
+                       "shared classes are in view, only the boxes' layout could tell the two places apart, and the "
+                       "FFNN does not learn it from 1198 images; that half of the test split, which the paper's "
+                       "world (as its text describes it) would not have, keeps the whole split's mean above the "
+                       "target. The simulated world was not re-rendered to match: every model and loop record "
+                       "rests on it." if met else ".")]
     return out
 
 
