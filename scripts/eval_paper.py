@@ -230,7 +230,8 @@ def write_page(rec: dict, page: Path, png: Path) -> None:
                                  f"{_m(v['compass_mean_deg'])} |")
         lines += ["", "### By what the labelled landmarks in view say about the area", "",
                   "A class of one area only names the area (in this data set's world: "
-                  + _area_named(t2) + "); the other classes stand in both areas.", "",
+                  + _area_named(_area_classes(t2)) + f"; {sum(len(a) > 1 for a in _area_classes(t2).values())} of "
+                  f"{len(_area_classes(t2))} classes in both); the other classes stand in both areas.", "",
                   "| run | method | landmarks in view | images | mean distance (m) | mean compass (deg) |",
                   "| --- | --- | --- | --- | --- | --- |"]
         for run, r in t2["runs"].items():
@@ -250,14 +251,14 @@ def write_page(rec: dict, page: Path, png: Path) -> None:
 
 
 def _area_classes(t2: dict) -> dict:
-    return next(((r.get("by_area_classes_in_view") or {}).get("classes") for r in t2["runs"].values()
-                 if (r.get("by_area_classes_in_view") or {}).get("classes")), {}) or {}
+    """Per class, the areas it stands in (the first run's ``by_area_classes_in_view``)."""
+    return next((r["by_area_classes_in_view"]["classes"] for r in t2["runs"].values()
+                 if (r.get("by_area_classes_in_view") or {}).get("classes")), {})
 
 
-def _area_named(t2: dict) -> str:
-    where = _area_classes(t2)
-    one = [f"{c} ({a[0]})" for c, a in where.items() if len(a) == 1]
-    return (", ".join(one) if one else "none") + f"; {sum(len(a) > 1 for a in where.values())} of {len(where)} classes in both"
+def _area_named(where: dict) -> str:
+    """The classes that stand in one area only, with their area, as a phrase."""
+    return ", ".join(f"{c} ({a[0]})" for c, a in where.items() if len(a) == 1) or "none"
 
 
 def account(t2: dict) -> list[str]:
@@ -290,15 +291,16 @@ def account(t2: dict) -> list[str]:
                                              f"{100 * v['nearer_another_area']:.0f} % of estimates nearer the other "
                                              "area" for a, v in areas.items()) + "."]
     named = ((run.get("by_area_classes_in_view") or {}).get("methods") or {}).get("frcnn_ffnn", {})
+    sep = (run.get("by_area") or {}).get("centre_separation_m") or float("nan")
     if named:
         where = _area_classes(t2)
         both = [c for c, a in where.items() if len(a) > 1]
         out += ["", "The paper chose its areas so that their landmarks tell them apart: \"There are different "
                 "types of landmarks available in each area, which distinguished one experimental area from the "
                 f"another\" (Section 3.1.1). The simulated world does not: {len(both)} of its {len(where)} classes "
-                f"stand in both areas ({', '.join(both)}), and only {_area_named(t2).split(';')[0]} name one. "
+                f"stand in both areas ({', '.join(both)}), and only {_area_named(where)} name one. "
                 "The FFNN's input is those classes' boxes, so where only classes of both areas are in view it "
-                "must guess between two places 250 m apart: " + "; ".join(
+                f"must guess between two places {sep:.0f} m apart: " + "; ".join(
                     f"{g}: {v['images']} images, {v['distance_mean_m']:.1f} m" for g, v in named.items()) + "."]
         one = named.get("a class of one area only")
         if one:

@@ -76,14 +76,16 @@ def test_area_class_groups_say_which_images_the_classes_alone_place(tmp_path):
     from pathlib import Path
     from types import SimpleNamespace
 
-    from edge_tools.localization.evaluation import AREA_CLASS_GROUPS, area_class_groups, group_breakdown
+    from edge_tools.localization.evaluation import (AREA_CLASS_GROUPS, area_class_groups, area_classes,
+                                                    group_breakdown)
     (tmp_path / "landmarks.json").write_text(json.dumps({"classes": ["Shop", "Sign"], "landmarks": [
         {"cls": "Shop", "area": "area1"}, {"cls": "Sign", "area": "area1"}, {"cls": "Sign", "area": "area2"}]}))
     samples = [SimpleNamespace(labels=np.array(lab, int)) for lab in ([1], [2, 2], [], [2, 1])]
     gs = SimpleNamespace(root=tmp_path, classes=["Shop", "Sign"], samples=samples)
-    groups = area_class_groups(gs)
+    assert area_classes(tmp_path) == {"Shop": ["area1"], "Sign": ["area1", "area2"]}
+    groups = area_class_groups(gs, area_classes(tmp_path))
     assert groups == [AREA_CLASS_GROUPS[0], AREA_CLASS_GROUPS[1], AREA_CLASS_GROUPS[2], AREA_CLASS_GROUPS[0]]
-    assert area_class_groups(SimpleNamespace(root=Path(tmp_path / "none"), classes=[], samples=samples)) is None
+    assert area_classes(Path(tmp_path / "none")) is None
     errors = {"m": {"index": np.array([0, 1, 3]), "distance_m": np.array([10.0, 200.0, 30.0]),
                     "compass_deg": np.array([1.0, 2.0, 3.0])}}
     out = group_breakdown(errors, groups, AREA_CLASS_GROUPS)["m"]

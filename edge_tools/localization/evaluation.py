@@ -3,6 +3,7 @@ paper defines it, the calibration of the stated uncertainties, plots."""
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 
@@ -140,7 +141,6 @@ AREA_CLASS_GROUPS = ("a class of one area only", "only classes of both areas", "
 def area_classes(root) -> dict[str, list[str]] | None:
     """Per class of a data set's ``landmarks.json`` (the simulator writes it), the areas that
     hold an instance of it; None where the set has no such file (a user's own photos)."""
-    import json
     f = Path(root) / "landmarks.json"
     if not f.is_file():
         return None
@@ -151,14 +151,11 @@ def area_classes(root) -> dict[str, list[str]] | None:
     return {c: sorted(a) for c, a in out.items()}
 
 
-def area_class_groups(gs: GeoSet) -> list[str] | None:
-    """Per image, which of :data:`AREA_CLASS_GROUPS` its labelled landmarks fall in: at least
-    one class that only one area holds (the class names the area), only classes that both
-    areas hold (the classes alone cannot tell the areas apart), or none in view. None where
-    the data set does not say where its landmarks are."""
-    where = area_classes(gs.root)
-    if where is None:
-        return None
+def area_class_groups(gs: GeoSet, where: dict[str, list[str]]) -> list[str]:
+    """Per image, which of :data:`AREA_CLASS_GROUPS` its labelled landmarks fall in, given the
+    areas each class stands in (``where``, :func:`area_classes`): at least one class that only
+    one area holds (the class names the area), only classes that both areas hold (the classes
+    alone cannot tell the areas apart), or none in view."""
     out = []
     for s in gs.samples:
         names = {gs.classes[int(lab) - 1] for lab in s.labels}
@@ -177,9 +174,10 @@ def evaluate_localization(suite: LocalizationSuite, gs: GeoSet, reference_kind: 
     methods, errors = score(per, ref)
     by_area = area_breakdown(errors, ref, [s.area for s in gs.samples])
     by_landmarks = landmark_breakdown(errors, [len(s.labels) for s in gs.samples])
-    groups = area_class_groups(gs)
-    by_area_classes = ({"classes": area_classes(gs.root), "methods": group_breakdown(errors, groups, AREA_CLASS_GROUPS)}
-                       if groups else {})
+    where = area_classes(gs.root)
+    by_area_classes = ({"classes": where, "methods": group_breakdown(errors, area_class_groups(gs, where),
+                                                                     AREA_CLASS_GROUPS)}
+                       if where is not None and len(gs) else {})
     used = "truth" if reference_kind == "truth" and gs.has_truth else "geotag"
     notes = [f"{m}: not evaluated, {path.name} is not in {path.parent} (edge train localizer --method "
              f"{'ffnn' if m == 'frcnn_ffnn' else m} --data ... makes it)" for m, path in suite.missing.items()]

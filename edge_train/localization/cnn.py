@@ -278,7 +278,7 @@ class CNNTrainer:
         if self.cfg.augment == "none":
             return to_tensor(self.images[idx]), torch.from_numpy(self.targets[idx])
         k = self.cfg.targets.index("compass_deg")
-        images, raw = np.empty_like(self.images[idx]), self.raw[idx].copy()
+        images, raw = np.empty((len(idx), *self.images.shape[1:]), self.images.dtype), self.raw[idx].copy()
         for j, i in enumerate(idx):
             images[j], raw[j, k] = augment(self.images[i], float(self.raw[i, k]), rng, self.fx_px)
         return to_tensor(images), torch.from_numpy(self.encode(raw))
