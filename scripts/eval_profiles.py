@@ -97,7 +97,7 @@ def main() -> int:
     ap.add_argument("--camera-on", default=",".join(WITH_CAMERA),
                     help=f"the scenarios whose drives have the camera (default {','.join(WITH_CAMERA)})")
     ap.add_argument("--replay-args", default="",
-                    help="more arguments for every edge replay (e.g. '--config calib/learn-from-vision.toml' for an A/B)")
+                    help="more arguments for every edge replay (e.g. '--config calib/no-learn-from-vision.toml' for an A/B)")
     ap.add_argument("--from-record", metavar="JSON", help="print the table and draw the plot of a record; replay nothing")
     args = ap.parse_args()
     if args.from_record:

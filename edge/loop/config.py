@@ -100,7 +100,7 @@ class CompassConfig:
     inclination_deg: float = 49.0   # the field's dip here (deg; 49 at Tokyo; the WMM gives yours)
     learn: bool = True          # learn the heading errors of motors and stale hard iron against GPS course
                                 # while driving straight on trusted GPS, and take them off (edge/compass/learning.py)
-    learn_from_vision: bool = False     # ... and against the heading of verified vision fixes (a map's PnP),
+    learn_from_vision: bool = True      # ... and against the heading of verified vision fixes (a map's PnP),
                                 # at any speed, where they are sure of it (learn_vision_sigma_deg)
     learn_vision_sigma_deg: float = 1.5
     update_hz: float = 10.0     # averaged readings enter the filter at this rate
