@@ -106,6 +106,26 @@ def test_after_a_re_anchor_a_new_dispute_starts_its_own_clock():
     assert h.state == DEGRADED and h.nis_degraded_since is None
 
 
+def test_a_dispute_while_the_receiver_doubts_itself_is_not_on_innovations_alone():
+    """Inconsistent fixes while the receiver shows a marginal HDOP (a revealed multipath, not
+    yet past the degraded limit): degraded, but not "on innovations alone", so the loop does not
+    re-anchor on them; the clock starts only once the receiver's indicators are clean again.
+    (On bu353s4-urban-canyon-s81 at 2 frames/s the loop once re-anchored 10 s into a revealed
+    49 m jump whose HDOP read 3.2.)"""
+    h = _ok_monitor()
+    marginal = lambda t: GpsEpoch(t, 1, satellites=9, hdop=3.2, sigma_m=2.5, rmc_valid=True)  # noqa: E731
+    h.assess(marginal(4.0), nis=40.0)
+    assert h.state == DEGRADED and h.nis_degraded_since is None
+    assert "HDOP 3.2" in h.transitions[-1].reason and "inconsistent" in h.transitions[-1].reason
+    for t in (5.0, 6.0, 7.0):
+        h.assess(marginal(t), nis=40.0)
+        assert h.state == DEGRADED and h.nis_degraded_since is None
+    h.assess(good(8.0), nis=40.0)                       # the receiver clean, the filter still disputes
+    assert h.nis_degraded_since == 8.0
+    h.assess(marginal(9.0), nis=40.0)                   # doubting itself again: no longer the filter alone
+    assert h.nis_degraded_since is None
+
+
 def _nis_drive(h, seconds, scale, rng, start=0.0):
     """Good epochs at 1 Hz from a receiver ``scale`` times noisier (in variance) than the filter's
     model of it, against a filter that applies the monitor's learned scale (as the loop does): each

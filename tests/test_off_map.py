@@ -17,7 +17,7 @@ from edge.loop.config import LoopConfig
 from edge.loop.events import GpsEpochEvent
 from edge.loop.loop import Loop
 from edge.map.footprint import Footprint
-from tests.test_loop_core import DATUM, compass, drive, gps_fix, seen, truth, vision
+from tests.test_loop_core import DATUM, HEADING, compass, drive, gps_fix, seen, truth, vision
 
 coord = st.floats(-500, 500)
 
@@ -140,3 +140,55 @@ def test_after_a_re_anchor_on_gps_the_filter_is_no_longer_vision_placed():
     assert loop.counts["reanchored_on_gps"] >= 1
     assert loop.counts.get("vision_placement_overruled", 0) == 0
     assert loop.where(60.0) == "off"                  # the GPS places it off the map: vision sleeps
+
+
+def test_vision_that_beat_a_jumped_receiver_is_not_overruled_by_it_off_the_map():
+    """A hidden multipath: GPS 30 m along the street with nothing else placing the filter, so the
+    loop re-anchors on it; vision comes back and its consistent fixes move the filter onto
+    vision, against the GPS then arriving. That receiver's next fixes, 45 m across the street (off
+    the map), are judged by their innovations as any other: they do not overrule vision's
+    placement, as a GPS fix off the map does where vision placed the filter without GPS. (On
+    ublox-m8-urban-canyon-s91 at 2 frames/s such an overrule put the filter back onto a 24 m jump
+    for 8 s.)"""
+    rng = np.random.default_rng(6)
+    loop = Loop(DATUM, LoopConfig(), footprint=_street())
+    drive(loop, 20, rng)
+    h = math.radians(HEADING)
+    along, across = (30 * math.sin(h), 30 * math.cos(h)), (45 * math.cos(h), -45 * math.sin(h))
+    drive(loop, 14, rng, start=20, vision_on=False, gps_error=lambda t: along)
+    assert loop.counts["reanchored_on_gps"] == 1 and not loop.gps_health.trusted
+    resets = []
+
+    def error(t):
+        if loop.counts["vision_resets"] and not resets:
+            resets.append(t)
+        return across if resets else along
+    trace = drive(loop, 10, rng, start=34, gps_error=error)
+    assert loop.counts["vision_resets"] >= 1 and resets
+    assert loop.counts.get("vision_placement_overruled", 0) == 0
+    after = [d for t, d, *_ in trace if resets[0] <= t <= resets[0] + 5]
+    assert after and max(after) < 5.0, max(after)        # on vision's place, not 45 m across on the jump
+
+
+def test_a_fix_the_filter_disputes_does_not_put_vision_to_sleep():
+    """A hidden multipath jump 45 m across the street, off the map: the filter, placed by GPS it
+    trusted, disputes those fixes on their innovations alone, so they do not say where the robot
+    is: vision stays awake, its fixes are fused, and the filter stays on the street. (Before,
+    such a jump put vision to sleep for as long as it lasted, and with nothing else placing the
+    filter the loop re-anchored onto the jump.)"""
+    rng = np.random.default_rng(7)
+    loop = Loop(DATUM, LoopConfig(), footprint=_street())
+    drive(loop, 20, rng)
+    h = math.radians(HEADING)
+    across = (45 * math.cos(h), -45 * math.sin(h))
+    fused = len(loop.nis["vision"])
+    trace = drive(loop, 30, rng, start=20, gps_error=lambda t: across)
+    assert loop.gps_health.state == "degraded" and loop._gps_disputed
+    assert loop.where(50.0) == "on" and loop.vision_wanted(50.0)
+    assert loop.counts.get("vision_refused_off_map", 0) == 0 and len(loop.nis["vision"]) > fused + 60
+    assert loop.counts.get("reanchored_on_gps", 0) == 0
+    assert max(d for t, d, *_ in trace if t >= 22) < 5.0
+    # without vision the dispute has no referee but the filter's dead reckoning: the loop
+    # re-anchors on the receiver after health.reanchor_s, and from then its fixes place the robot
+    drive(loop, 15, rng, start=50, vision_on=False, gps_error=lambda t: across)
+    assert loop.counts["reanchored_on_gps"] == 1 and loop.where(65.0) == "off"

@@ -167,17 +167,21 @@ class GpsHealth:
         bad = _receiver(e, c.min_satellites, c.hdop_degraded, c.sigma_degraded_m)
         if bad:
             return DEGRADED, bad
+        marginal = _receiver(e, c.suspect_satellites, c.hdop_suspect, c.sigma_suspect_m)
         recent = list(self._nis)
         for k in (1, 2):
             limit = chi2_quantile(c.nis_probability, 2 * k)
             if len(recent) >= k and sum(recent[-k:]) > limit:
                 which = "the last fix" if k == 1 else f"the last {k} fixes"
-                self._verdict_by_nis = True
-                return DEGRADED, f"innovations of {which} inconsistent with the filter (NIS {sum(recent[-k:]):.0f})"
+                # "on innovations alone" only where the receiver's own indicators are clean: one that
+                # shows a marginal HDOP, few satellites or a wide GST doubts itself (a revealed
+                # multipath), and the filter is not the only witness against it
+                self._verdict_by_nis = marginal is None
+                return DEGRADED, f"innovations of {which} inconsistent with the filter (NIS {sum(recent[-k:]):.0f})" \
+                    + (f", {marginal}" if marginal else "")
         limit = c.vision_disagree_sigma
         if len(self._disagree) == 2 and all(d is not None and d > limit for d in self._disagree):
             return DEGRADED, f"{vision:.1f} sigma from confident vision, two fixes running"
-        marginal = _receiver(e, c.suspect_satellites, c.hdop_suspect, c.sigma_suspect_m)
         if marginal:
             return SUSPECT, marginal
         return OK, "good"

@@ -276,7 +276,9 @@ class Loop:
         self._compass_refused = 0
         self._vision_last: tuple[float, float, float, float] | None = None   # t, e, n, sigma (accepted)
         self._gps_last: tuple[float, float, float, float] | None = None      # t, e, n, sigma of the newest fix
+        self._gps_disputed = False               # ... which the filter disputes (degraded on innovations alone)
         self._placed_by_vision = False           # the filter's position came from vision and no GPS since
+        self._placed_against_gps = False         # ... by vision fixes that beat GPS fixes then arriving
         self._seen = {"gps": 0, "compass": 0, "camera": 0}
         self.learning = CompassLearning() if config.compass.learn else None
         self._compass_raw: deque = deque(maxlen=max(8, int(config.compass.rate_hz)))   # (t, raw magnetic deg), 1 s
@@ -362,13 +364,15 @@ class Loop:
             self._log_transitions()
             return False
         self._gps_last = (r.t_valid, r.east_m, r.north_m, max(r.sigma_m, 1.0))
+        self._gps_disputed = False
         if self.plane.moved and not self.counts["plane_moved"]:
             self.counts["plane_moved"] += 1
             d = self.plane.datum
             self.events.append(HealthEvent(r.t_arrival, "filter", "map plane", "own plane",
                                            f"first fix {self.plane.far_m / 1000:.0f}+ km from the map's datum: the "
                                            f"loop's plane moved to {d.lat_deg:.6f}, {d.lon_deg:.6f}"))
-        if self.initialised and self._placed_by_vision and self._off_map(r.east_m, r.north_m, r.sigma_m):
+        if self.initialised and self._placed_by_vision and not self._placed_against_gps and \
+                self._off_map(r.east_m, r.north_m, r.sigma_m):
             verdict = self.gps_health.assess(r.epoch)      # the receiver's own indicators only
             self._log_transitions()
             if verdict in ("ok", "suspect"):
@@ -403,6 +407,7 @@ class Loop:
                                vision_disagreement_sigma=disagreement)
         self._learned_gps_scale(r)
         self._log_transitions()
+        self._gps_disputed = self.gps_health.nis_degraded_since is not None
         if not self.gps_health.trusted:
             since = self.gps_health.nis_degraded_since
             quiet = self.config.health.reanchor_s
@@ -417,6 +422,7 @@ class Loop:
                                        r.sigma_m * math.sqrt(self.filter.gps_scale), reason="re-anchored on GPS",
                                        keep_motion=True)
                 self.gps_health.forget_innovations()
+                self._gps_disputed = False               # the fix is the filter's place now
                 self._reanchored_at = r.t_valid
                 self._placed_by_vision = False           # the filter's place is now the GPS's
                 self.counts["reanchored_on_gps"] += 1
@@ -659,6 +665,7 @@ class Loop:
                                    from_compass=use)
             self.heading_known = True
             self._placed_by_vision = True
+            self._placed_against_gps = False
             self.counts["initialised_by_vision"] += 1
             return
         res = self._update(m)
@@ -678,6 +685,11 @@ class Loop:
             self.filter.initialise(onto.t, onto.east_m, onto.north_m, onto.sigma_m, onto.heading_deg,
                                    onto.sigma_heading_deg, reason="consistent vision fixes refused", keep_motion=True)
             self._placed_by_vision = True
+            # vision beat the receiver that was then placing the robot: a fix of that receiver off
+            # the map (a hidden multipath jump past the street) is judged by its innovations as any
+            # other, not taken as proof that the map was wrong
+            g = self._gps_last
+            self._placed_against_gps = g is not None and onto.t - g[0] <= GPS_PLACES_S
             self._reanchored_at = None
             self.counts["vision_resets"] += 1
             self.events.append(HealthEvent(ev.t, "filter", "lost", "vision",
@@ -693,16 +705,20 @@ class Loop:
 
     def where(self, t: float) -> str:
         """``on`` or ``off`` the map's footprint, as the newest GPS fix (within ``GPS_PLACES_S``)
-        and the filter place the robot (off where either places it off), or ``unknown``."""
+        and the filter place the robot (off where either places it off), or ``unknown``. A fix
+        the filter disputes on its innovations alone (a hidden multipath jump) does not say where
+        the robot is while the filter's own place, from GPS it trusted, does: the loop does not
+        fuse that fix, and vision must not sleep because of it."""
         if self.footprint is None:
             return "on"
         said = False
         g = self._gps_last
-        if g is not None and abs(t - g[0]) <= GPS_PLACES_S:
+        filter_places = self.initialised and not self._placed_by_vision
+        if g is not None and abs(t - g[0]) <= GPS_PLACES_S and not (self._gps_disputed and filter_places):
             said = True
             if self._off_map(g[1], g[2], g[3]):
                 return "off"
-        if self.initialised and not self._placed_by_vision:
+        if filter_places:
             f = self.filter.state_at(t)
             if math.isfinite(f.position_sigma_m):
                 said = True
