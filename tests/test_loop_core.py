@@ -238,6 +238,25 @@ def test_a_measured_dead_reckoning_referees_a_hidden_gps_offset_for_longer():
     assert reanchored_with == 0 and worst_with < 4.0
 
 
+def test_a_broken_odometry_run_spends_the_dead_reckoning_budget_only_for_its_gap():
+    """The same hidden 10 m offset from 40 s, odometry measuring the motion but for one gap (a
+    turn, frame pairs without a step). A 4 s gap 10 s into the dispute counts 4 s against
+    health.reanchor_s and the measured rest a sixth of its length, so the loop keeps disputing the
+    bad fixes. (Before, any gap of 3 s made a new run, and the loop re-anchored on them after
+    reanchor_s: on phone-grade-urban-canyon-s101 at 2 frames/s onto a 60 m jump.) A gap from
+    before the dispute until 12 s into it leaves the motion model alone to referee: the filter's
+    sigma grows until the bad fixes pass its tests, and it follows them, as without odometry."""
+    outcome = {}
+    for gap in ((50.0, 54.0), (38.0, 52.0)):
+        rng = np.random.default_rng(9)
+        core = Loop(DATUM, LoopConfig())
+        trace = drive(core, 80, rng, gps_error=lambda t: (8.0, 6.0) if 40 <= t < 70 else None, vision_on=False,
+                      odometry=lambda t, gap=gap: not gap[0] <= t < gap[1])
+        outcome[gap] = (core.counts["reanchored_on_gps"], max(d for t, d, *_ in trace if 40 <= t < 70))
+    assert outcome[(50.0, 54.0)][0] == 0 and outcome[(50.0, 54.0)][1] < 4.0
+    assert outcome[(38.0, 52.0)][1] > 7.0
+
+
 def test_after_a_re_anchor_on_disputed_gps_the_measured_motion_waits_no_longer():
     """A hidden 25 m offset from 30 to 60 s, odometry only from 45 s: the loop re-anchors onto the
     bad fixes after health.reanchor_s (no measured motion referees them). When the good fixes come

@@ -78,7 +78,7 @@ GPS_PLACES_S = 3.0            # a GPS fix this recent says where the robot is, f
 OFF_MAP_SIGMAS = 3.0          # off the map: farther than this many of the source's sigmas past its edge
 GPS_SCALE_REPORT = 1.5        # the GPS model's learned scale past this, once learned over a whole window
                               # (health.nis_adapt_tau_s), is reported (once): the preset does not fit
-ODOMETRY_RUN_GAP_S = 3.0      # odometry steps this close (s) make one run: the motion measured all along
+ODOMETRY_SPANS = 2048          # the newest fused odometry steps kept (about 200 s at 10 frames/s)
                               # (a car or a pedestrian over the ground hides it for a second or so)
 FIRST_VISION_S = 10.0         # a configured camera without a frame (or a vision result: the first may
                               # take the models' warm-up) this long after the start: absent
@@ -285,7 +285,7 @@ class Loop:
         self._motor_reported = False
         self.motor_probe = MotorFieldProbe()     # the motors' field, seen at the robot's stops
         self._speed_mps = 0.0                    # the filter's speed at the newest compass measurement
-        self._odometry_since: float | None = None   # the start of the current run of fused odometry steps
+        self._odometry_spans: deque = deque(maxlen=ODOMETRY_SPANS)   # (t0, t1) of fused odometry steps (s)
         self._reanchored_at: float | None = None    # the last re-anchor on disputed GPS, until vision confirms one
         self.gps_scale_seen = {"max": 1.0, "seconds_scaled": 0.0, "reported_at": None}   # health.nis_adapt_tau_s
         self._gps_last_scaled: float | None = None
@@ -411,12 +411,7 @@ class Loop:
         if not self.gps_health.trusted:
             since = self.gps_health.nis_degraded_since
             quiet = self.config.health.reanchor_s
-            if since is not None and self._odometry_since is not None and self._odometry_since <= since and \
-                    r.t_valid - self.last_update.get("odometry", -math.inf) <= ODOMETRY_RUN_GAP_S and \
-                    self._anchor_trusted(since):
-                quiet = max(quiet, self.config.health.reanchor_measured_s)    # the motion was measured all along
-            if since is not None and r.t_arrival - since >= quiet and \
-                    r.t_valid - self.last_update.get("vision", -math.inf) > quiet:
+            if since is not None and self._dispute_weight_s(since, r.t_arrival) >= quiet:
                 # only the filter's own dead reckoning disputes a receiver that says it is fine
                 self.filter.initialise(r.t_valid, r.east_m, r.north_m,
                                        r.sigma_m * math.sqrt(self.filter.gps_scale), reason="re-anchored on GPS",
@@ -464,6 +459,36 @@ class Loop:
         ``health.nis_adapt_tau_s``; 1 where that is off)."""
         scale = self.filter.gps_scale
         return m if scale == 1.0 else replace(m, r=m.r * scale)
+
+    def _measured_s(self, t0: float, t1: float) -> float:
+        """Seconds of ``[t0, t1]`` that fused odometry steps cover (overlaps counted once)."""
+        total, end = 0.0, t0
+        for a, b in self._odometry_spans:
+            a, b = max(a, end), min(b, t1)
+            if b > a:
+                total += b - a
+                end = b
+        return total
+
+    def _dispute_weight_s(self, since: float, now: float) -> float:
+        """How long the filter's dead reckoning alone has referee'd a GPS dispute begun at ``since``
+        (s), in seconds of unmeasured motion, counted from the dispute's start or the newest vision
+        fix the filter took, whichever is later (a vision fix that agrees with the filter is a
+        referee of its own): a second that visual odometry measured counts
+        ``health.reanchor_s / health.reanchor_measured_s`` of one (a filter whose speed is measured
+        drifts that much slower), any other second in full. So the loop re-anchors on disputed GPS
+        after ``reanchor_s`` of dead reckoning on the compass and the motion model, after
+        ``reanchor_measured_s`` where odometry measured it all along, and in between where
+        odometry's run broke (a turn, a frame pair without a step) partway. Measured motion is only
+        as good as the place it started from: with an anchor in doubt (:meth:`_anchor_trusted`)
+        every second counts in full."""
+        start = max(since, self.last_update.get("vision", -math.inf))
+        elapsed = max(now - start, 0.0)
+        if not self._anchor_trusted(since):
+            return elapsed
+        h = self.config.health
+        measured = min(self._measured_s(start, now), elapsed)
+        return elapsed - measured * (1.0 - h.reanchor_s / max(h.reanchor_measured_s, h.reanchor_s))
 
     def _anchor_trusted(self, since: float) -> bool:
         """Whether the filter's dead reckoning may referee GPS disputed since ``since`` (s) for the
@@ -619,9 +644,7 @@ class Loop:
             self.counts["odometry_before_fix"] += 1
             return
         if self._update(self.odometry.measurement(ev.step, ev.t)).accepted:
-            last = self.last_update.get("odometry")
-            if last is None or ev.step.t0 - last > ODOMETRY_RUN_GAP_S:
-                self._odometry_since = ev.step.t0        # a new run of measured motion
+            self._odometry_spans.append((ev.step.t0, ev.step.t1))
             self.last_update["odometry"] = ev.step.t1
 
     def _on_vision(self, ev: VisionEvent) -> None:
@@ -707,14 +730,16 @@ class Loop:
         """``on`` or ``off`` the map's footprint, as the newest GPS fix (within ``GPS_PLACES_S``)
         and the filter place the robot (off where either places it off), or ``unknown``. A fix
         the filter disputes on its innovations alone (a hidden multipath jump) does not say where
-        the robot is while the filter's own place, from GPS it trusted, does: the loop does not
-        fuse that fix, and vision must not sleep because of it."""
+        the robot is while the filter's own place came from GPS it trusted, or from vision fixes
+        that beat this receiver: the loop does not fuse that fix, and vision must not sleep
+        because of it."""
         if self.footprint is None:
             return "on"
         said = False
         g = self._gps_last
         filter_places = self.initialised and not self._placed_by_vision
-        if g is not None and abs(t - g[0]) <= GPS_PLACES_S and not (self._gps_disputed and filter_places):
+        if g is not None and abs(t - g[0]) <= GPS_PLACES_S and \
+                not (self._gps_disputed and (filter_places or self._placed_against_gps)):
             said = True
             if self._off_map(g[1], g[2], g[3]):
                 return "off"
