@@ -192,3 +192,33 @@ def test_a_fix_the_filter_disputes_does_not_put_vision_to_sleep():
     # re-anchors on the receiver after health.reanchor_s, and from then its fixes place the robot
     drive(loop, 15, rng, start=50, vision_on=False, gps_error=lambda t: across)
     assert loop.counts["reanchored_on_gps"] == 1 and loop.where(65.0) == "off"
+
+
+@pytest.mark.parametrize("offset_m, refined", [(0.0, True), (60.0, False)])
+def test_the_first_gps_fix_is_refined_by_a_vision_fix_too_weak_to_place_the_filter_alone(offset_m, refined):
+    """Before the first GPS fix, vision fixes with fewer inliers than vision.init_min_support are
+    refused (a look-alike place could give as many). The first GPS fix, 12 m off, places the
+    filter; the newest such fix, within a second of it and inside the filter's gate, then says
+    where in that place the robot is, as it would a moment later once placed: the first published
+    fix is vision's, not the receiver's 12 m. A weak fix 60 m along the street (a look-alike) is
+    outside the gate: the filter stays on the GPS fix."""
+    rng = np.random.default_rng(8)
+    loop = Loop(DATUM, LoopConfig(), footprint=_street())
+    h = math.radians(HEADING)
+    k = 0
+    while not loop.initialised and k < 20 * 75:              # compass, weak vision at 3 Hz, GPS at 1 Hz
+        k += 1
+        t = k / 75
+        loop.handle(compass(t, HEADING + rng.normal(0, 0.5), 46.0 + rng.normal(0, 0.2)))
+        if k % 25 == 0:
+            fix = vision(t - 0.1, rng, sigma=0.3, offset=(offset_m * math.sin(h), offset_m * math.cos(h)))
+            fix.support = LoopConfig().vision.init_min_support - 10
+            loop.handle(seen(t - 0.1, fix, 0.1))
+        if k % 75 == 60:                                      # the receiver's bias: 12 m
+            e, n = truth(t - 0.8)
+            loop.handle(GpsEpochEvent(t, gps_fix(t - 0.8, e + 9.0, n - 8.0)))
+    assert loop.counts["initialised_by_gps"] == 1 and loop.counts["vision_refused_weak_evidence"] >= 12
+    assert loop.counts.get("first_fix_refined_by_vision", 0) == int(refined)
+    st = loop.state(t)
+    error = math.hypot(st.east_m - truth(t)[0], st.north_m - truth(t)[1])
+    assert error < 1.5 if refined else error > 10.0, error

@@ -74,6 +74,7 @@ COMPASS_REFUSALS_TO_RESET = 3   # a trusted compass refused this often in a row,
 MOTOR_REPORT_DEG = 3.0        # a motor term (learned, or seen at stops) above this at full speed is reported
 COMPASS_RECENT_S = 1.0        # a compass heading this recent may set the heading of a first fix
 PRIOR_MAX_SIGMA_M = 10.0      # the filter offers vision its position while at least this certain
+WEAK_FIRST_S = 1.0            # a vision fix this close (s) to the first GPS fix refines it (too weak alone)
 GPS_PLACES_S = 3.0            # a GPS fix this recent says where the robot is, for the map's footprint
 OFF_MAP_SIGMAS = 3.0          # off the map: farther than this many of the source's sigmas past its edge
 GPS_SCALE_REPORT = 1.5        # the GPS model's learned scale past this, once learned over a whole window
@@ -279,6 +280,7 @@ class Loop:
         self._gps_disputed = False               # ... which the filter disputes (degraded on innovations alone)
         self._placed_by_vision = False           # the filter's position came from vision and no GPS since
         self._placed_against_gps = False         # ... by vision fixes that beat GPS fixes then arriving
+        self._weak_first: Measurement | None = None    # the newest vision fix too weak to place the filter alone
         self._seen = {"gps": 0, "compass": 0, "camera": 0}
         self.learning = CompassLearning() if config.compass.learn else None
         self._compass_raw: deque = deque(maxlen=max(8, int(config.compass.rate_hz)))   # (t, raw magnetic deg), 1 s
@@ -390,12 +392,23 @@ class Loop:
             if verdict not in ("lost", "degraded"):
                 compass = self.last_compass_true
                 use = compass is not None and r.t_valid - compass[0] < COMPASS_RECENT_S
-                self.filter.initialise(r.t_valid, r.east_m, r.north_m, r.sigma_m,
+                weak = self._weak_first
+                weak = weak if weak is not None and abs(r.t_valid - weak.t_valid) <= WEAK_FIRST_S else None
+                self.filter.initialise(r.t_valid if weak is None else min(r.t_valid, weak.t_valid),
+                                       r.east_m, r.north_m, r.sigma_m,
                                        *((compass[1], self.config.compass.heading_sigma_deg) if use else ()),
                                        reason="first GPS fix", from_compass=use)
                 self.heading_known = use
                 self._placed_by_vision = False
                 self.counts["initialised_by_gps"] += 1
+                if weak is not None and self._update(weak).accepted:
+                    # a vision fix too weak to place the filter alone (a look-alike could give as
+                    # many inliers), within the filter's gate of the first GPS fix: the receiver
+                    # says which place it is, the fix says where in it, as any fix once placed
+                    self.counts["first_fix_refined_by_vision"] += 1
+                    self.last_update["vision"] = weak.t_valid
+                    self.heading_known = True
+                self._weak_first = None
             return False
         position = self._gps_scaled(r.position)
         test = self.filter.test(position)
@@ -666,6 +679,12 @@ class Loop:
         need = v.min_support if self.initialised else max(v.min_support, v.init_min_support)
         if estimate.support < need:
             self.counts["vision_refused_weak_evidence"] += 1
+            if not self.initialised and estimate.support >= v.min_support:
+                vf = self.vision.fix(estimate, result.t_frame, ev.t, None)
+                m = vf.measurement
+                if m is not None and vf.verified and (self.footprint is None or
+                                                      self.footprint.contains(float(m.z[0]), float(m.z[1]))):
+                    self._weak_first = m         # for the first GPS fix to place (Loop._position)
             return
         sigma_now = self.filter.state_at(ev.t).position_sigma_m if self.initialised else None
         vf = self.vision.fix(estimate, result.t_frame, ev.t, sigma_now)
