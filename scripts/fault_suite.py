@@ -49,7 +49,9 @@ def _measured_at(record: dict, key: str) -> list[str]:
     commit = (record.get("measured_at") or {}).get(key)
     if not commit or commit == record["provenance"]["commit"]:
         return []
-    return [f"Measured at commit `{commit[:10]}` (kept with `--keep`: this part's code is unchanged since).", ""]
+    command = (record.get("commands") or {}).get(key)
+    by = f" by `{command}`" if command and command != record["command"] else ""
+    return [f"Measured at commit `{commit[:10]}`{by} (kept with `--keep`: this part's code is unchanged since).", ""]
 
 
 def page(record: dict) -> str:
@@ -157,6 +159,7 @@ def main(argv=None) -> int:
         for key in ("fuzz", "inject", "soak"):      # each part names the commit that measured it
             if key in record:
                 record.setdefault("measured_at", {})[key] = record["provenance"]["commit"]
+                record.setdefault("commands", {})[key] = record["command"]
         if record_path.exists() and args.keep:      # parts this run did not measure, with their own commit
             old = json.loads(record_path.read_text())
             for key in ("fuzz", "inject", "soak"):
@@ -164,6 +167,7 @@ def main(argv=None) -> int:
                     record[key] = old[key]
                     record.setdefault("measured_at", {})[key] = (old.get("measured_at") or {}).get(
                         key, old["provenance"]["commit"])
+                    record.setdefault("commands", {})[key] = (old.get("commands") or {}).get(key, old["command"])
         record_path.parent.mkdir(parents=True, exist_ok=True)
         record_path.write_text(json.dumps(record, indent=1) + "\n")
     if record.get("soak"):

@@ -260,26 +260,30 @@ def fault_rows(faults: dict | None) -> list[str]:
     """Issue 14's fault suite (docs/results/faults.json) as headline rows."""
     if not faults:
         return []
-    cmd, rows = f"`{faults['command']}`", []
+    rows = []
+
+    def cmd(part: str) -> str:     # a part kept with --keep was measured by its own command
+        return f"`{(faults.get('commands') or {}).get(part, faults['command'])}`"
+
     fuzz = faults.get("fuzz") or []
     if fuzz:
         bad = {k: sum(f[k] for f in fuzz) for k in ("crashes", "hangs", "wrong_accepts")}
         rows.append(f"| fuzzed inputs to the NMEA, compass CSV, session and config readers | 0 crashes, hangs, wrong accepts | "
                     f"{sum(f['inputs'] for f in fuzz)} inputs: {bad['crashes']} / {bad['hangs']} / {bad['wrong_accepts']} | "
-                    f"{cmd} |")
+                    f"{cmd('fuzz')} |")
     inject = faults.get("inject") or []
     if inject:
         lost = sum(r["epochs_lost"] for r in inject)
         expected = sum(r["epochs_expected"] for r in inject)
         rows.append(f"| faults injected into `edge run` ({', '.join(r['scenario'] for r in inject)}) | all survived, "
                     f"reported, no lie | {sum(r['passed'] for r in inject)} of {len(inject)} passed; {lost} of {expected} "
-                    f"NMEA epochs lost | {cmd} |")
+                    f"NMEA epochs lost | {cmd('inject')} |")
     soak = faults.get("soak")
     if soak:
         rows.append(f"| `edge run` soak, {soak['seconds'] / 60:.0f} min | no leak, no epoch lost | RSS "
                     f"{soak['rss_mib_first']} to {soak['rss_mib_last']} MiB ({soak['rss_mib_per_hour_second_half']} MiB/h "
                     f"over the second half), fds {soak['fds'][0]}-{soak['fds'][-1]}, {soak['epochs_lost']} of "
-                    f"{soak['epochs_expected']} epochs lost | {cmd} |")
+                    f"{soak['epochs_expected']} epochs lost | {cmd('soak')} |")
     return rows
 
 

@@ -57,7 +57,7 @@ def seen(t_frame, estimate, latency=0.05):
 def drive(core, seconds, rng, gps_error=None, gps_kw=None, vision_on=True, field=None, start=0.0, gps_datum=DATUM,
           odometry=False):
     """Feeds the core as the loop does (compass 75 Hz, GPS 1 Hz arriving 0.8 s late, vision 3 Hz,
-    visual odometry at 9.4 Hz where asked: True, or a function of t); returns [(t, fused error m, gps state)] at 5 Hz."""
+    visual odometry at 9.4 Hz where asked: True, or a function of t; vision likewise); returns [(t, fused error m, gps state)] at 5 Hz."""
     bias = rng.normal(0, 3.0, 2)
     out = []
     steps = int(seconds * 75)
@@ -66,7 +66,7 @@ def drive(core, seconds, rng, gps_error=None, gps_kw=None, vision_on=True, field
         core.handle(compass(t, HEADING + rng.normal(0, 0.5), field(t) if field else 46.0 + rng.normal(0, 0.2)))
         if (odometry(t) if callable(odometry) else odometry) and k % 8 == 0:
             core.handle(_odometry(t - 8 / 75, t, SPEED + rng.normal(0, 0.05)))
-        if k % 25 == 0 and vision_on:                        # 3 Hz, 0.1 s of latency
+        if k % 25 == 0 and (vision_on(t) if callable(vision_on) else vision_on):    # 3 Hz, 0.1 s of latency
             core.handle(seen(t - 0.1, vision(t - 0.1, rng), 0.1))
         if k % 75 == 60:                                     # 1 Hz, complete 0.8 s after its time
             tv = t - 0.8
@@ -255,6 +255,38 @@ def test_a_broken_odometry_run_spends_the_dead_reckoning_budget_only_for_its_gap
         outcome[gap] = (core.counts["reanchored_on_gps"], max(d for t, d, *_ in trace if 40 <= t < 70))
     assert outcome[(50.0, 54.0)][0] == 0 and outcome[(50.0, 54.0)][1] < 4.0
     assert outcome[(38.0, 52.0)][1] > 7.0
+
+
+def test_a_jump_that_vision_measured_is_not_re_anchored_on_while_vision_is_dark():
+    """A hidden 25 m GPS jump from 40 to 80 s. Vision sees the first 5 s of it (it agrees with the
+    filter and measures the receiver's offset), then is dark for 20 s, and odometry for the first
+    11 s of that (a turn): past health.reanchor_s of unmeasured dead reckoning. The fixes keep the
+    offset vision measured, so the dead reckoning went where they went: the loop does not re-anchor
+    on them, and stays on the track.
+    (ublox-m8-urban-canyon-s91 at 2 frames/s: re-anchored 14 s into a 25 m jump at 58a5bb0.) Where
+    the jump changes while vision is dark, nothing measured the new offset: the loop re-anchors on
+    it after health.reanchor_s, as on any dispute vision did not see."""
+    outcome = {}
+    for changes in (False, True):
+        rng = np.random.default_rng(9)
+        core = Loop(DATUM, LoopConfig())
+
+        def jump(t, changes=changes):
+            if not 40 <= t < 80:
+                return None
+            return (35.0, 30.0) if changes and t >= 50 else (20.0, 15.0)
+
+        trace = drive(core, 100, rng, gps_error=jump, vision_on=lambda t: not 45 <= t < 65,
+                      odometry=lambda t: not 45 <= t < 56)
+        outcome[changes] = (core.counts["reanchored_on_gps"], core.counts["reanchor_withheld_jump"],
+                            max(d for t, d, *_ in trace if 40 <= t < 65), core)
+    reanchored, withheld, worst, core = outcome[False]
+    assert reanchored == 0 and withheld > 0 and worst < 3.0
+    said = [e for e in core.events if e.sensor == "filter" and e.new == "gps jump known"]
+    assert len(said) == 1 and 55.0 <= said[0].t < 57.0            # once, when the budget ran out
+    assert "from the filter as when vision last confirmed it" in said[0].reason
+    reanchored, withheld, worst, _ = outcome[True]
+    assert reanchored >= 1 and worst > 20.0
 
 
 def test_after_a_re_anchor_on_disputed_gps_the_measured_motion_waits_no_longer():

@@ -175,7 +175,8 @@ def test_a_fix_the_filter_disputes_does_not_put_vision_to_sleep():
     trusted, disputes those fixes on their innovations alone, so they do not say where the robot
     is: vision stays awake, its fixes are fused, and the filter stays on the street. (Before,
     such a jump put vision to sleep for as long as it lasted, and with nothing else placing the
-    filter the loop re-anchored onto the jump.)"""
+    filter the loop re-anchored onto the jump.) Vision measured the jump, so when it goes dark the
+    loop does not re-anchor on the jump for health.reanchor_measured_s."""
     rng = np.random.default_rng(7)
     loop = Loop(DATUM, LoopConfig(), footprint=_street())
     drive(loop, 20, rng)
@@ -188,10 +189,17 @@ def test_a_fix_the_filter_disputes_does_not_put_vision_to_sleep():
     assert loop.counts.get("vision_refused_off_map", 0) == 0 and len(loop.nis["vision"]) > fused + 60
     assert loop.counts.get("reanchored_on_gps", 0) == 0
     assert max(d for t, d, *_ in trace if t >= 22) < 5.0
-    # without vision the dispute has no referee but the filter's dead reckoning: the loop
-    # re-anchors on the receiver after health.reanchor_s, and from then its fixes place the robot
-    drive(loop, 15, rng, start=50, vision_on=False, gps_error=lambda t: across)
-    assert loop.counts["reanchored_on_gps"] == 1 and loop.where(65.0) == "off"
+    # vision goes dark: the fixes keep the offset vision measured, so the filter's dead reckoning
+    # went where they went; the loop does not re-anchor on them after health.reanchor_s
+    trace = drive(loop, 15, rng, start=50, vision_on=False, gps_error=lambda t: across)
+    assert loop.counts.get("reanchored_on_gps", 0) == 0 and loop.counts["reanchor_withheld_jump"] > 0
+    assert loop.where(65.0) == "on" and max(d for t, d, *_ in trace) < 5.0
+    # ... until that measurement is health.reanchor_measured_s old: then the dispute has no referee
+    # but the dead reckoning, the loop re-anchors on the receiver, and its fixes place the robot
+    drive(loop, 50, rng, start=65, vision_on=False, gps_error=lambda t: across)
+    reanchor = [e for e in loop.events if e.sensor == "filter" and e.new == "gps"]
+    assert loop.counts["reanchored_on_gps"] == 1 and loop.where(115.0) == "off"
+    assert 50.0 + LoopConfig().health.reanchor_measured_s <= reanchor[0].t < 115.0
 
 
 @pytest.mark.parametrize("offset_m, refined", [(0.0, True), (60.0, False)])

@@ -77,6 +77,9 @@ PRIOR_MAX_SIGMA_M = 10.0      # the filter offers vision its position while at l
 WEAK_FIRST_S = 1.0            # a vision fix this close (s) to the first GPS fix refines it (too weak alone)
 GPS_PLACES_S = 3.0            # a GPS fix this recent says where the robot is, for the map's footprint
 OFF_MAP_SIGMAS = 3.0          # off the map: farther than this many of the source's sigmas past its edge
+JUMP_WITNESS_S = 3.0          # a dispute begun this soon after the last GPS fix the filter took: a jump
+JUMP_SIGMAS = 3.0             # a receiver's offset from the filter this close (combined sigmas) to the jump
+                              # vision measured: still that jump (Loop._still_the_jump)
 GPS_SCALE_REPORT = 1.5        # the GPS model's learned scale past this, once learned over a whole window
                               # (health.nis_adapt_tau_s), is reported (once): the preset does not fit
 ODOMETRY_SPANS = 2048          # the newest fused odometry steps kept (about 200 s at 10 frames/s)
@@ -130,6 +133,13 @@ class NisSample:
     nis: float
     dof: int
     accepted: bool
+
+
+def _fix_terms(m: Measurement) -> tuple[float, float, float, float, float]:
+    """A vision fix's east, north (ENU m), heading (deg true), whole position sigma (m: its own and,
+    against a map model, the model's placement) and heading sigma (deg)."""
+    return (float(m.z[0]), float(m.z[1]), math.degrees(float(m.z[2])) % 360.0,
+            math.hypot(math.sqrt(m.r[0, 0]), m.map_sigma_m), math.degrees(math.sqrt(m.r[2, 2])))
 
 
 def mode_of(recent: set[str], initialised: bool) -> str:
@@ -289,6 +299,9 @@ class Loop:
         self._speed_mps = 0.0                    # the filter's speed at the newest compass measurement
         self._odometry_spans: deque = deque(maxlen=ODOMETRY_SPANS)   # (t0, t1) of fused odometry steps (s)
         self._reanchored_at: float | None = None    # the last re-anchor on disputed GPS, until vision confirms one
+        self._jump: tuple[float, float, float, float] | None = None   # t, dE, dN, sigma (m): the distrusted
+        #                                   receiver's offset from the filter as vision had just confirmed it
+        self._jump_said = False                  # ... and the loop said it withholds a re-anchor for it
         self.gps_scale_seen = {"max": 1.0, "seconds_scaled": 0.0, "reported_at": None}   # health.nis_adapt_tau_s
         self._gps_last_scaled: float | None = None
         self._published = 0
@@ -382,6 +395,7 @@ class Loop:
                 self.filter.initialise(r.t_valid, r.east_m, r.north_m, r.sigma_m, reason="GPS off the map "
                                        "overrules a placement by vision", keep_motion=False)
                 self._placed_by_vision = False
+                self._forget_jump()
                 self.counts["vision_placement_overruled"] += 1
                 self.events.append(HealthEvent(r.t_arrival, "filter", "vision", "gps",
                                                "a GPS fix off the map overruled vision's placement"))
@@ -406,8 +420,7 @@ class Loop:
                     # many inliers), within the filter's gate of the first GPS fix: the receiver
                     # says which place it is, the fix says where in it, as any fix once placed
                     self.counts["first_fix_refined_by_vision"] += 1
-                    self.last_update["vision"] = weak.t_valid
-                    self.heading_known = True
+                    self._vision_taken(weak, verified=True)     # only verified fixes are kept weak
                 self._weak_first = None
             return False
         position = self._gps_scaled(r.position)
@@ -416,6 +429,14 @@ class Loop:
         if self._vision_last is not None and r.t_valid - self._vision_last[0] <= 1.0:
             _, ve, vn, vs = self._vision_last
             disagreement = math.hypot(r.east_m - ve, r.north_m - vn) / math.hypot(r.sigma_m, vs)
+            since = self.gps_health.nis_degraded_since
+            if not self.gps_health.trusted and disagreement > self.config.health.vision_disagree_sigma and \
+                    since is not None and self.last_update.get("gps", -math.inf) >= since - JUMP_WITNESS_S:
+                # the receiver was fused up to its dispute, and vision disagrees with it now: vision
+                # saw it jump, and measures by how much
+                state = self.filter.state_at(r.t_valid)      # the place vision has just confirmed
+                self._jump = (r.t_valid, r.east_m - state.east_m, r.north_m - state.north_m,
+                              math.hypot(r.sigma_m * math.sqrt(self.filter.gps_scale), state.position_sigma_m))
         self.gps_health.assess(r.epoch, nis=test.nis if np.isfinite(test.nis) else None,
                                vision_disagreement_sigma=disagreement)
         self._learned_gps_scale(r)
@@ -424,7 +445,8 @@ class Loop:
         if not self.gps_health.trusted:
             since = self.gps_health.nis_degraded_since
             quiet = self.config.health.reanchor_s
-            if since is not None and self._dispute_weight_s(since, r.t_arrival) >= quiet:
+            if since is not None and self._dispute_weight_s(since, r.t_arrival) >= quiet and \
+                    not self._still_the_jump(r):
                 # only the filter's own dead reckoning disputes a receiver that says it is fine
                 self.filter.initialise(r.t_valid, r.east_m, r.north_m,
                                        r.sigma_m * math.sqrt(self.filter.gps_scale), reason="re-anchored on GPS",
@@ -432,6 +454,7 @@ class Loop:
                 self.gps_health.forget_innovations()
                 self._gps_disputed = False               # the fix is the filter's place now
                 self._reanchored_at = r.t_valid
+                self._forget_jump()
                 self._placed_by_vision = False           # the filter's place is now the GPS's
                 self.counts["reanchored_on_gps"] += 1
                 self.events.append(HealthEvent(r.t_arrival, "filter", "dead-reckoning", "gps",
@@ -443,7 +466,37 @@ class Loop:
             return False                                 # a refused position: its velocity is suspect too
         self.last_update["gps"] = r.t_valid
         self._placed_by_vision = False
+        self._forget_jump()                              # the receiver agrees with the filter again
         return True
+
+    def _forget_jump(self) -> None:
+        self._jump, self._jump_said = None, False
+
+    def _still_the_jump(self, r: GpsReading) -> bool:
+        """Whether a disputed fix is still the jump that vision measured in this dispute (one of
+        a receiver the filter was fusing up to ``JUMP_WITNESS_S`` before it began): its
+        offset from the filter (ENU m) within ``JUMP_SIGMAS`` combined sigmas of the offset this
+        receiver had when a vision fix had just confirmed the filter, measured at most
+        ``health.reanchor_measured_s`` ago. The dead reckoning then went where the receiver's
+        fixes went, jump and all, so the fix disputes nothing vision did not settle: the loop does
+        not re-anchor on it however long vision is dark (a turn, a gap in the map), and does where
+        the offset changes (the filter, or the receiver, moved away from what vision saw) or the
+        measurement grows that old."""
+        j = self._jump
+        if j is None or r.t_valid - j[0] > self.config.health.reanchor_measured_s:
+            return False
+        t, de, dn, sigma = j
+        state = self.filter.state_at(r.t_valid)
+        now = math.hypot(r.sigma_m * math.sqrt(self.filter.gps_scale), state.position_sigma_m)
+        off = math.hypot(r.east_m - state.east_m - de, r.north_m - state.north_m - dn)
+        still = off <= JUMP_SIGMAS * math.hypot(sigma, now)
+        if still and not self._jump_said:
+            self._jump_said = True
+            self.events.append(HealthEvent(r.t_arrival, "filter", "dead-reckoning", "gps jump known",
+                                           f"GPS still {math.hypot(de, dn):.0f} m from the filter as when vision "
+                                           f"last confirmed it ({r.t_valid - t:.0f} s ago): not re-anchored on it"))
+        self.counts["reanchor_withheld_jump"] += still
+        return still
 
     def _learned_gps_scale(self, r: GpsReading) -> None:
         """The monitor's scale, learned from this fix, into the filter's GPS model for the next one;
@@ -682,8 +735,7 @@ class Loop:
             if not self.initialised and estimate.support >= v.min_support:
                 vf = self.vision.fix(estimate, result.t_frame, ev.t, None)
                 m = vf.measurement
-                if m is not None and vf.verified and (self.footprint is None or
-                                                      self.footprint.contains(float(m.z[0]), float(m.z[1]))):
+                if m is not None and vf.verified and self._on_footprint(float(m.z[0]), float(m.z[1])):
                     self._weak_first = m         # for the first GPS fix to place (Loop._position)
             return
         sigma_now = self.filter.state_at(ev.t).position_sigma_m if self.initialised else None
@@ -692,10 +744,8 @@ class Loop:
             self.counts[f"vision_{vf.reason.replace(' ', '_').replace(',', '')}"] += 1
             return
         m = vf.measurement
-        e, n, h = float(m.z[0]), float(m.z[1]), math.degrees(m.z[2]) % 360.0
-        # the fix's whole sigma: its own and, against a map model, the model's placement
-        sigma, sigma_h = math.hypot(math.sqrt(m.r[0, 0]), m.map_sigma_m), math.degrees(math.sqrt(m.r[2, 2]))
-        if self.footprint is not None and not self.footprint.contains(e, n):
+        e, n, h, sigma, sigma_h = _fix_terms(m)
+        if not self._on_footprint(e, n):
             self.counts["vision_refused_fix_off_map"] += 1     # a solve extrapolated past the survey
             return
         if not self.initialised:
@@ -712,13 +762,7 @@ class Loop:
             return
         res = self._update(m)
         if res.accepted:
-            if vf.verified:
-                self.resets.clear()
-                self._learn_from_vision(result.t_frame, h, sigma_h)
-            self.last_update["vision"] = result.t_frame
-            self._vision_last = (result.t_frame, e, n, sigma)
-            self._reanchored_at = None                   # vision agrees with the filter: its anchor is confirmed
-            self.heading_known = True
+            self._vision_taken(m, vf.verified)
             return
         if res.reason == "too late" or not vf.verified or self.gps_health.trusted:
             return
@@ -733,12 +777,36 @@ class Loop:
             g = self._gps_last
             self._placed_against_gps = g is not None and onto.t - g[0] <= GPS_PLACES_S
             self._reanchored_at = None
+            self._forget_jump()                          # measured from the place the filter left
             self.counts["vision_resets"] += 1
             self.events.append(HealthEvent(ev.t, "filter", "lost", "vision",
                                            f"{self.config.vision.reset_after} consistent vision fixes refused: "
                                            "moved onto vision"))
 
+    def _vision_taken(self, m: Measurement, verified: bool) -> None:
+        """A vision fix the filter took (``m``, valid at its frame's time): vision feeds the fix,
+        referees GPS against it (``_vision_last``), confirms the filter's anchor and knows its
+        heading; a verified fix also ends a run of refused ones and, sure of its heading, teaches
+        the compass (``compass.learn_from_vision``)."""
+        t = m.t_valid
+        e, n, h, sigma, sigma_h = _fix_terms(m)
+        if verified:
+            self.resets.clear()
+            self._learn_from_vision(t, h, sigma_h)
+        self.last_update["vision"] = t
+        self._vision_last = (t, e, n, sigma)
+        self._reanchored_at = None                       # vision agrees with the filter: its anchor is confirmed
+        self.heading_known = True
+
     # -- the map --------------------------------------------------------------------------------
+    def _on_footprint(self, east_m: float, north_m: float) -> bool:
+        """Whether a point of the loop's plane (ENU m) lies in the map's footprint (held in the
+        map's plane); True without a footprint."""
+        if self.footprint is None:
+            return True
+        e, n = self.plane.to_home(east_m, north_m)
+        return bool(self.footprint.contains(float(e), float(n)))
+
     def _off_map(self, east_m: float, north_m: float, sigma_m: float) -> bool:
         if self.footprint is None:
             return False
