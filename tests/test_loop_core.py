@@ -55,9 +55,10 @@ def seen(t_frame, estimate, latency=0.05):
 
 
 def drive(core, seconds, rng, gps_error=None, gps_kw=None, vision_on=True, field=None, start=0.0, gps_datum=DATUM,
-          odometry=False):
+          odometry=False, vision_offset=None):
     """Feeds the core as the loop does (compass 75 Hz, GPS 1 Hz arriving 0.8 s late, vision 3 Hz,
-    visual odometry at 9.4 Hz where asked: True, or a function of t; vision likewise); returns [(t, fused error m, gps state)] at 5 Hz."""
+    visual odometry at 9.4 Hz where asked: True, or a function of t; vision likewise, off by
+    ``vision_offset(t)`` (m, a look-alike place) where given); returns [(t, fused error m, gps state)] at 5 Hz."""
     bias = rng.normal(0, 3.0, 2)
     out = []
     steps = int(seconds * 75)
@@ -67,7 +68,8 @@ def drive(core, seconds, rng, gps_error=None, gps_kw=None, vision_on=True, field
         if (odometry(t) if callable(odometry) else odometry) and k % 8 == 0:
             core.handle(_odometry(t - 8 / 75, t, SPEED + rng.normal(0, 0.05)))
         if k % 25 == 0 and (vision_on(t) if callable(vision_on) else vision_on):    # 3 Hz, 0.1 s of latency
-            core.handle(seen(t - 0.1, vision(t - 0.1, rng), 0.1))
+            off = vision_offset(t - 0.1) if vision_offset else None
+            core.handle(seen(t - 0.1, vision(t - 0.1, rng, offset=off or (0.0, 0.0)), 0.1))
         if k % 75 == 60:                                     # 1 Hz, complete 0.8 s after its time
             tv = t - 0.8
             extra = gps_error(tv) if gps_error else None
@@ -287,6 +289,25 @@ def test_a_jump_that_vision_measured_is_not_re_anchored_on_while_vision_is_dark(
     assert "from the filter as when vision last confirmed it" in said[0].reason
     reanchored, withheld, worst, _ = outcome[True]
     assert reanchored >= 1 and worst > 20.0
+
+
+def test_a_look_alike_that_vision_moved_the_filter_onto_is_no_jump_of_the_receiver():
+    """Good GPS but for one epoch of HDOP 6 at 39 s, when vision starts seeing a look-alike place
+    36 m off: with GPS untrusted its refused fixes move the filter onto vision, and then the good
+    receiver disputes a filter that vision placed, and vision disagrees with it. That is no jump
+    vision saw the receiver make (the filter's place did not come from it): when vision goes dark
+    at 50 s the loop re-anchors on the receiver after health.reanchor_s of dead reckoning and is
+    back on the track, not held on the look-alike for health.reanchor_measured_s."""
+    rng = np.random.default_rng(12)
+    core = Loop(DATUM, LoopConfig())
+    trace = drive(core, 100, rng, vision_on=lambda t: t < 50, vision_offset=lambda t: (30.0, 20.0) if t >= 38.5 else None,
+                  gps_kw=lambda t: {"hdop": 6.0, "sats": 4} if 38.5 <= t < 40.5 else {})
+    assert core.counts["vision_resets"] == 1                 # onto the look-alike
+    assert max(d for t, d, *_ in trace if 42 <= t < 50) > 30.0
+    assert core.counts["reanchored_on_gps"] == 1 and core.counts["reanchor_withheld_jump"] == 0
+    reanchor = next(e for e in core.events if e.sensor == "filter" and e.new == "gps")
+    assert reanchor.t < 50.0 + 2 * LoopConfig().health.reanchor_s
+    assert max(d for t, d, *_ in trace if 70 <= t < 100) < 4.0
 
 
 def test_after_a_re_anchor_on_disputed_gps_the_measured_motion_waits_no_longer():

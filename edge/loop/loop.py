@@ -299,9 +299,11 @@ class Loop:
         self._speed_mps = 0.0                    # the filter's speed at the newest compass measurement
         self._odometry_spans: deque = deque(maxlen=ODOMETRY_SPANS)   # (t0, t1) of fused odometry steps (s)
         self._reanchored_at: float | None = None    # the last re-anchor on disputed GPS, until vision confirms one
-        self._jump: tuple[float, float, float, float] | None = None   # t, dE, dN, sigma (m): the distrusted
-        #                                   receiver's offset from the filter as vision had just confirmed it
+        self._jump: tuple[float, float, float, float, float] | None = None   # since, t, dE, dN, sigma: the
+        #      disputed receiver's offset from the filter (m) as vision had just confirmed it, in the dispute
+        #      begun at ``since`` (s, arrival)
         self._jump_said = False                  # ... and the loop said it withholds a re-anchor for it
+        self._gps_fused_arrival = -math.inf      # when the newest GPS fix the filter took arrived (s)
         self.gps_scale_seen = {"max": 1.0, "seconds_scaled": 0.0, "reported_at": None}   # health.nis_adapt_tau_s
         self._gps_last_scaled: float | None = None
         self._published = 0
@@ -420,7 +422,9 @@ class Loop:
                     # many inliers), within the filter's gate of the first GPS fix: the receiver
                     # says which place it is, the fix says where in it, as any fix once placed
                     self.counts["first_fix_refined_by_vision"] += 1
-                    self._vision_taken(weak, verified=True)     # only verified fixes are kept weak
+                    # only verified fixes are kept weak; the compass learns nothing from it: the
+                    # filter's motion is not known yet
+                    self._vision_taken(weak, verified=True, learn=False)
                 self._weak_first = None
             return False
         position = self._gps_scaled(r.position)
@@ -430,12 +434,15 @@ class Loop:
             _, ve, vn, vs = self._vision_last
             disagreement = math.hypot(r.east_m - ve, r.north_m - vn) / math.hypot(r.sigma_m, vs)
             since = self.gps_health.nis_degraded_since
-            if not self.gps_health.trusted and disagreement > self.config.health.vision_disagree_sigma and \
-                    since is not None and self.last_update.get("gps", -math.inf) >= since - JUMP_WITNESS_S:
-                # the receiver was fused up to its dispute, and vision disagrees with it now: vision
-                # saw it jump, and measures by how much
+            if not self.gps_health.trusted and not self._placed_by_vision and since is not None and \
+                    disagreement > self.config.health.vision_disagree_sigma and \
+                    self._gps_fused_arrival >= since - JUMP_WITNESS_S:
+                # the filter's place came from this receiver, fused up to its dispute, and vision
+                # disagrees with it now: vision saw it jump, and measures by how much
+                if self._jump is None or self._jump[0] != since:
+                    self._jump_said = False              # a new dispute: said anew
                 state = self.filter.state_at(r.t_valid)      # the place vision has just confirmed
-                self._jump = (r.t_valid, r.east_m - state.east_m, r.north_m - state.north_m,
+                self._jump = (since, r.t_valid, r.east_m - state.east_m, r.north_m - state.north_m,
                               math.hypot(r.sigma_m * math.sqrt(self.filter.gps_scale), state.position_sigma_m))
         self.gps_health.assess(r.epoch, nis=test.nis if np.isfinite(test.nis) else None,
                                vision_disagreement_sigma=disagreement)
@@ -465,6 +472,7 @@ class Loop:
         if not self._update(position).accepted:
             return False                                 # a refused position: its velocity is suspect too
         self.last_update["gps"] = r.t_valid
+        self._gps_fused_arrival = r.t_arrival
         self._placed_by_vision = False
         self._forget_jump()                              # the receiver agrees with the filter again
         return True
@@ -473,19 +481,21 @@ class Loop:
         self._jump, self._jump_said = None, False
 
     def _still_the_jump(self, r: GpsReading) -> bool:
-        """Whether a disputed fix is still the jump that vision measured in this dispute (one of
-        a receiver the filter was fusing up to ``JUMP_WITNESS_S`` before it began): its
-        offset from the filter (ENU m) within ``JUMP_SIGMAS`` combined sigmas of the offset this
-        receiver had when a vision fix had just confirmed the filter, measured at most
+        """Whether a disputed fix is still the jump that vision measured in this dispute (of a
+        receiver that placed the filter and was fused up to ``JUMP_WITNESS_S`` before the dispute
+        began): its offset from the filter (ENU m) within ``JUMP_SIGMAS`` combined sigmas of the
+        offset this receiver had when a vision fix had just confirmed the filter, measured at most
         ``health.reanchor_measured_s`` ago. The dead reckoning then went where the receiver's
-        fixes went, jump and all, so the fix disputes nothing vision did not settle: the loop does
-        not re-anchor on it however long vision is dark (a turn, a gap in the map), and does where
-        the offset changes (the filter, or the receiver, moved away from what vision saw) or the
-        measurement grows that old."""
+        fixes went, jump and all, so the fix disputes nothing vision did not settle: while vision
+        is dark (a turn, a gap in the map) the loop does not re-anchor on it, for at most that
+        long, and does where the offset changes (the filter, or the receiver, moved away from what
+        vision saw), the measurement grows that old, or another dispute begins. Said once per
+        dispute."""
         j = self._jump
-        if j is None or r.t_valid - j[0] > self.config.health.reanchor_measured_s:
+        if j is None or j[0] != self.gps_health.nis_degraded_since or \
+                r.t_valid - j[1] > self.config.health.reanchor_measured_s:
             return False
-        t, de, dn, sigma = j
+        _, t, de, dn, sigma = j
         state = self.filter.state_at(r.t_valid)
         now = math.hypot(r.sigma_m * math.sqrt(self.filter.gps_scale), state.position_sigma_m)
         off = math.hypot(r.east_m - state.east_m - de, r.north_m - state.north_m - dn)
@@ -495,7 +505,8 @@ class Loop:
             self.events.append(HealthEvent(r.t_arrival, "filter", "dead-reckoning", "gps jump known",
                                            f"GPS still {math.hypot(de, dn):.0f} m from the filter as when vision "
                                            f"last confirmed it ({r.t_valid - t:.0f} s ago): not re-anchored on it"))
-        self.counts["reanchor_withheld_jump"] += still
+        if still:
+            self.counts["reanchor_withheld_jump"] += 1
         return still
 
     def _learned_gps_scale(self, r: GpsReading) -> None:
@@ -783,16 +794,18 @@ class Loop:
                                            f"{self.config.vision.reset_after} consistent vision fixes refused: "
                                            "moved onto vision"))
 
-    def _vision_taken(self, m: Measurement, verified: bool) -> None:
+    def _vision_taken(self, m: Measurement, verified: bool, learn: bool = True) -> None:
         """A vision fix the filter took (``m``, valid at its frame's time): vision feeds the fix,
         referees GPS against it (``_vision_last``), confirms the filter's anchor and knows its
         heading; a verified fix also ends a run of refused ones and, sure of its heading, teaches
-        the compass (``compass.learn_from_vision``)."""
+        the compass (``compass.learn_from_vision``; ``learn=False``: not, where the filter's speed
+        and turn rate are not known yet)."""
         t = m.t_valid
         e, n, h, sigma, sigma_h = _fix_terms(m)
         if verified:
             self.resets.clear()
-            self._learn_from_vision(t, h, sigma_h)
+            if learn:
+                self._learn_from_vision(t, h, sigma_h)
         self.last_update["vision"] = t
         self._vision_last = (t, e, n, sigma)
         self._reanchored_at = None                       # vision agrees with the filter: its anchor is confirmed
