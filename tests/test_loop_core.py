@@ -385,3 +385,38 @@ def test_the_compass_learns_against_the_maps_heading_where_gps_gives_no_course(l
     assert learned >= core.learning.config.min_samples and core.learning.samples == learned
     assert core.learning.error_deg(HEADING, SPEED)[0] == pytest.approx(8.0, abs=1.0)
     assert core.counts["compass_corrected"] > 0
+
+
+def test_a_bounded_loop_keeps_the_newest_events_and_publishes_every_one():
+    """``event_history`` (the service's bound): the loop keeps the newest events only, counts
+    them all, and every event still reaches the sinks as it happens; the health monitors keep
+    no transitions once the loop has said them. Unbounded (a replay), the same drive keeps all."""
+    class Sink:
+        def __init__(self):
+            self.events = []
+
+        def gps(self, reading):
+            pass
+
+        def vision(self, result):
+            pass
+
+        def fused(self, state, events, status):
+            self.events += events
+
+    def flapping(t):                       # revealed degradation for 3 s of every 12
+        return {"hdop": 6.0, "sats": 4} if t % 12 < 3 else {}
+
+    runs = {}
+    for bound in (None, 4):
+        sink = Sink()
+        core = Loop(DATUM, LoopConfig(), sinks=(sink,), event_history=bound)
+        drive(core, 120, np.random.default_rng(13), gps_kw=flapping)
+        runs[bound] = (core, sink)
+    full, full_sink = runs[None]
+    bounded, bounded_sink = runs[4]
+    assert full.events_total == len(full.events) >= 15
+    assert bounded.events_total == full.events_total
+    assert list(bounded.events) == full.events[-4:]
+    assert bounded_sink.events == full_sink.events == full.events      # nothing lost on the way out
+    assert bounded.gps_health.transitions == [] and len(full.gps_health.transitions) >= 15

@@ -248,12 +248,14 @@ class Loop:
     trace); each is told what the loop saw and did."""
 
     def __init__(self, plane: Plane | Datum, config: LoopConfig | None = None, sinks: tuple = (), footprint=None,
-                 nis_history: int | None = None):
+                 nis_history: int | None = None, event_history: int | None = None):
         """``plane``: the loop's :class:`~edge.geodesy.Plane` (the map's datum, moved to the first
         fix where that lies far from it), or a fixed datum; ``footprint``: the map's
         (:class:`~edge.map.footprint.Footprint`, in the map's plane); None: vision is trusted
         everywhere (tests of the filter alone). ``nis_history``: the NIS samples kept per sensor
-        (the newest; None: all, for a replay's report; a service that runs for days keeps a bound)."""
+        (the newest; None: all, for a replay's report; a service that runs for days keeps a bound);
+        ``event_history``: likewise the health events kept in ``events`` (the newest; every one
+        still reaches the sinks, and ``events_total`` counts them all)."""
         self.plane = Plane.of(plane)
         self.footprint = footprint
         self.config = config = config or LoopConfig()
@@ -275,7 +277,9 @@ class Loop:
                           AccelEvent: self._on_accel,
                           VisionEvent: self._on_vision, FrameEvent: self._on_frame,
                           OdometryEvent: self._on_odometry}
-        self.events: list[HealthEvent] = []
+        self.events: list[HealthEvent] | deque = [] if event_history is None else deque(maxlen=event_history)
+        self.events_total = 0                    # every event said, kept or not
+        self._bounded = event_history is not None
         self.counts: Counter = Counter()
         self.nis: dict[str, list[NisSample]] = defaultdict(list if nis_history is None
                                                            else (lambda: deque(maxlen=nis_history)))
@@ -332,14 +336,20 @@ class Loop:
         stale or absent."""
         return None if self.compass_health.state in DATA_FAULTS else self._compass_magnetic
 
+    def _say(self, event: HealthEvent) -> None:
+        self.events.append(event)
+        self.events_total += 1
+
     def _log_transitions(self) -> None:
         for sensor, monitor in (("gps", self.gps_health), ("compass", self.compass_health), ("camera", self.camera)):
             for tr in monitor.transitions[self._seen[sensor]:]:
-                self.events.append(HealthEvent(tr.t, sensor, tr.old, tr.new, tr.reason))
+                self._say(HealthEvent(tr.t, sensor, tr.old, tr.new, tr.reason))
                 if tr.new in DATA_FAULTS:
                     self.counts[f"{sensor}_{tr.new}"] += 1
                 elif sensor == "gps" and tr.new == "lost" and tr.reason.startswith("no GPS epoch"):
                     self.counts["gps_silent"] += 1
+            if self._bounded:                    # said: the monitor need not keep them
+                del monitor.transitions[:]
             self._seen[sensor] = len(monitor.transitions)
 
     def _update(self, m: Measurement):
@@ -385,7 +395,7 @@ class Loop:
         if self.plane.moved and not self.counts["plane_moved"]:
             self.counts["plane_moved"] += 1
             d = self.plane.datum
-            self.events.append(HealthEvent(r.t_arrival, "filter", "map plane", "own plane",
+            self._say(HealthEvent(r.t_arrival, "filter", "map plane", "own plane",
                                            f"first fix {self.plane.far_m / 1000:.0f}+ km from the map's datum: the "
                                            f"loop's plane moved to {d.lat_deg:.6f}, {d.lon_deg:.6f}"))
         if self.initialised and self._placed_by_vision and not self._placed_against_gps and \
@@ -399,7 +409,7 @@ class Loop:
                 self._placed_by_vision = False
                 self._forget_jump()
                 self.counts["vision_placement_overruled"] += 1
-                self.events.append(HealthEvent(r.t_arrival, "filter", "vision", "gps",
+                self._say(HealthEvent(r.t_arrival, "filter", "vision", "gps",
                                                "a GPS fix off the map overruled vision's placement"))
             return False
         if not self.initialised:
@@ -464,7 +474,7 @@ class Loop:
                 self._forget_jump()
                 self._placed_by_vision = False           # the filter's place is now the GPS's
                 self.counts["reanchored_on_gps"] += 1
-                self.events.append(HealthEvent(r.t_arrival, "filter", "dead-reckoning", "gps",
+                self._say(HealthEvent(r.t_arrival, "filter", "dead-reckoning", "gps",
                                                f"GPS disputed by innovations alone for {r.t_arrival - since:.0f} s "
                                                "with nothing else placing the filter: re-anchored on GPS"))
             self.counts["gps_left_out"] += 1
@@ -502,7 +512,7 @@ class Loop:
         still = off <= JUMP_SIGMAS * math.hypot(sigma, now)
         if still and not self._jump_said:
             self._jump_said = True
-            self.events.append(HealthEvent(r.t_arrival, "filter", "dead-reckoning", "gps jump known",
+            self._say(HealthEvent(r.t_arrival, "filter", "dead-reckoning", "gps jump known",
                                            f"GPS still {math.hypot(de, dn):.0f} m from the filter as when vision "
                                            f"last confirmed it ({r.t_valid - t:.0f} s ago): not re-anchored on it"))
         if still:
@@ -524,7 +534,7 @@ class Loop:
             # a whole window learned: a street's multipath that the tests let through, or a short drive's
             # first minutes, can move the scale for a while without the preset being wrong
             seen["reported_at"] = r.t_arrival
-            self.events.append(HealthEvent(r.t_arrival, "filter", "gps preset", "gps scaled",
+            self._say(HealthEvent(r.t_arrival, "filter", "gps preset", "gps scaled",
                                            f"over the last {window:.0f} s of trusted fixes the receiver scattered "
                                            f"{math.sqrt(scale):.1f} times as widely as the {self.config.gps.receiver} "
                                            f"preset says: its variance in the filter x{scale:.1f} (where this holds "
@@ -654,7 +664,7 @@ class Loop:
                 and self.motor_probe.found(MOTOR_REPORT_DEG):
             self._motor_reported = True
             p = self.motor_probe
-            self.events.append(HealthEvent(s.t, "compass", "ok", "motor field",
+            self._say(HealthEvent(s.t, "compass", "ok", "motor field",
                                            f"a field that follows the speed (motors): {p.motor_deg_at_full_speed():.1f} "
                                            f"+- {p.sigma_deg_at_full_speed():.1f} deg at 1.5 m/s, seen at {len(p.k)} "
                                            "stops (the heading shifts as the motors stop and start)"))
@@ -689,7 +699,7 @@ class Loop:
         motor = self.learning.motor_deg_at_full_speed()
         if learned and not self._motor_reported and self.learning.motor_field_found(MOTOR_REPORT_DEG):
             self._motor_reported = True
-            self.events.append(HealthEvent(r.t_arrival, "compass", "ok", "corrected",
+            self._say(HealthEvent(r.t_arrival, "compass", "ok", "corrected",
                                            f"a field that follows the speed (motors): {motor:.1f} deg at 1.5 m/s, "
                                            "learned against GPS course and taken off each reading"))
 
@@ -790,7 +800,7 @@ class Loop:
             self._reanchored_at = None
             self._forget_jump()                          # measured from the place the filter left
             self.counts["vision_resets"] += 1
-            self.events.append(HealthEvent(ev.t, "filter", "lost", "vision",
+            self._say(HealthEvent(ev.t, "filter", "lost", "vision",
                                            f"{self.config.vision.reset_after} consistent vision fixes refused: "
                                            "moved onto vision"))
 
@@ -877,8 +887,9 @@ class Loop:
     def publish(self, t: float, status: dict | None = None) -> FusedState:
         """One output epoch: the fix at ``t`` and the health events since the last, to every sink."""
         s = self.state(t)
-        new = self.events[self._published:]
-        self._published = len(self.events)
+        fresh = self.events_total - self._published
+        new = list(self.events)[-fresh:] if fresh else []
+        self._published = self.events_total
         for sink in self.sinks:
             sink.fused(s, new, status or {})
         return s

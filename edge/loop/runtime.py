@@ -66,13 +66,15 @@ def build_odometry(cfg: LoopConfig, camera: CameraIntrinsics) -> VisualOdometry 
 def build_runtime(cfg: LoopConfig, *, ns_of: Callable[[float], int], nmea_sinks=(), mcap: str | None = None,
                   metadata: dict | None = None, vision: VisionStage | None = None, models_dir: str | None = None,
                   latency: str = "measured", wall_clock_utc: bool = False, sinks=(),
-                  nis_history: int | None = None, camera: CameraIntrinsics | None = None) -> Runtime:
+                  nis_history: int | None = None, event_history: int | None = None,
+                  camera: CameraIntrinsics | None = None) -> Runtime:
     """``ns_of``: loop time (s) to UNIX nanoseconds (the host's clock live, the session's recorded
     one in replay). NMEA times are the receiver's (:class:`NmeaClock`: loop time plus the offset its
     epochs show), ``ns_of`` only until the receiver has given a time (warned once, counted, and
     ``time_source`` "host" in the status). ``wall_clock_utc``: on the emitter's 0.01 s grid and
     strictly increasing (the robot), else exact (replay). ``sinks``: more loop sinks (a replay
-    trace); ``nis_history``: :class:`~.loop.Loop`'s bound on its NIS samples (None: all);
+    trace); ``nis_history``, ``event_history``: :class:`~.loop.Loop`'s bounds on its NIS samples
+    and health events (None: all);
     ``camera``: the intrinsics of the frames (default: those the vision suite localizes with)."""
     vision = vision or VisionStage(cfg.vision, models_dir, latency)
     emitter = NmeaEmitter(list(nmea_sinks), sentences=tuple(cfg.output.sentences), talker=cfg.output.talker,
@@ -86,5 +88,6 @@ def build_runtime(cfg: LoopConfig, *, ns_of: Callable[[float], int], nmea_sinks=
         session = OutputSession(mcap, {**(metadata or {}), "config": cfg.to_json(),
                                        "datum": vision.datum.__dict__}, plane)
     publisher = Publisher(cfg, plane, emitter, utc_of, ns_of, session, vision.suite.score_threshold, clock)
-    loop = Loop(plane, cfg, sinks=(publisher, *sinks), footprint=vision.footprint, nis_history=nis_history)
+    loop = Loop(plane, cfg, sinks=(publisher, *sinks), footprint=vision.footprint, nis_history=nis_history,
+                event_history=event_history)
     return Runtime(cfg, vision, loop, emitter, publisher, clock, build_odometry(cfg, camera or vision.suite.camera))

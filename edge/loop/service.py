@@ -34,6 +34,8 @@ log = logging.getLogger(__name__)
 STATUS_EVERY_S = 5.0
 NIS_HISTORY = 1000        # NIS samples kept per sensor (the newest; the service reports none of them): a
                           # service that runs for days must not keep every one (the replay report does)
+EVENT_HISTORY = 1000      # health events kept for the final report (the newest; every one is published
+                          # to the sinks as it happens, and the report counts them all)
 
 
 class MissingDevices(OSError):
@@ -72,7 +74,7 @@ class Service:
         self.rt = build_runtime(cfg, ns_of=lambda t: wall_ns0 + int((t - mono0) * 1e9),
                                 nmea_sinks=_build_sinks(cfg.output.nmea), mcap=cfg.output.mcap or None,
                                 metadata={"generator": "edge run"}, latency="measured", wall_clock_utc=True,
-                                nis_history=NIS_HISTORY)
+                                nis_history=NIS_HISTORY, event_history=EVENT_HISTORY)
         self.loop = self.rt.loop
         self.vision = self.rt.vision
         for sink in self.rt.emitter.sinks:        # the line budget itself is a configuration check
@@ -244,4 +246,5 @@ class Service:
                     "tilt_compensated": self.loop.counts.get("compass_tilt_compensated", 0)} if self.accel else {}),
                 "nmea": dict(self.rt.emitter.stats.__dict__), "scheduler": self.vision.scheduler.report(),
                 "odometry": self.odometry_report(),
-                "health_events": [e.to_json() for e in self.loop.events]}
+                "health_events": [e.to_json() for e in self.loop.events],
+                "health_events_total": self.loop.events_total}
