@@ -67,6 +67,7 @@ from ..lever_arm import LeverArm
 from ..localization.suite import Prior
 from .config import LoopConfig
 from .events import AccelEvent, CompassEvent, FrameEvent, GgaEvent, GpsEpochEvent, OdometryEvent, VisionEvent
+from .jump import MeasuredJump
 
 CONTRIBUTION_WINDOW_S = 2.0   # a sensor counts as feeding the fix if it updated the filter this recently
 COMPASS_REFUSALS_TO_RESET = 3   # a trusted compass refused this often in a row, nothing else measuring the heading:
@@ -303,11 +304,11 @@ class Loop:
         self._speed_mps = 0.0                    # the filter's speed at the newest compass measurement
         self._odometry_spans: deque = deque(maxlen=ODOMETRY_SPANS)   # (t0, t1) of fused odometry steps (s)
         self._reanchored_at: float | None = None    # the last re-anchor on disputed GPS, until vision confirms one
-        self._jump: tuple[float, float, float, float, float] | None = None   # since, t, dE, dN, sigma: the
-        #      disputed receiver's offset from the filter (m) as vision had just confirmed it, in the dispute
-        #      begun at ``since`` (s, arrival)
+        self._jump: MeasuredJump | None = None   # the disputed receiver's offsets from the filter as vision
+        #                                          had just confirmed it, in the dispute begun at its ``since``
         self._jump_said = False                  # ... and the loop said it withholds a re-anchor for it
         self._gps_fused_arrival = -math.inf      # when the newest GPS fix the filter took arrived (s)
+        self._vision_placed_at = -math.inf       # when vision last placed the filter (s, arrival)
         self.gps_scale_seen = {"max": 1.0, "seconds_scaled": 0.0, "reported_at": None}   # health.nis_adapt_tau_s
         self._gps_last_scaled: float | None = None
         self._published = 0
@@ -444,16 +445,19 @@ class Loop:
             _, ve, vn, vs = self._vision_last
             disagreement = math.hypot(r.east_m - ve, r.north_m - vn) / math.hypot(r.sigma_m, vs)
             since = self.gps_health.nis_degraded_since
-            if not self.gps_health.trusted and not self._placed_by_vision and since is not None and \
+            if not self.gps_health.trusted and since is not None and \
                     disagreement > self.config.health.vision_disagree_sigma and \
-                    self._gps_fused_arrival >= since - JUMP_WITNESS_S:
-                # the filter's place came from this receiver, fused up to its dispute, and vision
-                # disagrees with it now: vision saw it jump, and measures by how much
-                if self._jump is None or self._jump[0] != since:
-                    self._jump_said = False              # a new dispute: said anew
+                    self._gps_fused_arrival >= since - JUMP_WITNESS_S and \
+                    (not self._placed_by_vision or since <= self._vision_placed_at):
+                # the receiver was fused up to its dispute, which began while the filter's place
+                # was its own (before any move onto vision: not a receiver disputing a place that
+                # vision's refused fixes chose, a look-alike perhaps), and vision disagrees with
+                # it now: vision saw it jump, and measures by how much
+                if self._jump is None or self._jump.since != since:
+                    self._jump, self._jump_said = MeasuredJump(since), False     # a new dispute: said anew
                 state = self.filter.state_at(r.t_valid)      # the place vision has just confirmed
-                self._jump = (since, r.t_valid, r.east_m - state.east_m, r.north_m - state.north_m,
-                              math.hypot(r.sigma_m * math.sqrt(self.filter.gps_scale), state.position_sigma_m))
+                self._jump.add(r.t_valid, r.east_m - state.east_m, r.north_m - state.north_m,
+                               math.hypot(r.sigma_m * math.sqrt(self.filter.gps_scale), state.position_sigma_m))
         self.gps_health.assess(r.epoch, nis=test.nis if np.isfinite(test.nis) else None,
                                vision_disagreement_sigma=disagreement)
         self._learned_gps_scale(r)
@@ -492,9 +496,11 @@ class Loop:
 
     def _still_the_jump(self, r: GpsReading) -> bool:
         """Whether a disputed fix is still the jump that vision measured in this dispute (of a
-        receiver that placed the filter and was fused up to ``JUMP_WITNESS_S`` before the dispute
-        began): its offset from the filter (ENU m) within ``JUMP_SIGMAS`` combined sigmas of the
-        offset this receiver had when a vision fix had just confirmed the filter, measured at most
+        receiver fused up to ``JUMP_WITNESS_S`` before the dispute began, which began before any
+        move of the filter onto vision): its offset from the filter (ENU m) within
+        ``JUMP_SIGMAS`` combined sigmas of the offsets this receiver had while vision fixes
+        confirmed the filter (their mean; their sigma the stated one or their scatter, whichever
+        is larger: :class:`~.jump.MeasuredJump`), the newest measured at most
         ``health.reanchor_measured_s`` ago. The dead reckoning then went where the receiver's
         fixes went, jump and all, so the fix disputes nothing vision did not settle: while vision
         is dark (a turn, a gap in the map) the loop does not re-anchor on it, for at most that
@@ -502,19 +508,17 @@ class Loop:
         vision saw), the measurement grows that old, or another dispute begins. Said once per
         dispute."""
         j = self._jump
-        if j is None or j[0] != self.gps_health.nis_degraded_since or \
-                r.t_valid - j[1] > self.config.health.reanchor_measured_s:
+        if j is None or j.since != self.gps_health.nis_degraded_since or \
+                r.t_valid - j.newest_t > self.config.health.reanchor_measured_s:
             return False
-        _, t, de, dn, sigma = j
         state = self.filter.state_at(r.t_valid)
         now = math.hypot(r.sigma_m * math.sqrt(self.filter.gps_scale), state.position_sigma_m)
-        off = math.hypot(r.east_m - state.east_m - de, r.north_m - state.north_m - dn)
-        still = off <= JUMP_SIGMAS * math.hypot(sigma, now)
+        still = j.explains(r.east_m - state.east_m, r.north_m - state.north_m, now, JUMP_SIGMAS)
         if still and not self._jump_said:
             self._jump_said = True
             self._say(HealthEvent(r.t_arrival, "filter", "dead-reckoning", "gps jump known",
-                                           f"GPS still {math.hypot(de, dn):.0f} m from the filter as when vision "
-                                           f"last confirmed it ({r.t_valid - t:.0f} s ago): not re-anchored on it"))
+                                  f"GPS still {j.magnitude_m:.0f} m from the filter as when vision last confirmed "
+                                  f"it ({r.t_valid - j.newest_t:.0f} s ago): not re-anchored on it"))
         if still:
             self.counts["reanchor_withheld_jump"] += 1
         return still
@@ -778,6 +782,7 @@ class Loop:
                                    from_compass=use)
             self.heading_known = True
             self._placed_by_vision = True
+            self._vision_placed_at = ev.t
             self._placed_against_gps = False
             self.counts["initialised_by_vision"] += 1
             return
@@ -792,6 +797,7 @@ class Loop:
             self.filter.initialise(onto.t, onto.east_m, onto.north_m, onto.sigma_m, onto.heading_deg,
                                    onto.sigma_heading_deg, reason="consistent vision fixes refused", keep_motion=True)
             self._placed_by_vision = True
+            self._vision_placed_at = ev.t
             # vision beat the receiver that was then placing the robot: a fix of that receiver off
             # the map (a hidden multipath jump past the street) is judged by its innovations as any
             # other, not taken as proof that the map was wrong
