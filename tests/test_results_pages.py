@@ -35,8 +35,8 @@ def test_a_fault_suite_part_kept_with_keep_names_its_own_command(tmp_path):
     assert record.get("soak"), "docs/results/faults.json has no soak part"
     record["command"] = "python scripts/fault_suite.py --fuzz-s 60 --seed 1 --inject all"
     record["provenance"] = dict(record["provenance"], commit="1" * 40)
-    record.setdefault("measured_at", {})["soak"] = "2" * 40
-    record.setdefault("commands", {})["soak"] = "python scripts/fault_suite.py --fuzz-s 0 --inject none --soak-s 2700"
+    record["measured_at"] = {"fuzz": "1" * 40, "inject": "1" * 40, "soak": "2" * 40}
+    record["commands"] = {"soak": "python scripts/fault_suite.py --fuzz-s 0 --inject none --soak-s 2700"}
     path, page = tmp_path / "faults.json", tmp_path / "faults.md"
     path.write_text(json.dumps(record))
     r = subprocess.run([sys.executable, str(ROOT / "scripts" / "fault_suite.py"), "--page-only", "--record",
@@ -48,7 +48,7 @@ def test_a_fault_suite_part_kept_with_keep_names_its_own_command(tmp_path):
     results = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(results)
     rows = results.fault_rows(record)
-    soak = next(row for row in rows if "soak" in row)
+    soak = next(row for row in rows if "`edge run` soak" in row)
     assert soak.endswith("| `python scripts/fault_suite.py --fuzz-s 0 --inject none --soak-s 2700` |")
-    fuzz = next(row for row in rows if "fuzzed" in row)
+    fuzz = next(row for row in rows if row.startswith("| fuzzed"))
     assert fuzz.endswith("| `python scripts/fault_suite.py --fuzz-s 60 --seed 1 --inject all` |")
