@@ -15,10 +15,11 @@ KEPT = 50          # the newest offsets kept (at 5 Hz, 10 s of vision)
 class MeasuredJump:
     """Offsets (east, north m) of a receiver from the filter, each with its stated one-sigma (m),
     measured in the dispute begun at ``since`` (s, the loop's clock); ``newest_t`` the time of
-    the newest (s)."""
+    the newest (s); ``said``: the loop has said it withholds a re-anchor for it."""
 
     since: float
     newest_t: float = -math.inf
+    said: bool = False
     offsets: deque = field(default_factory=lambda: deque(maxlen=KEPT))   # (dE, dN, sigma)
 
     def add(self, t: float, d_east_m: float, d_north_m: float, sigma_m: float) -> None:
@@ -38,7 +39,7 @@ class MeasuredJump:
     def sigma_m(self) -> float:
         """One sigma (m, per axis) of where the jump lies: the stated sigma of its offsets and the
         scatter of the offsets about their mean (a multipath jump wanders by more than the
-        receiver states), whichever is larger, in quadrature with nothing else."""
+        receiver states), whichever is larger."""
         n = len(self.offsets)
         me, mn = self.mean_m
         stated = math.sqrt(sum(o[2] ** 2 for o in self.offsets) / n)

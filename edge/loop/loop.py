@@ -43,6 +43,7 @@ camera is configured and none came in ``FIRST_VISION_S`` (``camera_stale``, ``ca
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections import Counter, defaultdict, deque
 from dataclasses import dataclass, replace
@@ -280,7 +281,6 @@ class Loop:
                           OdometryEvent: self._on_odometry}
         self.events: list[HealthEvent] | deque = [] if event_history is None else deque(maxlen=event_history)
         self.events_total = 0                    # every event said, kept or not
-        self._bounded = event_history is not None
         self.counts: Counter = Counter()
         self.nis: dict[str, list[NisSample]] = defaultdict(list if nis_history is None
                                                            else (lambda: deque(maxlen=nis_history)))
@@ -306,7 +306,6 @@ class Loop:
         self._reanchored_at: float | None = None    # the last re-anchor on disputed GPS, until vision confirms one
         self._jump: MeasuredJump | None = None   # the disputed receiver's offsets from the filter as vision
         #                                          had just confirmed it, in the dispute begun at its ``since``
-        self._jump_said = False                  # ... and the loop said it withholds a re-anchor for it
         self._gps_fused_arrival = -math.inf      # when the newest GPS fix the filter took arrived (s)
         self._vision_placed_at = -math.inf       # when vision last placed the filter (s, arrival)
         self.gps_scale_seen = {"max": 1.0, "seconds_scaled": 0.0, "reported_at": None}   # health.nis_adapt_tau_s
@@ -349,7 +348,7 @@ class Loop:
                     self.counts[f"{sensor}_{tr.new}"] += 1
                 elif sensor == "gps" and tr.new == "lost" and tr.reason.startswith("no GPS epoch"):
                     self.counts["gps_silent"] += 1
-            if self._bounded:                    # said: the monitor need not keep them
+            if isinstance(self.events, deque):   # bounded (a service): said, the monitor need not keep them
                 del monitor.transitions[:]
             self._seen[sensor] = len(monitor.transitions)
 
@@ -408,7 +407,7 @@ class Loop:
                 self.filter.initialise(r.t_valid, r.east_m, r.north_m, r.sigma_m, reason="GPS off the map "
                                        "overrules a placement by vision", keep_motion=False)
                 self._placed_by_vision = False
-                self._forget_jump()
+                self._jump = None
                 self.counts["vision_placement_overruled"] += 1
                 self._say(HealthEvent(r.t_arrival, "filter", "vision", "gps",
                                                "a GPS fix off the map overruled vision's placement"))
@@ -454,10 +453,8 @@ class Loop:
                 # vision's refused fixes chose, a look-alike perhaps), and vision disagrees with
                 # it now: vision saw it jump, and measures by how much
                 if self._jump is None or self._jump.since != since:
-                    self._jump, self._jump_said = MeasuredJump(since), False     # a new dispute: said anew
-                state = self.filter.state_at(r.t_valid)      # the place vision has just confirmed
-                self._jump.add(r.t_valid, r.east_m - state.east_m, r.north_m - state.north_m,
-                               math.hypot(r.sigma_m * math.sqrt(self.filter.gps_scale), state.position_sigma_m))
+                    self._jump = MeasuredJump(since)     # a new dispute
+                self._jump.add(r.t_valid, *self._offset_from_filter(r))    # from the place vision has just confirmed
         self.gps_health.assess(r.epoch, nis=test.nis if np.isfinite(test.nis) else None,
                                vision_disagreement_sigma=disagreement)
         self._learned_gps_scale(r)
@@ -475,7 +472,7 @@ class Loop:
                 self.gps_health.forget_innovations()
                 self._gps_disputed = False               # the fix is the filter's place now
                 self._reanchored_at = r.t_valid
-                self._forget_jump()
+                self._jump = None
                 self._placed_by_vision = False           # the filter's place is now the GPS's
                 self.counts["reanchored_on_gps"] += 1
                 self._say(HealthEvent(r.t_arrival, "filter", "dead-reckoning", "gps",
@@ -488,11 +485,15 @@ class Loop:
         self.last_update["gps"] = r.t_valid
         self._gps_fused_arrival = r.t_arrival
         self._placed_by_vision = False
-        self._forget_jump()                              # the receiver agrees with the filter again
+        self._jump = None                              # the receiver agrees with the filter again
         return True
 
-    def _forget_jump(self) -> None:
-        self._jump, self._jump_said = None, False
+    def _offset_from_filter(self, r: GpsReading) -> tuple[float, float, float]:
+        """A fix's offset from the filter at its time (east, north m) and that offset's sigma (m:
+        the fix's, scaled as the filter's GPS model is, and the filter's)."""
+        state = self.filter.state_at(r.t_valid)
+        return (r.east_m - state.east_m, r.north_m - state.north_m,
+                math.hypot(r.sigma_m * math.sqrt(self.filter.gps_scale), state.position_sigma_m))
 
     def _still_the_jump(self, r: GpsReading) -> bool:
         """Whether a disputed fix is still the jump that vision measured in this dispute (of a
@@ -511,11 +512,9 @@ class Loop:
         if j is None or j.since != self.gps_health.nis_degraded_since or \
                 r.t_valid - j.newest_t > self.config.health.reanchor_measured_s:
             return False
-        state = self.filter.state_at(r.t_valid)
-        now = math.hypot(r.sigma_m * math.sqrt(self.filter.gps_scale), state.position_sigma_m)
-        still = j.explains(r.east_m - state.east_m, r.north_m - state.north_m, now, JUMP_SIGMAS)
-        if still and not self._jump_said:
-            self._jump_said = True
+        still = j.explains(*self._offset_from_filter(r), JUMP_SIGMAS)
+        if still and not j.said:
+            j.said = True
             self._say(HealthEvent(r.t_arrival, "filter", "dead-reckoning", "gps jump known",
                                   f"GPS still {j.magnitude_m:.0f} m from the filter as when vision last confirmed "
                                   f"it ({r.t_valid - j.newest_t:.0f} s ago): not re-anchored on it"))
@@ -804,7 +803,7 @@ class Loop:
             g = self._gps_last
             self._placed_against_gps = g is not None and onto.t - g[0] <= GPS_PLACES_S
             self._reanchored_at = None
-            self._forget_jump()                          # measured from the place the filter left
+            self._jump = None                          # measured from the place the filter left
             self.counts["vision_resets"] += 1
             self._say(HealthEvent(ev.t, "filter", "lost", "vision",
                                            f"{self.config.vision.reset_after} consistent vision fixes refused: "
@@ -894,7 +893,7 @@ class Loop:
         """One output epoch: the fix at ``t`` and the health events since the last, to every sink."""
         s = self.state(t)
         fresh = self.events_total - self._published
-        new = list(self.events)[-fresh:] if fresh else []
+        new = list(itertools.islice(self.events, len(self.events) - fresh, None)) if fresh else []
         self._published = self.events_total
         for sink in self.sinks:
             sink.fused(s, new, status or {})
