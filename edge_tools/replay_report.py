@@ -298,6 +298,7 @@ def _odometry(run: ReplayRun, tr) -> dict:
         return {"on": False, "why": why}
     out = {"on": odo is not None, "camera_height_m": run.config.camera.height_m, "steps": len(steps),
            "no_step": {k: v for k, v in counts.items() if k != "steps"},
+           "from_seeds": odo.seeded_steps if odo is not None else None,
            "rate_hz": len(steps) / run.trace.duration_s if run.trace.duration_s else None,
            "stated_sigma_mps": error_stats(steps[:, 2])}
     if tr.kind == "truth" and len(steps):

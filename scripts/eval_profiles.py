@@ -188,7 +188,18 @@ def summarise(s: dict, preset: str, rep: dict) -> dict:
             "fused_max_m": f["position_error_m"]["max"], "heading_mean_deg": f["heading_error_deg"]["mean"],
             "heading_max_deg": f["heading_error_deg"]["max"], "spans": d["spans"], "flagged": d["detected"],
             "mean_delay_s": d.get("mean_delay_s"), "false_alarms": d["false_alarms"],
-            "false_alarms_per_h": d["false_alarms_per_hour"], "compass_states_s": rep.get("time_in_state_s", {})}
+            "false_alarms_per_h": d["false_alarms_per_hour"], "compass_states_s": rep.get("time_in_state_s", {}),
+            "odometry": _odometry(rep.get("odometry") or {})}
+
+
+def _odometry(o: dict) -> dict | None:
+    """The visual odometry's steps, how many a seed found, and their speed error against the truth
+    (m/s: median and p95 of its size); None where it did not run (no camera)."""
+    if not o.get("on") or not o.get("steps"):
+        return None
+    err = o.get("speed_error_mps") or {}
+    return {"steps": o["steps"], "from_seeds": o.get("from_seeds"), "speed_error_median_mps": err.get("median"),
+            "speed_error_p95_mps": err.get("p95")}
 
 
 def print_table(table: list[dict]) -> None:

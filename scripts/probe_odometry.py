@@ -62,7 +62,8 @@ def _probe(args, reader, truth, camera, height) -> int:
     o = LoopConfig().odometry
     frame_gap = 1.0 / float(reader.metadata.get("camera_hz") or 10.0)
     vo = VisualOdometry(camera, height, 0.0, max_features=o.max_features, min_points=o.min_points,
-                        max_gap_s=max(o.max_gap_s, 1.1 * frame_gap * args.stride), max_rms_px=o.max_rms_px)
+                        max_gap_s=max(o.max_gap_s, 1.1 * frame_gap * args.stride), max_rms_px=o.max_rms_px,
+                        max_speed_mps=o.max_speed_mps)
     t0 = session_start_ns(reader)
     tt = (truth["t_ns"] - t0) / 1e9
     errors, sigmas, taken = [], [], 0

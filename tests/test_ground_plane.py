@@ -10,7 +10,8 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from edge.odometry.ground_plane import back_project, ground_normal, plane_axes, rotation, solve_planar_motion
+from edge.odometry.ground_plane import (back_project, ground_normal, image_after, plane_axes, rotation,
+                                       solve_planar_motion)
 
 
 def _camera_axes(yaw: float, pitch: float, roll: float) -> np.ndarray:
@@ -43,6 +44,24 @@ def test_exact_correspondences_give_the_motion_back(forward, right, yaw_deg, wob
     assert m.right_m == pytest_approx(right)
     assert math.degrees(m.yaw_rad) == pytest_approx(yaw_deg, 1e-5)
     assert m.rms < 1e-8 and m.points == 80
+
+
+@settings(max_examples=60, deadline=None)
+@given(forward=st.floats(-1.5, 1.5), right=st.floats(-0.4, 0.4), yaw_deg=st.floats(-8, 8), height=st.floats(0.4, 2.5),
+       mount_pitch=st.floats(-25, 5), seed=st.integers(0, 10_000))
+def test_image_after_is_what_the_solver_inverts(forward, right, yaw_deg, height, mount_pitch, seed):
+    """The seeds' prediction (where a motion puts frame 1's ground points in frame 2) is the
+    solver's own model: the motion comes back from it exactly, the same sign conventions."""
+    rng = np.random.default_rng(seed)
+    n = ground_normal(mount_pitch)
+    f_axis, r_axis = plane_axes(n)
+    along, across = rng.uniform(3.0, 15.0, 60), rng.uniform(-4.0, 4.0, 60)
+    pts = along[:, None] * f_axis + across[:, None] * r_axis + height * n
+    m = solve_planar_motion(pts, image_after(pts, forward, right, math.radians(yaw_deg), n), n)
+    assert m is not None
+    assert m.forward_m == pytest_approx(forward) and m.right_m == pytest_approx(right)
+    assert math.degrees(m.yaw_rad) == pytest_approx(yaw_deg, 1e-5)
+    np.testing.assert_allclose(image_after(pts, 0.0, 0.0, 0.0, n), pts[:, :2] / pts[:, 2:3])   # still: the same image
 
 
 def pytest_approx(x, tol=1e-6):

@@ -18,35 +18,51 @@ from sim.camera import CameraPose, Intrinsics
 from sim.render import Conditions, Renderer
 from sim.world import build_world
 
-pytestmark = pytest.mark.slow      # a world and 18 rendered frames: 6 s
+pytestmark = pytest.mark.slow      # a world and 33 rendered frames: 10 s
 
 HEIGHT_M = 1.22
 HZ = 10.0
 
 
 @pytest.fixture(scope="module")
-def drive():
-    """(t, jpeg, forward m from the start, heading deg) of frames at 10 Hz: 8 moving at 1.2 m/s,
-    4 standing, 5 turning right at 20 deg/s while moving at 1.0 m/s."""
-    world = build_world(0)
-    renderer = Renderer(world)
-    area = world.areas[0]
-    heading0 = area.heading_of(+1)
-    e0, n0 = (float(x) for x in area.to_enu(-12.0, -1.0))
-    rng = np.random.default_rng(5)
-    plan = [(1.2, 0.0)] * 8 + [(0.0, 0.0)] * 4 + [(1.0, 20.0)] * 5       # (speed, yaw rate deg/s) per frame
-    out, e, n, h, s = [], e0, n0, heading0, 0.0
-    for k, (speed, yaw_rate) in enumerate([(0.0, 0.0)] + plan):
+def renderer():
+    return Renderer(build_world(0))
+
+
+def _render(renderer, along_m: float, hz: float, plan, rng_seed: int, frame_seed: int):
+    """(t, jpeg, forward m from the start, heading deg) of frames at ``hz`` along the first
+    area's sidewalk from ``along_m``: ``plan`` a (speed m/s, yaw rate deg/s) per frame after the
+    first, with the platform's pitch and roll wobble."""
+    area = renderer.world.areas[0]
+    h = area.heading_of(+1)
+    e, n = (float(x) for x in area.to_enu(along_m, -1.0))
+    rng = np.random.default_rng(rng_seed)
+    out, s = [], 0.0
+    for k, (speed, yaw_rate) in enumerate([(0.0, 0.0)] + list(plan)):
         if k:
-            h_mid = h + 0.5 * yaw_rate / HZ
-            e += speed / HZ * math.sin(math.radians(h_mid))
-            n += speed / HZ * math.cos(math.radians(h_mid))
-            h += yaw_rate / HZ
-            s += speed / HZ
+            h_mid = h + 0.5 * yaw_rate / hz
+            e += speed / hz * math.sin(math.radians(h_mid))
+            n += speed / hz * math.cos(math.radians(h_mid))
+            h += yaw_rate / hz
+            s += speed / hz
         pose = CameraPose(e, n, HEIGHT_M, h, float(rng.normal(0, 0.3)), float(rng.normal(0, 0.2)))
-        frame = renderer.render(pose, Conditions(), rng=np.random.default_rng(100 + k))
-        out.append((k / HZ, frame.jpeg, s, h))
+        frame = renderer.render(pose, Conditions(), rng=np.random.default_rng(frame_seed + k))
+        out.append((k / hz, frame.jpeg, s, h))
     return out
+
+
+@pytest.fixture(scope="module")
+def drive(renderer):
+    """Frames at 10 Hz: 8 moving at 1.2 m/s, 4 standing, 5 turning right at 20 deg/s while
+    moving at 1.0 m/s."""
+    return _render(renderer, -12.0, HZ, [(1.2, 0.0)] * 8 + [(0.0, 0.0)] * 4 + [(1.0, 20.0)] * 5, 5, 100)
+
+
+@pytest.fixture(scope="module")
+def slow_camera_drive(renderer):
+    """Frames at 2 Hz along the same sidewalk at 1.13 m/s: 0.565 m of paving between frames,
+    where tracks from rest alias onto the tiles' joints."""
+    return _render(renderer, -14.0, 2.0, [(1.13, 0.0)] * 14, 7, 200)
 
 
 @pytest.fixture(scope="module")
@@ -74,6 +90,38 @@ def test_speed_and_turn_of_a_rendered_drive(drive, steps):
         assert s.speed_mps == pytest.approx(v, abs=0.3)
     for s in found:
         assert s.motion.points >= 30 and s.dt == pytest.approx(0.1)
+
+
+def test_a_slow_camera_on_paving_reads_the_speed_not_a_tiles_alias(slow_camera_drive, monkeypatch):
+    """At 2 frames/s the tracks are also started from seeds (the previous step's motion, and
+    forward displacements up to max_speed_mps), and the motion whose homography warps the next
+    frame onto the first most closely is taken: every step is the drive's speed. From rest alone
+    (the seeds off) the same frames give steps a tile or more short, or none."""
+    import edge.odometry.visual as visual
+
+    intr = CameraIntrinsics.from_json(Intrinsics().to_json())
+
+    def speeds():
+        vo = VisualOdometry(intr, HEIGHT_M, max_gap_s=0.6)
+        found = [vo.step(jpeg, t) for t, jpeg, _, _ in slow_camera_drive]
+        return [None if f is None else f.speed_mps for f in found[1:]], vo
+
+    seeded, vo = speeds()
+    assert all(v is not None for v in seeded), dict(vo.counts)
+    assert max(abs(v - 1.13) for v in seeded) < 0.1, seeded
+    assert vo.seeded_steps > 0
+    monkeypatch.setattr(visual, "SEED_FLOW_PX", math.inf)          # no seeds: tracks from rest only
+    from_rest, vo = speeds()
+    assert vo.seeded_steps == 0
+    assert any(v is None or abs(v - 1.13) > 0.3 for v in from_rest), from_rest
+
+
+def test_a_fast_camera_tracks_from_rest_alone(steps):
+    """At 10 frames/s the ground moves a few pixels a frame: tracks from rest alone, no seeds
+    (their cost is not spent), but where the turn (20 deg/s) moves it further."""
+    found, vo = steps
+    assert not any(s.seeded for s in found[:12])       # moving straight and standing: from rest
+    assert vo.seeded_steps == sum(s.seeded for s in found[12:]) <= 5   # the turn's, at most
 
 
 def test_the_adapter_states_a_speed_at_the_pairs_midpoint(steps):

@@ -205,6 +205,7 @@ class OdometryConfig:
     min_points: int = 30        # a step needs this many tracks that the ground plane explains
     max_gap_s: float = 0.5      # frames farther apart than this are not paired
     max_rms_px: float = 2.0     # a fit whose robust residual scale exceeds this is refused
+    max_speed_mps: float = 2.0  # the fastest the robot drives: how far a slow camera's tracks are seeded
     sigma_scale: float = 3.0    # the fit's own speed sigma times this ...
     sigma_floor_mps: float = 0.05   # ... and this, in quadrature: the stated sigma (the fit's own is
                                 # 4x too small on simulated drives: the platform's pitch jitter)
@@ -247,7 +248,8 @@ RANGES = {
     "camera.rate_hz": (1, 60), "camera.stale_s": (0.1, 60), "camera.forward_m": (-10, 10), "camera.left_m": (-10, 10),
     "camera.height_m": (0.0, 20.0), "camera.pitch_deg": (-60, 30),
     "odometry.max_features": (20, 2000), "odometry.min_points": (6, 2000), "odometry.max_gap_s": (0.02, 5.0),
-    "odometry.max_rms_px": (0.1, 20), "odometry.sigma_scale": (1.0, 100), "odometry.sigma_floor_mps": (0.0, 10),
+    "odometry.max_rms_px": (0.1, 20), "odometry.max_speed_mps": (0.1, 30), "odometry.sigma_scale": (1.0, 100),
+    "odometry.sigma_floor_mps": (0.0, 10),
     "gps.latency_s": (0.0, 2.0), "gps.uere_m": (0.5, 50), "gps.white_fraction": (0.05, 1.0),
     "gps.white_floor_m": (0.0, 20), "gps.min_speed_mps": (0, 10), "gps.speed_sigma_mps": (0.01, 10),
     "gps.course_sigma_deg": (0.1, 90), "gps.plane_far_m": (1000.0, 2.1e7), "gps.max_age_s": (0.0, 10.0),

@@ -60,7 +60,8 @@ def build_odometry(cfg: LoopConfig, camera: CameraIntrinsics) -> VisualOdometry 
     if not o.enabled or cfg.camera.height_m <= 0:
         return None
     return VisualOdometry(camera, cfg.camera.height_m, cfg.camera.pitch_deg, max_features=o.max_features,
-                          min_points=o.min_points, max_gap_s=o.max_gap_s, max_rms_px=o.max_rms_px)
+                          min_points=o.min_points, max_gap_s=o.max_gap_s, max_rms_px=o.max_rms_px,
+                          max_speed_mps=o.max_speed_mps)
 
 
 def build_runtime(cfg: LoopConfig, *, ns_of: Callable[[float], int], nmea_sinks=(), mcap: str | None = None,

@@ -96,6 +96,18 @@ def _project(p: np.ndarray, pts: np.ndarray, f_axis: np.ndarray, r_axis: np.ndar
     return x2[:, :2] / x2[:, 2:3]
 
 
+def image_after(pts1: np.ndarray, forward_m: float, right_m: float, yaw_rad: float,
+                normal: np.ndarray) -> np.ndarray:
+    """Frame 2's normalised image of frame 1's ground points ``pts1`` (camera frame 1, m) after a
+    planar motion: ``forward_m`` and ``right_m`` along the plane, turned ``yaw_rad`` clockwise
+    about the plane's normal, no wobble (the inverse of :func:`solve_planar_motion` on such a
+    motion). Where the next frame should see them, given a motion to try."""
+    f_axis, r_axis = plane_axes(normal)
+    n = np.asarray(normal, float) / np.linalg.norm(normal)
+    p = np.array([*(-float(yaw_rad) * n), float(forward_m), float(right_m)])   # clockwise seen from
+    return _project(p, np.asarray(pts1, float).reshape(-1, 3), f_axis, r_axis)  # above: about "up"
+
+
 def _yaw(w: np.ndarray, f_axis: np.ndarray, r_axis: np.ndarray) -> float:
     """The clockwise turn (rad) of the platform for the rotation vector ``w`` of R: where its
     forward axis on the plane (``f_axis``, the camera's mount pitch taken out) points in frame 2,
