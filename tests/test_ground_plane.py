@@ -62,6 +62,8 @@ def test_image_after_is_what_the_solver_inverts(forward, right, yaw_deg, height,
     assert m.forward_m == pytest_approx(forward) and m.right_m == pytest_approx(right)
     assert math.degrees(m.yaw_rad) == pytest_approx(yaw_deg, 1e-5)
     np.testing.assert_allclose(image_after(pts, 0.0, 0.0, 0.0, n), pts[:, :2] / pts[:, 2:3])   # still: the same image
+    past = image_after(pts, 16.0, 0.0, 0.0, n)           # driven past every point (3-15 m ahead): no image
+    assert np.isnan(past).all()
 
 
 def pytest_approx(x, tol=1e-6):

@@ -116,12 +116,23 @@ def test_a_slow_camera_on_paving_reads_the_speed_not_a_tiles_alias(slow_camera_d
     assert any(v is None or abs(v - 1.13) > 0.3 for v in from_rest), from_rest
 
 
-def test_a_fast_camera_tracks_from_rest_alone(steps):
-    """At 10 frames/s the ground moves a few pixels a frame: tracks from rest alone, no seeds
-    (their cost is not spent), but where the turn (20 deg/s) moves it further."""
-    found, vo = steps
-    assert not any(s.seeded for s in found[:12])       # moving straight and standing: from rest
-    assert vo.seeded_steps == sum(s.seeded for s in found[12:]) <= 5   # the turn's, at most
+def test_a_fast_camera_tracks_from_rest_alone(drive, monkeypatch):
+    """At 10 frames/s the ground moves a few pixels a frame: on the straight and standing pairs
+    no seed is even tried (their cost is not spent); the turn (20 deg/s) moves it further."""
+    tried = []
+    seeds = VisualOdometry._seeds
+
+    def spy(self, *args):
+        tried.append(seeds(self, *args))
+        return tried[-1]
+
+    monkeypatch.setattr(VisualOdometry, "_seeds", spy)
+    vo = VisualOdometry(CameraIntrinsics.from_json(Intrinsics().to_json()), HEIGHT_M)
+    found = [vo.step(jpeg, t) for t, jpeg, _, _ in drive][1:]
+    assert len(tried) == len(found) == 17 and all(s is not None for s in found)
+    assert not any(tried[:12])                               # moving straight and standing
+    assert not any(s.seeded for s in found[:12])
+    assert vo.seeded_steps == sum(s.seeded for s in found)
 
 
 def test_the_adapter_states_a_speed_at_the_pairs_midpoint(steps):

@@ -28,6 +28,7 @@ CONVERGED = 1e-7         # a step below this (m, rad) ends the iterations
 NOT_CONVERGED = 1e-4     # a last step above this after all of them: no solution
 HALVINGS = 12            # a step that raises the loss is halved up to this often (from far off, a full
                          # Gauss-Newton step overshoots and the iterations wander)
+MIN_DEPTH_M = 0.1        # image_after: a point nearer the camera's plane than this (or behind it) has no image
 MAX_CONDITION = 1e10     # the normal equations' condition number beyond which the points fix nothing
 
 
@@ -101,11 +102,17 @@ def image_after(pts1: np.ndarray, forward_m: float, right_m: float, yaw_rad: flo
     """Frame 2's normalised image of frame 1's ground points ``pts1`` (camera frame 1, m) after a
     planar motion: ``forward_m`` and ``right_m`` along the plane, turned ``yaw_rad`` clockwise
     about the plane's normal, no wobble (the inverse of :func:`solve_planar_motion` on such a
-    motion). Where the next frame should see them, given a motion to try."""
+    motion). Where the next frame should see them, given a motion to try; NaN for a point the
+    motion puts less than ``MIN_DEPTH_M`` in front of the camera (driven past)."""
     f_axis, r_axis = plane_axes(normal)
     n = np.asarray(normal, float) / np.linalg.norm(normal)
-    p = np.array([*(-float(yaw_rad) * n), float(forward_m), float(right_m)])   # clockwise seen from
-    return _project(p, np.asarray(pts1, float).reshape(-1, 3), f_axis, r_axis)  # above: about "up"
+    w = -float(yaw_rad) * n                          # clockwise seen from above: about "up"
+    c = float(forward_m) * f_axis + float(right_m) * r_axis
+    x2 = (np.asarray(pts1, float).reshape(-1, 3) - c) @ rotation(w).T
+    ahead = x2[:, 2] >= MIN_DEPTH_M
+    out = np.full((len(x2), 2), np.nan)
+    out[ahead] = x2[ahead, :2] / x2[ahead, 2:3]
+    return out
 
 
 def _yaw(w: np.ndarray, f_axis: np.ndarray, r_axis: np.ndarray) -> float:

@@ -42,6 +42,7 @@ SEED_FLOW_PX = 8.0          # below this median corner flow at max_speed_mps (or
                             # LK from rest finds the motion (10 frames/s: about 3 px a frame)
 SEED_SPACING_PX = 6.0       # the forward seeds' spacing, in median corner flow (LK's reach at two levels)
 SEED_LEVELS = 1             # pyramid levels above the base a seeded track searches
+PRIOR_SCALE = (0.25, 4.0)   # the previous step's motion is scaled to this pair's interval within these
 SAME_END_PX = 0.05          # a seed whose tracks (the same ones) end within this of an earlier try's: the same
 MIN_COMPARED_PX = 500       # ground pixels both frames see, for the warp's comparison
 
@@ -133,7 +134,7 @@ class VisualOdometry:
         if not 0.0 < t - t0 <= self.max_gap_s:
             self.counts["gap"] += 1
             return None
-        prior = last if last is not None and last.t1 == t0 else None
+        prior = last if last is not None and last.t1 == t0 else None    # (a guard: _last is the step just made)
         found = self._motion(g0, gray, prior, t - t0)
         if found is None:
             return None
@@ -192,19 +193,24 @@ class VisualOdometry:
         """Start points in the next frame for the corners ``p0`` (continuous pixels less 0.5, as
         OpenCV's): under the prior's motion scaled to ``dt``, then under forward displacements from
         rest to ``max_speed_mps * dt``, ``SEED_SPACING_PX`` apart in the corners' median flow, turned
-        by the prior's yaw. None where the largest of those flows is below ``SEED_FLOW_PX``."""
+        by the prior's yaw. None (an empty list) where the largest of those flows is below
+        ``SEED_FLOW_PX``. A corner off the ground, or one the motion drives past, keeps its own
+        place as its seed. Only forward: a robot reversing past a slow camera is not seeded."""
         pts, hit = back_project(self._normalise(p0 + 0.5), self.height_m, self.normal)
         if hit.sum() < self.min_points:
             return []
-        k = dt / prior.dt if prior is not None else 0.0
+        k = min(max(dt / prior.dt, PRIOR_SCALE[0]), PRIOR_SCALE[1]) if prior is not None else 0.0
         yaw = prior.motion.yaw_rad * k if prior is not None else 0.0
+        on_ground = np.flatnonzero(hit)
 
         def seed(forward_m: float, right_m: float) -> np.ndarray:
             xy = image_after(pts, forward_m, right_m, yaw, self.normal)
-            uv, _ = cv2.projectPoints(np.column_stack([xy, np.ones(len(xy))]), np.zeros(3), np.zeros(3),
-                                      self._k, self._dist)
+            seen = np.all(np.isfinite(xy), axis=1)
             out = p0.copy()
-            out[hit] = uv.reshape(-1, 2) - 0.5
+            if seen.any():
+                uv, _ = cv2.projectPoints(np.column_stack([xy[seen], np.ones(int(seen.sum()))]), np.zeros(3),
+                                          np.zeros(3), self._k, self._dist)
+                out[on_ground[seen]] = uv.reshape(-1, 2) - 0.5
             return out
 
         def flow(s: np.ndarray) -> float:
