@@ -387,31 +387,35 @@ def test_the_compass_learns_against_the_maps_heading_where_gps_gives_no_course(l
     assert core.counts["compass_corrected"] > 0
 
 
+class _EventSink:
+    """A sink that keeps the health events each output epoch sends."""
+
+    def __init__(self):
+        self.events = []
+
+    def gps(self, reading):
+        pass
+
+    def vision(self, result):
+        pass
+
+    def fused(self, state, events, status):
+        self.events += events
+
+
+def _flapping(t):                          # revealed degradation for 3 s of every 12
+    return {"hdop": 6.0, "sats": 4} if t % 12 < 3 else {}
+
+
 def test_a_bounded_loop_keeps_the_newest_events_and_publishes_every_one():
     """``event_history`` (the service's bound): the loop keeps the newest events only, counts
     them all, and every event still reaches the sinks as it happens; the health monitors keep
     no transitions once the loop has said them. Unbounded (a replay), the same drive keeps all."""
-    class Sink:
-        def __init__(self):
-            self.events = []
-
-        def gps(self, reading):
-            pass
-
-        def vision(self, result):
-            pass
-
-        def fused(self, state, events, status):
-            self.events += events
-
-    def flapping(t):                       # revealed degradation for 3 s of every 12
-        return {"hdop": 6.0, "sats": 4} if t % 12 < 3 else {}
-
     runs = {}
     for bound in (None, 4):
-        sink = Sink()
+        sink = _EventSink()
         core = Loop(DATUM, LoopConfig(), sinks=(sink,), event_history=bound)
-        drive(core, 120, np.random.default_rng(13), gps_kw=flapping)
+        drive(core, 120, np.random.default_rng(13), gps_kw=_flapping)
         runs[bound] = (core, sink)
     full, full_sink = runs[None]
     bounded, bounded_sink = runs[4]
@@ -420,3 +424,20 @@ def test_a_bounded_loop_keeps_the_newest_events_and_publishes_every_one():
     assert list(bounded.events) == full.events[-4:]
     assert bounded_sink.events == full_sink.events == full.events      # nothing lost on the way out
     assert bounded.gps_health.transitions == [] and len(full.gps_health.transitions) >= 15
+
+
+def test_more_events_between_two_epochs_than_the_bound_all_reach_the_sinks():
+    """The bound keeps the loop's own log short, not what an epoch sends: a minute of flapping GPS
+    said between two output epochs (the drive's epochs only read the state) reaches the sink
+    whole at the next one, the log keeping the newest two."""
+    from types import SimpleNamespace
+
+    sink = _EventSink()
+    core = Loop(DATUM, LoopConfig(), sinks=(sink,), event_history=2)
+    drive(SimpleNamespace(handle=core.handle, publish=core.state), 60, np.random.default_rng(13), gps_kw=_flapping)
+    assert core.events_total > 2 and sink.events == []
+    core.publish(60.0)
+    assert len(sink.events) == core.events_total
+    assert list(core.events) == sink.events[-2:]
+    core.publish(60.2)
+    assert len(sink.events) == core.events_total              # each event sent once

@@ -43,7 +43,6 @@ camera is configured and none came in ``FIRST_VISION_S`` (``camera_stale``, ``ca
 
 from __future__ import annotations
 
-import itertools
 import math
 from collections import Counter, defaultdict, deque
 from dataclasses import dataclass, replace
@@ -310,7 +309,7 @@ class Loop:
         self._vision_placed_at = -math.inf       # when vision last placed the filter (s, arrival)
         self.gps_scale_seen = {"max": 1.0, "seconds_scaled": 0.0, "reported_at": None}   # health.nis_adapt_tau_s
         self._gps_last_scaled: float | None = None
-        self._published = 0
+        self._unpublished: list[HealthEvent] = []   # said since the last output epoch (publish sends them)
 
     # -- the one dispatch ----------------------------------------------------------------------
     def handle(self, event) -> None:
@@ -338,6 +337,7 @@ class Loop:
 
     def _say(self, event: HealthEvent) -> None:
         self.events.append(event)
+        self._unpublished.append(event)
         self.events_total += 1
 
     def _log_transitions(self) -> None:
@@ -892,9 +892,7 @@ class Loop:
     def publish(self, t: float, status: dict | None = None) -> FusedState:
         """One output epoch: the fix at ``t`` and the health events since the last, to every sink."""
         s = self.state(t)
-        fresh = self.events_total - self._published
-        new = list(itertools.islice(self.events, len(self.events) - fresh, None)) if fresh else []
-        self._published = self.events_total
+        new, self._unpublished = self._unpublished, []
         for sink in self.sinks:
             sink.fused(s, new, status or {})
         return s

@@ -88,12 +88,17 @@ def rotation(w: np.ndarray) -> np.ndarray:
     return np.eye(3) + math.sin(theta) / theta * k + (1.0 - math.cos(theta)) / theta ** 2 * (k @ k)
 
 
-def _project(p: np.ndarray, pts: np.ndarray, f_axis: np.ndarray, r_axis: np.ndarray) -> np.ndarray:
-    """Frame 2's normalised image of frame 1's points under the motion ``p`` = (rotation vector
-    of R, forward, right): X2 = R (X1 - c), with c = forward f + right r frame 2's centre and R
-    the transpose of frame 2's axes, both in frame 1."""
+def _in_frame2(p: np.ndarray, pts: np.ndarray, f_axis: np.ndarray, r_axis: np.ndarray) -> np.ndarray:
+    """Frame 1's points in frame 2 (m) under the motion ``p`` = (rotation vector of R, forward,
+    right): X2 = R (X1 - c), with c = forward f + right r frame 2's centre and R the transpose of
+    frame 2's axes, both in frame 1."""
     c = p[3] * f_axis + p[4] * r_axis
-    x2 = (pts - c) @ rotation(p[:3]).T
+    return (pts - c) @ rotation(p[:3]).T
+
+
+def _project(p: np.ndarray, pts: np.ndarray, f_axis: np.ndarray, r_axis: np.ndarray) -> np.ndarray:
+    """Frame 2's normalised image of frame 1's points under the motion ``p`` (:func:`_in_frame2`)."""
+    x2 = _in_frame2(p, pts, f_axis, r_axis)
     return x2[:, :2] / x2[:, 2:3]
 
 
@@ -106,9 +111,8 @@ def image_after(pts1: np.ndarray, forward_m: float, right_m: float, yaw_rad: flo
     motion puts less than ``MIN_DEPTH_M`` in front of the camera (driven past)."""
     f_axis, r_axis = plane_axes(normal)
     n = np.asarray(normal, float) / np.linalg.norm(normal)
-    w = -float(yaw_rad) * n                          # clockwise seen from above: about "up"
-    c = float(forward_m) * f_axis + float(right_m) * r_axis
-    x2 = (np.asarray(pts1, float).reshape(-1, 3) - c) @ rotation(w).T
+    p = np.array([*(-float(yaw_rad) * n), float(forward_m), float(right_m)])   # clockwise seen from
+    x2 = _in_frame2(p, np.asarray(pts1, float).reshape(-1, 3), f_axis, r_axis)   # above: about "up"
     ahead = x2[:, 2] >= MIN_DEPTH_M
     out = np.full((len(x2), 2), np.nan)
     out[ahead] = x2[ahead, :2] / x2[ahead, 2:3]

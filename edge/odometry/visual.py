@@ -93,6 +93,7 @@ class VisualOdometry:
         self._k = intrinsics.matrix
         self._dist = np.array(intrinsics.distortion, float)
         self.mask = self._ground_mask()
+        self._whole = np.full_like(self.mask, 255)     # a frame's every pixel (what a warp of it still covers)
         self._prev: tuple[float, np.ndarray] | None = None
         self._last: OdometryStep | None = None      # the newest step, if it ended at the next pair's start
         self.counts: Counter = Counter()
@@ -134,8 +135,7 @@ class VisualOdometry:
         if not 0.0 < t - t0 <= self.max_gap_s:
             self.counts["gap"] += 1
             return None
-        prior = last if last is not None and last.t1 == t0 else None    # (a guard: _last is the step just made)
-        found = self._motion(g0, gray, prior, t - t0)
+        found = self._motion(g0, gray, last, t - t0)       # last: the step that ended at t0, or None
         if found is None:
             return None
         self.counts["steps"] += 1
@@ -219,9 +219,10 @@ class VisualOdometry:
         reach = self.max_speed_mps * dt
         seeds = [seed(prior.motion.forward_m * k, prior.motion.right_m * k)] if prior is not None else []
         fastest = seed(reach, 0.0)
-        if max([flow(fastest)] + [flow(s) for s in seeds]) < SEED_FLOW_PX:
+        farthest = flow(fastest)
+        if max([farthest] + [flow(s) for s in seeds]) < SEED_FLOW_PX:
             return []
-        n = max(int(math.ceil(flow(fastest) / SEED_SPACING_PX)), 1)
+        n = max(int(math.ceil(farthest / SEED_SPACING_PX)), 1)
         return seeds + [seed(reach * i / n, 0.0) for i in range(1, n)] + [fastest]
 
     def _mismatch(self, g0: np.ndarray, g1: np.ndarray, hom: np.ndarray) -> float:
@@ -229,7 +230,7 @@ class VisualOdometry:
         ground's homography ``hom``, over the ground pixels both see (inf where too few)."""
         size = (g0.shape[1], g0.shape[0])
         warped = cv2.warpPerspective(g1, hom, size, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
-        seen = cv2.warpPerspective(np.full_like(g1, 255), hom, size, flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP)
+        seen = cv2.warpPerspective(self._whole, hom, size, flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP)
         both = (seen > 0) & (self.mask > 0)
         if int(both.sum()) < MIN_COMPARED_PX:
             return math.inf
