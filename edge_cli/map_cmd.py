@@ -29,6 +29,10 @@ def register(groups) -> None:
     p.add_argument("--threads", type=int, default=-1, metavar="N",
                    help="COLMAP's threads (default: every core); 1 gives the same map from the same surveys, bit "
                         "for bit, at the cost of build time")
+    p.add_argument("--refine-intrinsics", action="store_true",
+                   help="for a camera never calibrated (nominal intrinsics): the structure from motion refines its "
+                        "focal length and two radial distortion terms from the survey, and the map's 3D points "
+                        "keep that camera (a calibration, edge calibrate camera, is better where one can be made)")
     p.add_argument("--name", help="the map's name (default: the folder's)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=cmd_build)
@@ -41,7 +45,7 @@ def register(groups) -> None:
 def cmd_build(args) -> int:
     from edge.intrinsics import CameraIntrinsics
     from edge_tools.mapping.build import build_map
-    from edge_tools.mapping.report import report_json, write_report
+    from edge_tools.mapping.report import report_json, reprojection_text, write_report
 
     with needs_extra("edge map build (its report)", "tools"):
         import matplotlib  # noqa: F401
@@ -53,6 +57,7 @@ def cmd_build(args) -> int:
                        spacing_m=args.spacing_m, radius_m=args.radius_m, camera_height_m=args.camera_height_m,
                        name=args.name, command="edge " + " ".join(sys.argv[1:]),
                        structure=not args.no_structure, seed=args.seed, threads=args.threads,
+                       refine_intrinsics=args.refine_intrinsics,
                        progress=eprint if not args.json else (lambda *_: None))
     files = write_report(result, args.out)
     rep = report_json(result)
@@ -68,7 +73,7 @@ def cmd_build(args) -> int:
         sfm = rep.get("structure")
         if sfm:
             print(f"structure: {sfm['points']} 3D points, {sfm['keyframes_registered']} of {rep['keyframes']} keyframes "
-                  f"reconstructed in {sfm['models']} model(s), reprojection {sfm['reprojection_error_px']:.2f} px, "
+                  f"reconstructed in {sfm['models']} model(s), reprojection {reprojection_text(sfm['reprojection_error_px'])}, "
                   f"centres {sfm['centre_to_geotag_m']['mean'] or 0:.2f} m from their geotags (mean)")
     return 0
 

@@ -1,6 +1,7 @@
 """Issue 13 on real data: the camera calibration of the real chessboard photos and the real
 GoPro clip (GPS, magnetometer, video; 8,956 km from the simulated street) replayed against the
-shipped map, without its GPS, and against a map built from the clip itself. Writes the figures
+shipped map, without its GPS, and against two maps built from the clip itself (its nominal camera
+held, and refined by the build: --refine-intrinsics). Writes the figures
 with their provenance to a JSON and the results page (docs/results/real.md) from it.
 
     .venv/bin/python scripts/eval_real.py [--record docs/results/real.json] [--page docs/results/real.md]
@@ -52,10 +53,14 @@ def measure(shared: Path, work: Path) -> dict:
     fx = 424.0 / math.tan(math.radians(NOMINAL_HFOV_DEG / 2))
     CameraIntrinsics(848, 480, fx, fx, 424.0, 240.0, meta={"source": f"nominal {NOMINAL_HFOV_DEG} deg"}) \
         .for_pipeline().save(work / "nominal.json")
-    built = edge("map", "build", work / "gopro.mcap", "--out", work / "clip-map", "--intrinsics", work / "nominal.json",
-                 "--declination", "11.5", "--json")
-    rep = edge("replay", work / "gopro.mcap", "--map", work / "clip-map", "--json", "--quiet")
-    out["clip_own_map"] = {"build": built, **{k: rep[k] for k in keep}}
+    # one thread: the same map from the same clip on every run (the clip's reconstruction has two
+    # outcomes over seeds and threads at the nominal pinhole: docs/maps.md)
+    for key, folder, extra in (("clip_own_map", "clip-map", ()),
+                               ("clip_refined_map", "clip-map-refined", ("--refine-intrinsics",))):
+        built = edge("map", "build", work / "gopro.mcap", "--out", work / folder, "--intrinsics",
+                     work / "nominal.json", "--declination", "11.5", "--threads", "1", *extra, "--json")
+        rep = edge("replay", work / "gopro.mcap", "--map", work / folder, "--json", "--quiet")
+        out[key] = {"build": built, **{k: rep[k] for k in keep}}
     return out
 
 
@@ -65,7 +70,7 @@ def fmt(v, d=2):
 
 def page(rec: dict) -> str:
     c = rec["camera_calibration"]
-    s, n, o = rec["clip_shipped_map"], rec["clip_no_gps"], rec["clip_own_map"]
+    s, n, o, rf = rec["clip_shipped_map"], rec["clip_no_gps"], rec["clip_own_map"], rec["clip_refined_map"]
     gps_states = sorted({e["new"] for e in s["health_events"] if e["sensor"] == "gps"})
     lines = [
         "# Real data: camera calibration and a real clip at the map's boundary",
@@ -91,46 +96,63 @@ def page(rec: dict) -> str:
         "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     for name, r in (("against the shipped (simulated) map", s), ("GPS left out (`--no-gps`)", n),
-                    ("against a map built from the clip", o)):
+                    ("against a map built from the clip, nominal camera", o),
+                    ("against a map built from the clip, camera refined (`--refine-intrinsics`)", rf)):
         m = r["map"]
         states = sorted({e["new"] for e in r["health_events"] if e["sensor"] == "gps"}) or ["-"]
         lines.append(f"| {name} | {m['vision_fixes']} / {m['fused']} | {r['frames']['asleep_off_map']} | "
                      f"{m['refused_off_map']}, {m['refused_weak_evidence']} | {', '.join(states)} | "
                      f"{fmt(r['fused']['position_error_m']['mean'])} | {fmt(r['gps']['stated_sigma_m']['mean'])} |")
-    b = o["build"]
-    sfm = b.get("structure") or {}
-    method = "structure" if "structure" in o["vision"] else "place"
-    pl = o["vision"].get(method, {}).get("position_error_m", {})
-    if method == "structure":
-        placed = (sfm.get("ties") or {}).get("placement_sigma_m", {}).get("median")
-        how = (f"{sfm.get('points', 0)} 3D points; vision localizes against them alone (`structure`, the default on "
-               f"a map that holds structure) and agrees with the GPS to {fmt(pl.get('mean'))} m mean "
-               f"({pl.get('n', 0)} fixes; the same frames it was built from, so this checks the path, not "
-               f"accuracy). Fused: {o['map']['fused']}; "
-               f"{o['counts']['loop'].get('vision_too_uncertain', 0)} fixes were less certain than "
-               f"`vision.max_sigma_m` allows, each carrying the map's placement sigma ({fmt(placed, 1)} m: one "
-               "consumer-GPS pass places the map no better than that).")
-    else:
-        how = (f"place recognition against it agrees with the GPS to {fmt(pl.get('mean'))} m mean "
-               f"({pl.get('n', 0)} fixes; the same frames it was built from, so this checks the path, not "
-               f"accuracy). With no landmarks in that map the fused method (`landmarks`) gives no fix: "
-               f"{o['map']['fused']} fused.")
+    how = {key: own_map_text(r) for key, r in (("nominal", o), ("refined", rf))}
     lines += [
         "",
         f"GPS states entered against the shipped map: {', '.join(gps_states)} (never suspect or degraded). "
         f"The loop's plane moved to the clip's first fix ({s['counts']['loop'].get('plane_moved', 0)} move).",
         "",
-        f"The map built from the clip (nominal intrinsics, {NOMINAL_HFOV_DEG:g} deg: the camera was never "
-        f"calibrated): {b['keyframes']} keyframes, {b['landmarks']['landmarks']} landmarks, built in "
-        f"{b['seconds']} s; " + how,
+        f"Maps built from the clip (`edge map build --threads 1`: the same map on every run), its camera never "
+        f"calibrated: nominal intrinsics, {NOMINAL_HFOV_DEG:g} deg across the 848 px frame.",
         "",
-        "Heading: the clip's magnetometer is uncalibrated and its declination (11.5 deg at San Diego) is not "
-        "the simulated street's; the fused heading follows the compass, and the GPS course disagrees "
+        "- Nominal camera, held as given: " + how["nominal"],
+        "- Camera refined by the build (`--refine-intrinsics`, the path docs/maps.md gives for a camera never "
+        "calibrated): " + how["refined"],
+        "",
+        "Both maps: the fixes come from the same frames the map was built from, so this checks the path, not "
+        "accuracy; none is fused, each fix carrying the map's placement sigma (one consumer-GPS pass places a map "
+        "no better than that; `vision.max_sigma_m`). The headings are against the GPS course of a 1.3 m/s walk, "
+        "itself noisy.",
+        "",
+        "The loop's heading on the clip: its magnetometer is uncalibrated; the fused heading follows the compass, "
+        "and the GPS course disagrees "
         f"(velocity NIS {o['nis'].get('gps_velocity', {}).get('mean_nis', float('nan')):.0f} against 2 dof). "
         "Left for issue 16 (compass profiles).",
         "",
     ]
     return "\n".join(lines)
+
+
+def own_map_text(r: dict) -> str:
+    """A sentence on a map built from the clip and the replay against it."""
+    b = r["build"]
+    sfm = b.get("structure") or {}
+    bias, applied = (b.get("compass_bias_deg") or [None])[0], (b.get("compass_bias_applied") or [False])[0]
+    text = (f"{b['keyframes']} keyframes, {b['landmarks']['landmarks']} landmarks, built in {b['seconds']} s; "
+            f"the compass read {fmt(-bias if bias is not None else None, 1)} deg off the GPS track's course"
+            f"{' (a miscalibration: the keyframes are corrected by it)' if applied else ''}; ")
+    ref = sfm.get("camera_refinement")
+    if ref and ref.get("refined"):
+        text += (f"refined focal length {ref['fx_px']:.1f} px (given {ref['given_fx_px']:.1f}; {ref['hfov_deg']:.1f} "
+                 f"deg across the 320 px pipeline frame), k1 {ref['k1']:.3f}, k2 {ref['k2']:.3f}; ")
+    elif ref:
+        text += ref["note"] + "; "
+    c2g = (sfm.get("centre_to_geotag_m") or {}).get("mean")
+    text += (f"{sfm.get('points', 0)} 3D points, reprojection {fmt(sfm.get('reprojection_error_px'))} px, the "
+             f"reconstructed cameras {fmt(c2g)} m from their geotags (mean). ")
+    method = "structure" if "structure" in r["vision"] else "place"
+    pl = r["vision"].get(method, {}).get("position_error_m", {})
+    hd = r["vision"].get(method, {}).get("heading_error_deg", {})
+    return text + (f"Vision (`{method}`) fixed {pl.get('n', 0)} of {r['frames']['processed']} frames, "
+                   f"{fmt(pl.get('mean'))} m from the GPS (mean; p95 {fmt(pl.get('p95'))}), heading "
+                   f"{fmt(hd.get('mean'), 1)} deg from the GPS course (mean).")
 
 
 def main() -> int:

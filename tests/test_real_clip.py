@@ -1,7 +1,8 @@
 """A real GoPro clip (GPS, magnetometer, video; 9,000 km from the simulated street) through the
 loop: against the shipped map nothing of vision is fused and the GPS is never condemned; with
-its GPS left out nothing is fused that nothing supports; against a map built from the clip,
-vision agrees with the GPS. Reported against the GPS, since a real drive has no truth."""
+its GPS left out nothing is fused that nothing supports; against a map built from the clip (its
+camera never calibrated: refined by the build, its compass 57 degrees off: corrected by the
+track), vision agrees with the GPS. Reported against the GPS, since a real drive has no truth."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 from conftest import skip_or_fail
 
@@ -55,17 +57,29 @@ def test_without_gps_nothing_unsupported_is_fused(clip):
 
 
 def test_a_map_built_from_the_clip_agrees_with_its_gps(clip):
+    """The user's path for a camera never calibrated: nominal intrinsics, refined by the build
+    (--refine-intrinsics; one thread, so the same map on every run of this machine). Held at the
+    nominal pinhole, this clip's reconstruction bends 40 degrees over 13 m on some seeds, and a
+    frame's pose was judged by the height of the whole map's middle: 2 of 22 frames fixed in CI."""
     w = 848
     fx = (w / 2) / math.tan(math.radians(95 / 2))         # nominal: the clip's camera was never calibrated
     CameraIntrinsics(848, 480, fx, fx, 424, 240).for_pipeline().save(clip / "nominal.json")
     rc, out = run_cli(["map", "build", str(clip / "gopro.mcap"), "--out", str(clip / "map"), "--intrinsics",
-                    str(clip / "nominal.json"), "--declination", "11.5", "--models", str(ROOT / "models"), "--json"])
-    assert rc == 0 and json.loads(out)["keyframes"] >= 5
+                       str(clip / "nominal.json"), "--declination", "11.5", "--models", str(ROOT / "models"),
+                       "--refine-intrinsics", "--threads", "1", "--json"])
+    built = json.loads(out)
+    assert rc == 0 and built["keyframes"] >= 5
+    assert built["compass_bias_applied"] == [True]          # the clip's compass reads 57 deg off its track
+    refinement = built["structure"]["camera_refinement"]
+    assert refinement["refined"] and refinement["fx_px"] != pytest.approx(refinement["given_fx_px"], rel=0.01)
+    assert "camera" in np.load(clip / "map" / "structure.npz").files   # the points keep the refined camera
     rc, out = run_cli(["replay", str(clip / "gopro.mcap"), "--map", str(clip / "map"), "--models", str(ROOT / "models"),
                     "--json", "--quiet"])
     rep = json.loads(out)
     # the default on a map that holds structure is its 3D points alone (vision.on_map), else the place match
     method = "structure" if "structure" in MapFolder.load(clip / "map").manifest["files"] else "place"
-    assert rc == 0 and rep["vision"][method]["position_error_m"]["n"] >= 5
+    assert method == "structure"
+    processed = rep["frames"]["processed"]
+    assert rc == 0 and rep["vision"][method]["position_error_m"]["n"] >= processed // 2 >= 5
     assert rep["vision"][method]["position_error_m"]["mean"] < 3.0
     assert rep["vision_fused"]["wrong_place"] == 0

@@ -115,6 +115,60 @@ def test_refusals():
     assert StructureLocalizer(smap2, CAMERA).solve(uv2[both].astype(np.float32), desc2, [0]) is None
 
 
+def test_a_pose_is_judged_by_the_height_of_the_keyframes_that_see_its_inliers():
+    """A real survey's heights wander metres along a street (its GPS altitude): a pose is checked
+    against the keyframes its inliers were seen from, not the median of every candidate, so a
+    prior wide enough to name the whole map does not refuse each end's pose by the middle's height
+    (the real GoPro clip: 5 m of altitude over 13 m of walk). A pose far from its own keyframes'
+    height is still refused."""
+    rng = np.random.default_rng(5)
+    xyz = street(rng, 200)
+    r, c = cam_from_world(0.0), np.array([0.0, -5.0, 3.25])
+    uv, inside = project(xyz, r, c)
+    seen = xyz[inside]
+    far = street(rng, 400) + [0.0, 200.0, 0.0]              # the rest of the street, seen by the others
+    desc = rng.integers(0, 256, (len(seen) + len(far), 128)).astype(np.uint8)
+    groups = [np.arange(len(seen))] + [len(seen) + np.arange(i * 100, (i + 1) * 100) for i in range(4)]
+    smap = StructureMap.from_lists(np.vstack([seen, far]), desc, groups, [3.25, 0.25, 0.25, 0.25, 0.25])
+    loc = StructureLocalizer(smap, CAMERA)
+    pts = uv[inside].astype(np.float32)
+    assert float(np.median(smap.keyframe_up_m)) == pytest.approx(0.25)     # every candidate's median
+    fix = loc.solve(pts, desc[:len(seen)], [0, 1, 2, 3, 4])
+    assert fix is not None and fix.up_m == pytest.approx(3.25, abs=0.3)
+    assert loc.height_near(np.arange(len(seen)), np.arange(5)) == pytest.approx(3.25)
+    # the same view, but the keyframes that see it were 3 m lower: no robot's pose
+    low = StructureMap.from_lists(np.vstack([seen, far]), desc, groups, [0.25, 3.25, 3.25, 3.25, 3.25])
+    assert StructureLocalizer(low, CAMERA).solve(pts, desc[:len(seen)], [0, 1, 2, 3, 4]) is None
+
+
+def test_a_structure_with_its_own_distorted_camera_is_solved_with_it(tmp_path):
+    """A map whose points were reconstructed with a refined, distorted camera (edge map build
+    --refine-intrinsics) keeps that camera in its structure file, and the pose is solved with its
+    distortion: the same pixels read through the map's pinhole camera fix nothing, or fix worse."""
+    import cv2
+    rng = np.random.default_rng(11)
+    xyz = street(rng, 300)
+    r, c = cam_from_world(0.0), np.array([0.0, -5.0, 1.25])
+    dist = np.array([-0.25, 0.06, 0.0, 0.0, 0.0])
+    cam = (xyz - c) @ r.T
+    ahead = cam[:, 2] > 0.5
+    uv, _ = cv2.projectPoints(xyz[ahead], cv2.Rodrigues(r)[0], (-r @ c).reshape(3, 1), K, dist)
+    uv = uv.reshape(-1, 2)
+    inside = (uv[:, 0] > 0) & (uv[:, 0] < 320) & (uv[:, 1] > 0) & (uv[:, 1] < 240)
+    seen, pts = xyz[ahead][inside], uv[inside].astype(np.float32)
+    desc = rng.integers(0, 256, (len(seen), 128)).astype(np.uint8)
+    own = {**CAMERA, "distortion": dist.tolist()}
+    smap = StructureMap.from_lists(seen, desc, [np.arange(len(seen))], [1.25], camera=own)
+    back = StructureMap.load(smap.save(tmp_path / "structure.npz"))
+    assert back.camera == own                                           # the file keeps the camera
+    fix = StructureLocalizer(back, CAMERA).solve(pts, desc, [0])        # CAMERA: the map's, a pinhole
+    assert fix is not None and math.hypot(fix.east_m - c[0], fix.north_m - c[1]) < 0.05
+    assert fix.rms_px < 0.1
+    pinhole = StructureLocalizer(StructureMap.from_lists(seen, desc, [np.arange(len(seen))], [1.25]), CAMERA)
+    wrong = pinhole.solve(pts, desc, [0])
+    assert wrong is None or wrong.rms_px > 0.3          # residuals a pinhole cannot explain (exact pixels)
+
+
 def test_the_map_file_round_trips(tmp_path):
     rng = np.random.default_rng(0)
     xyz = rng.normal(size=(30, 3))
@@ -216,3 +270,17 @@ def test_a_models_scale_comes_from_the_ground_its_cameras_ride_over():
     got = scale_from_ground(cams / true_scale, pts / true_scale, np.full(40, 1.3), true_scale * 1.08)
     assert got == pytest.approx(true_scale, rel=0.01)
     assert scale_from_ground(cams / true_scale, walls / true_scale, np.full(40, 1.3), true_scale) is None
+
+
+def test_colmap_is_given_the_cameras_distortion():
+    """A camera that states no distortion is COLMAP's PINHOLE (as every map before); a calibrated
+    distortion (OpenCV's k1, k2, p1, p2, k3) is its FULL_OPENCV with the rational terms zero:
+    before, the structure from motion took every camera as a pinhole."""
+    from edge_tools.mapping.sfm import colmap_camera
+
+    assert colmap_camera(CAMERA) == ("PINHOLE", "228.500000,228.500000,160.000000,120.000000")
+    assert colmap_camera({**CAMERA, "distortion": [0.0] * 5})[0] == "PINHOLE"
+    model, params = colmap_camera({**CAMERA, "distortion": [-0.2, 0.05, 0.001, -0.002, 0.01]})
+    assert model == "FULL_OPENCV"
+    assert [float(v) for v in params.split(",")] == [228.5, 228.5, 160.0, 120.0, -0.2, 0.05, 0.001, -0.002, 0.01,
+                                                     0.0, 0.0, 0.0]

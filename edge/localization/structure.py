@@ -68,6 +68,21 @@ def tilt_deg(cam_from_world: np.ndarray) -> tuple[float, float]:
             float(math.degrees(math.asin(np.clip(-r[0, 2], -1, 1)))))
 
 
+CAMERA_KEYS = ("fx", "fy", "cx", "cy", "width", "height")
+
+
+def _distortion(camera: dict) -> list[float]:
+    """OpenCV's five distortion terms (k1, k2, p1, p2, k3) of a camera dict (zeros where it states none)."""
+    return [float(x) for x in (list(camera.get("distortion") or []) + [0.0] * 5)[:5]]
+
+
+def _camera_of(values: np.ndarray) -> dict:
+    v = [float(x) for x in values]
+    cam = dict(zip(CAMERA_KEYS, v[:6]))
+    cam["width"], cam["height"] = int(cam["width"]), int(cam["height"])
+    return {**cam, "distortion": v[6:11]}
+
+
 @dataclass
 class StructureMap:
     """The 3D points of a map and which keyframes see them."""
@@ -83,6 +98,10 @@ class StructureMap:
     # (k,) which of the map's models placed each keyframe (-1: none); None: not stated (a map
     # built before it was): then no fix names its model, and the filter holds no map offset
     keyframe_model: np.ndarray | None = None
+    # the camera the points were reconstructed with, where it is not the map's own (a camera the
+    # map build refined, ``edge map build --refine-intrinsics``): fx, fy, cx, cy, width, height and
+    # OpenCV's distortion (k1, k2, p1, p2, k3); None: the map's camera
+    camera: dict | None = None
 
     def __post_init__(self):
         self.point_model = None           # (p,) each point's model, where the map states them
@@ -99,6 +118,8 @@ class StructureMap:
         extra = {} if self.keyframe_sigma_m is None else {"keyframe_sigma_m": self.keyframe_sigma_m}
         if self.keyframe_model is not None:
             extra["keyframe_model"] = self.keyframe_model
+        if self.camera is not None:
+            extra["camera"] = np.array([self.camera[k] for k in CAMERA_KEYS] + _distortion(self.camera), np.float64)
         np.savez_compressed(path, xyz=self.xyz.astype(np.float32), descriptors=self.descriptors,
                             starts=self.starts, seen=self.seen, keyframe_up_m=self.keyframe_up_m, **extra)
         return path
@@ -109,17 +130,18 @@ class StructureMap:
             return cls(z["xyz"].astype(np.float64), z["descriptors"], z["starts"], z["seen"],
                        z["keyframe_up_m"].astype(np.float64),
                        z["keyframe_sigma_m"].astype(np.float64) if "keyframe_sigma_m" in z.files else None,
-                       z["keyframe_model"].astype(np.int32) if "keyframe_model" in z.files else None)
+                       z["keyframe_model"].astype(np.int32) if "keyframe_model" in z.files else None,
+                       _camera_of(z["camera"]) if "camera" in z.files else None)
 
     @classmethod
     def from_lists(cls, xyz, descriptors, seen_by: list[np.ndarray], keyframe_up_m,
-                   keyframe_sigma_m=None, keyframe_model=None) -> StructureMap:
+                   keyframe_sigma_m=None, keyframe_model=None, camera: dict | None = None) -> StructureMap:
         starts = np.concatenate([[0], np.cumsum([len(s) for s in seen_by])]).astype(np.int64)
         seen = np.concatenate(seen_by).astype(np.int32) if seen_by else np.zeros(0, np.int32)
         return cls(np.asarray(xyz, np.float64), np.asarray(descriptors, np.uint8), starts, seen,
                    np.asarray(keyframe_up_m, np.float64),
                    None if keyframe_sigma_m is None else np.asarray(keyframe_sigma_m, np.float64),
-                   None if keyframe_model is None else np.asarray(keyframe_model, np.int32))
+                   None if keyframe_model is None else np.asarray(keyframe_model, np.int32), camera)
 
     def placement_sigma_m(self, keyframes) -> float | None:
         """The median placement sigma (m, per axis) of the given keyframes' models; None where
@@ -190,9 +212,14 @@ def _pose_outputs(rvec: np.ndarray, tvec: np.ndarray) -> np.ndarray:
 
 class StructureLocalizer:
     def __init__(self, structure: StructureMap, camera: dict, cfg: StructureConfig | None = None):
+        """``camera``: the map's (fx, fy, cx, cy, width, height, optionally OpenCV's distortion);
+        the structure's own camera, where it states one, is used instead."""
         self.map = structure
         self.cfg = cfg or StructureConfig()
+        camera = structure.camera or camera
         self.k = np.array([[camera["fx"], 0, camera["cx"]], [0, camera["fy"], camera["cy"]], [0, 0, 1]], np.float64)
+        d = _distortion(camera)
+        self.dist = np.array(d, np.float64) if any(d) else None    # None: a pinhole (OpenCV's fast path)
         self.width = int(camera["width"])
         self.sift = SiftFeatures(self.cfg.features)
         self.matcher = cv2.BFMatcher(cv2.NORM_L2)
@@ -245,6 +272,29 @@ class StructureLocalizer:
         keyframes = np.asarray(keyframes, np.int64)
         return self._solve(pts, desc, keyframes, self.map.points_of(keyframes))
 
+    def height_near(self, points: np.ndarray, keyframes: np.ndarray) -> float | None:
+        """The camera height (m, up) of the place a pose's inliers were seen from: the median of
+        the candidate keyframes' reconstructed heights, each weighted by how many of ``points``
+        (map point indices) it sees; None where none of them has a height. Not the median of every
+        candidate: a real survey's heights wander metres along a street (its GPS's altitude), and
+        a prior wide enough to name a whole short map would otherwise judge each end's pose by the
+        middle's height."""
+        keyframes = np.asarray(keyframes, np.int64)
+        up = self.map.keyframe_up_m[keyframes]
+        has = np.isfinite(up)
+        if not has.any():
+            return None
+        inl = np.zeros(len(self.map), bool)
+        inl[points] = True
+        seen = np.array([int(inl[self.map.seen[self.map.starts[k]:self.map.starts[k + 1]]].sum())
+                         for k in keyframes], np.float64)
+        w = np.where(has, seen, 0.0)
+        if w.sum() <= 0:
+            return float(np.median(up[has]))
+        order = np.argsort(up[has], kind="stable")
+        u, cw = up[has][order], np.cumsum(w[has][order])
+        return float(u[np.searchsorted(cw, 0.5 * cw[-1])])
+
     def _solve(self, pts: np.ndarray, desc: np.ndarray, keyframes: np.ndarray, cand: np.ndarray) -> StructureFix | None:
         c = self.cfg
         if len(cand) < c.min_inliers or len(desc) < c.min_inliers:
@@ -257,7 +307,7 @@ class StructureLocalizer:
         point = cand[np.array([g[1] for g in good])]
         obj = self.map.xyz[point]
         img = pts[q].astype(np.float64)
-        ok, rvec, tvec, inl = cv2.solvePnPRansac(obj, img, self.k, None, iterationsCount=300,
+        ok, rvec, tvec, inl = cv2.solvePnPRansac(obj, img, self.k, self.dist, iterationsCount=300,
                                                  reprojectionError=c.reprojection_px, confidence=0.999,
                                                  flags=cv2.SOLVEPNP_AP3P)
         if not ok or inl is None or len(inl) < c.min_inliers or len(inl) < c.min_inlier_ratio * len(good):
@@ -266,14 +316,14 @@ class StructureLocalizer:
         # RANSAC's inliers are those of a minimal sample's pose; refined, the inliers are chosen
         # again by the refined pose (else the residuals are truncated and the covariance too small)
         for _ in range(2):
-            rvec, tvec = cv2.solvePnPRefineLM(obj[inl], img[inl], self.k, None, rvec, tvec)
-            proj, _ = cv2.projectPoints(obj, rvec, tvec, self.k, None)
+            rvec, tvec = cv2.solvePnPRefineLM(obj[inl], img[inl], self.k, self.dist, rvec, tvec)
+            proj, _ = cv2.projectPoints(obj, rvec, tvec, self.k, self.dist)
             again = np.flatnonzero(np.linalg.norm(proj.reshape(-1, 2) - img, axis=1) < c.reprojection_px)
             if len(again) < c.min_inliers:
                 return None
             inl = again
-        rvec, tvec = cv2.solvePnPRefineLM(obj[inl], img[inl], self.k, None, rvec, tvec)
-        proj, jac = cv2.projectPoints(obj[inl], rvec, tvec, self.k, None)
+        rvec, tvec = cv2.solvePnPRefineLM(obj[inl], img[inl], self.k, self.dist, rvec, tvec)
+        proj, jac = cv2.projectPoints(obj[inl], rvec, tvec, self.k, self.dist)
         res = (proj.reshape(-1, 2) - img[inl]).ravel()
         n = len(inl)
         rms = float(math.sqrt(np.mean(res ** 2)))
@@ -282,10 +332,9 @@ class StructureLocalizer:
         r, _ = cv2.Rodrigues(rvec)
         pitch, roll = tilt_deg(r)
         centre = -r.T @ tvec.reshape(3)
-        kf_up = self.map.keyframe_up_m[keyframes]
-        kf_up = kf_up[~np.isnan(kf_up)]
+        ref_up = self.height_near(point[inl], keyframes)
         if abs(pitch) > c.max_tilt_deg or abs(roll) > c.max_tilt_deg or \
-                (len(kf_up) and abs(centre[2] - float(np.median(kf_up))) > c.max_height_error_m):
+                (ref_up is not None and abs(centre[2] - ref_up) > c.max_height_error_m):
             return None
         # the pose's covariance: Gauss-Newton's (J^T J)^-1 of the reprojection residuals (their
         # own sigma, floored), carried to (east, north, heading) by the outputs' Jacobian

@@ -39,12 +39,12 @@ from edge.map.footprint import DEFAULT_RADIUS_M, Footprint
 from edge.localization.structure import StructureMap
 
 from .landmarks import Ray, triangulate
+from .report import reprojection_text
 from .sfm import Keyframe, pycolmap_version, reconstruct
-from .survey import Survey, Trajectory, read_survey, smooth
+from .survey import SURVEY_BIAS_TAU_S, Survey, Trajectory, read_survey, smooth
 
 SHARP_MIN = 15.0                 # variance of the Laplacian below this: a blurred frame, no keyframe
 DEFAULT_CAMERA_HEIGHT_M = 1.25   # where neither --camera-height-m nor the session states it
-SURVEY_BIAS_TAU_S = 60.0         # s: the survey receiver's slow bias, as the default receiver preset (bu353s4) models it
 
 
 def select_keyframes(s: Survey, tr: Trajectory, spacing_m: float, turn_deg: float) -> list[int]:
@@ -103,8 +103,10 @@ def build_map(sessions, out, models_dir="models", *, intrinsics: CameraIntrinsic
               declination_deg: float | None = None, datum: Datum | None = None, spacing_m: float = 1.0,
               turn_deg: float = 10.0, radius_m: float = DEFAULT_RADIUS_M, camera_height_m: float | None = None,
               features: int = 400, name: str | None = None, command: str = "", structure: bool = True,
-              seed: int = 0, threads: int = -1, progress=print) -> dict:
+              seed: int = 0, threads: int = -1, refine_intrinsics: bool = False, progress=print) -> dict:
     started = time.monotonic()
+    if refine_intrinsics and not structure:
+        raise ValueError("--refine-intrinsics refines the camera in the structure from motion: not with --no-structure")
     if structure:
         try:
             import pycolmap  # noqa: F401
@@ -130,6 +132,10 @@ def build_map(sessions, out, models_dir="models", *, intrinsics: CameraIntrinsic
         ks = select_keyframes(s, tr, spacing_m, turn_deg)
         progress(f"  {len(s.gps_t)} GPS fixes ({int((~tr.inlier).sum())} refused as outliers), "
                  f"{len(s.frames)} frames -> {len(ks)} keyframes")
+        if tr.compass_bias_applied:
+            progress(f"  the compass reads {-tr.compass_bias_deg:+.1f} deg off the GPS track's course (which this "
+                     f"drive fixes to {tr.course_sigma_deg:.1f} deg): a miscalibrated compass; the keyframes' headings "
+                     f"are corrected by it (calibrate the compass: edge calibrate compass)")
         surveys.append(s)
         trajectories.append(tr)
         keyframes.append(ks)
@@ -180,10 +186,12 @@ def build_map(sessions, out, models_dir="models", *, intrinsics: CameraIntrinsic
         kfs = [Keyframe(nm, g, e, n, heights[si], h, max(stated / 2.0, 0.05), si, t)
                for (nm, g), (e, n, h), si, t in zip(images, poses, drive, when, strict=True)]
         # the survey receiver's bias: its stated sigma, the default receiver's time constant
-        st = reconstruct(kfs, cam_dict, seed=seed, bias_sigma_m=stated, bias_tau_s=SURVEY_BIAS_TAU_S,
-                         threads=threads, progress=progress)
+        st = reconstruct(kfs, {**cam_dict, "distortion": list(cam.distortion)}, seed=seed, bias_sigma_m=stated,
+                         bias_tau_s=SURVEY_BIAS_TAU_S, threads=threads, refine_intrinsics=refine_intrinsics,
+                         progress=progress)
+        refined = st.refinement is not None and st.refinement["refined"]
         smap = StructureMap.from_lists(st.xyz, st.descriptors, st.seen_by, st.centres[:, 2], st.placement_sigma_m,
-                                       st.keyframe_model)
+                                       st.keyframe_model, st.camera if refined else None)
         out.mkdir(parents=True, exist_ok=True)
         if len(smap):
             smap.save(out / "structure.npz")
@@ -195,14 +203,17 @@ def build_map(sessions, out, models_dir="models", *, intrinsics: CameraIntrinsic
                      "keyframes_registered": int(st.registered.sum()), "models": st.models,
                      "models_refused": st.models_refused,
                      "points": len(smap), "mean_track": float(st.track.mean()) if len(st.track) else 0.0,
-                     "reprojection_error_px": st.mean_reprojection_px,
+                     # None where no model was kept (JSON has no NaN)
+                     "reprojection_error_px": None if math.isnan(st.mean_reprojection_px) else st.mean_reprojection_px,
                      "points_per_keyframe": float(np.mean([len(x) for x in st.seen_by])) if st.seen_by else 0.0,
                      "centre_to_geotag_m": {"mean": float(r.mean()) if len(r) else None,
                                             "p95": float(np.percentile(r, 95)) if len(r) else None},
                      "ties": _ties(st),
                      "log": st.log}
+        if st.refinement is not None:
+            sfm_stats["camera_refinement"] = st.refinement
         progress(f"  structure: {len(smap)} points, {int(st.registered.sum())} of {len(poses)} keyframes in "
-                 f"{st.models} model(s), reprojection {st.mean_reprojection_px:.2f} px")
+                 f"{st.models} model(s), reprojection {reprojection_text(st.mean_reprojection_px)}")
     progress(f"triangulating {len(rays)} detections...")
     landmarks, lm_stats = triangulate(rays, float(np.median(heights)))
     footprint = Footprint(np.array(poses)[:, :2], radius_m)
@@ -234,6 +245,7 @@ def build_map(sessions, out, models_dir="models", *, intrinsics: CameraIntrinsic
                                        "note": "the survey GPS's fixes about the smoothed track: its scatter; "
                                                "the receiver's slow bias is not in it (no SfM yet)"},
         "compass_bias_deg": [tr.compass_bias_deg for tr in trajectories],
+        "compass_bias_applied": [tr.compass_bias_applied for tr in trajectories],
         "georegistration_sigma_m": round(map_sigma, 3), "passes_per_place": passes,
         "points_per_keyframe": {"mean": float(np.mean(np.diff(db.starts))),
                                 "min": int(np.min(np.diff(db.starts)))},

@@ -10,6 +10,12 @@ from pathlib import Path
 
 import numpy as np
 
+
+def reprojection_text(value: float | None) -> str:
+    """A structure's mean reprojection error for a person: '0.59 px', or 'none' where no model was kept."""
+    return "none" if value is None or value != value else f"{value:.2f} px"
+
+
 JSON_NAME, PNG_NAME = "report.json", "report.png"
 
 
@@ -60,7 +66,7 @@ def write_report(result: dict, out_dir) -> list[Path]:
         c2g = sfm["centre_to_geotag_m"]
         title += (f"\nstructure: {sfm['points']} 3D points (grey), {sfm['keyframes_registered']} keyframes reconstructed "
                   f"in {sfm['models']} model(s) (purple), {c2g['mean'] or 0:.2f} m from their geotags (mean), "
-                  f"reprojection {sfm['reprojection_error_px']:.2f} px")
+                  f"reprojection {reprojection_text(sfm['reprojection_error_px'])}")
     ax.set_title(title, fontsize=8)
     a2 = fig.add_subplot(3, 2, 2)
     a2.hist(points, bins=30, color="tab:blue", alpha=0.7, label="ORB (place database)")

@@ -81,6 +81,8 @@ class Structure:
     links: list = None                    # the ties between models (:class:`.tie.Link`)
     shifts_m: np.ndarray = None           # (kept models, 2) east, north: how far the ties moved each
     keyframe_model: np.ndarray = None     # (k,) which kept model placed each keyframe (-1: none)
+    camera: dict = None                   # the camera the points were reconstructed with (refined: --refine-intrinsics)
+    refinement: dict = None               # where the camera was refined: what the survey fixed it to, or why not
 
 
 
@@ -197,26 +199,102 @@ def _write_features(db, image_id: int, grey: np.ndarray, sift: SiftFeatures) -> 
 def reconstruct(keyframes: list[Keyframe], camera: dict, *, pair_radius_m: float = 12.0, neighbours: int = 12,
                 features: int = 1000, seed: int = 0, workdir=None, options: dict | None = None,
                 bias_sigma_m: float = 3.5, bias_tau_s: float = 60.0, threads: int = -1,
-                progress=print) -> Structure:
+                refine_intrinsics: bool = False, progress=print) -> Structure:
     """The keyframes' structure in the ENU frame; ``camera``: fx, fy, cx, cy, width, height (px);
     ``options``: COLMAP incremental-pipeline options to override (dotted names, e.g.
     ``{"mapper.init_min_tri_angle": 8.0}``); ``bias_sigma_m``, ``bias_tau_s``: the survey
     receiver's slow bias (per axis, first-order Gauss-Markov), which weighs the models when they
     are tied to each other (:mod:`.tie`); ``threads``: COLMAP's matching and mapping threads (-1: every
-    core; 1: the same keyframes and seed give the same structure, bit for bit, where threads do not)."""
+    core; 1: the same keyframes and seed give the same structure, bit for bit, where threads do not);
+    ``refine_intrinsics``: for a camera never calibrated, a first reconstruction refines its focal
+    length and two radial terms (:func:`refined_camera`), and the structure is made again with
+    them held (one camera for every model); the structure's ``camera`` says which was used."""
     import pycolmap
     own = workdir is None
     work = Path(tempfile.mkdtemp(prefix="edge-sfm-")) if own else Path(workdir)
+    args = (pair_radius_m, neighbours, features, seed, threads, options or {})
     try:
-        return _reconstruct(pycolmap, keyframes, camera, pair_radius_m, neighbours, features, seed, threads, work,
-                            options or {}, (bias_sigma_m, bias_tau_s), progress)
+        refinement, models, db = None, None, work / "structure" / "database.db"
+        if refine_intrinsics:
+            progress("  structure: refining the camera from the survey (focal length, two radial terms)...")
+            found = _map(pycolmap, keyframes, camera, *args, work / "refine", progress, refine=True)
+            refined, refinement = refined_camera(found, camera)
+            if refined is not None:
+                # the self-calibrating models themselves: held at the refined camera from the start, the same
+                # keyframes fall into a bent model on the real clip (reprojection 1.0 px against 0.6)
+                models = {mi: rec for mi, rec in found.items() if _same_camera(rec, refined)}
+                if len(models) < len(found):
+                    refinement["note"] += (f"; {len(found) - len(models)} smaller model(s) left out: their camera "
+                                           f"refined to another focal length or distortion")
+                camera, db = refined, work / "refine" / "database.db"
+            progress(f"  structure: {refinement['note']}")
+        if models is None:
+            models = _map(pycolmap, keyframes, camera, *args, work / "structure", progress)
+        st = _export(pycolmap, models, keyframes, db, camera, (bias_sigma_m, bias_tau_s), progress)
+        st.camera, st.refinement = dict(camera), refinement
+        return st
     finally:
         if own:
             shutil.rmtree(work, ignore_errors=True)
 
 
-def _reconstruct(pycolmap, keyframes, camera, pair_radius_m, neighbours, features, seed, threads, work, options, bias,
-                 progress):
+REFINE_MIN_IMAGES = 10          # a refined camera is taken from a model of at least this many keyframes
+REFINE_FOCAL_RANGE = (0.5, 2.0)  # of the given focal length: beyond it the survey did not fix the camera
+REFINE_MAX_RADIAL = 1.0          # |k1|, |k2| beyond this: the same
+
+
+REFINE_SAME_FOCAL = 0.03        # a model's own refined focal length within this fraction of the map's: the same camera
+REFINE_SAME_RADIAL = 0.03       # and its k1, k2 within this
+
+
+def _same_camera(rec, camera: dict) -> bool:
+    f, _, _, k1, k2 = (float(v) for v in next(iter(rec.cameras.values())).params)
+    d = camera["distortion"]
+    return abs(f / camera["fx"] - 1.0) <= REFINE_SAME_FOCAL and abs(k1 - d[0]) <= REFINE_SAME_RADIAL \
+        and abs(k2 - d[1]) <= REFINE_SAME_RADIAL
+
+
+def colmap_camera(camera: dict) -> tuple[str, str]:
+    """COLMAP's camera model and parameters for ``camera`` (fx, fy, cx, cy and OpenCV's
+    distortion k1, k2, p1, p2, k3): PINHOLE where it states no distortion, else FULL_OPENCV
+    (the same model, its rational terms k4-k6 zero)."""
+    d = [float(x) for x in (list(camera.get("distortion") or []) + [0.0] * 5)[:5]]
+    head = [camera[k] for k in ("fx", "fy", "cx", "cy")]
+    if not any(d):
+        return "PINHOLE", ",".join(f"{v:.6f}" for v in head)
+    return "FULL_OPENCV", ",".join(f"{v:.9g}" for v in [*head, *d, 0.0, 0.0, 0.0])
+
+
+def refined_camera(models: dict, camera: dict) -> tuple[dict | None, dict]:
+    """The camera a self-calibrating reconstruction (COLMAP's RADIAL model: one focal length,
+    the principal point held, k1 and k2) found, from its model of the most keyframes, as an
+    OpenCV camera dict (distortion k1, k2, 0, 0, 0); None (and why, in the returned note) where
+    no model holds ``REFINE_MIN_IMAGES`` keyframes or the values are beyond what a survey fixes."""
+    best = max(models.values(), key=lambda rec: rec.num_reg_images(), default=None)
+    if best is None or best.num_reg_images() < REFINE_MIN_IMAGES:
+        n = 0 if best is None else best.num_reg_images()
+        return None, {"refined": False, "note": f"the camera was not refined: the largest model holds {n} keyframes "
+                                                 f"(at least {REFINE_MIN_IMAGES} needed); the given camera is kept"}
+    f, cx, cy, k1, k2 = (float(v) for v in next(iter(best.cameras.values())).params)
+    f0 = 0.5 * (camera["fx"] + camera["fy"])
+    if not (REFINE_FOCAL_RANGE[0] <= f / f0 <= REFINE_FOCAL_RANGE[1] and abs(k1) <= REFINE_MAX_RADIAL
+            and abs(k2) <= REFINE_MAX_RADIAL):
+        return None, {"refined": False, "note": f"the camera was not refined: the survey gave focal {f:.1f} px "
+                                                 f"(given {f0:.1f}), k1 {k1:.3f}, k2 {k2:.3f}, beyond what it fixes; "
+                                                 "the given camera is kept (calibrate it: edge calibrate camera)"}
+    out = {**camera, "fx": f, "fy": f, "cx": cx, "cy": cy, "distortion": [k1, k2, 0.0, 0.0, 0.0]}
+    hfov = math.degrees(2.0 * math.atan(camera["width"] / (2.0 * f)))
+    return out, {"refined": True, "fx_px": f, "given_fx_px": f0, "k1": k1, "k2": k2, "hfov_deg": hfov,
+                 "keyframes": best.num_reg_images(),
+                 "note": f"camera refined on {best.num_reg_images()} keyframes: focal {f:.1f} px (given {f0:.1f}; "
+                         f"{hfov:.1f} deg across), k1 {k1:.3f}, k2 {k2:.3f}"}
+
+
+def _map(pycolmap, keyframes, camera, pair_radius_m, neighbours, features, seed, threads, options, work, progress,
+         refine: bool = False) -> dict:
+    """COLMAP's models of the keyframes (its database and models under ``work``); ``refine``: the
+    camera is COLMAP's RADIAL model started from ``camera`` and refined in every bundle
+    adjustment (else held as given)."""
     pycolmap.set_random_seed(seed)
     # COLMAP's errors only: its warnings (a bundle adjustment's failed Cholesky step, a model discarded as too
     # small) are its search at work, not the user's to act on, and the progress lines are ours;
@@ -231,8 +309,13 @@ def _reconstruct(pycolmap, keyframes, camera, pair_radius_m, neighbours, feature
     db_path.unlink(missing_ok=True)
     pycolmap.Database.open(db_path).close()
     reader = pycolmap.ImageReaderOptions()
-    reader.camera_model = "PINHOLE"
-    reader.camera_params = ",".join(f"{camera[k]:.6f}" for k in ("fx", "fy", "cx", "cy"))
+    if refine:
+        d = (list(camera.get("distortion") or []) + [0.0] * 2)[:2]
+        reader.camera_model = "RADIAL"
+        reader.camera_params = ",".join(f"{v:.9g}" for v in (0.5 * (camera["fx"] + camera["fy"]), camera["cx"],
+                                                             camera["cy"], *d))
+    else:
+        reader.camera_model, reader.camera_params = colmap_camera(camera)
     pycolmap.import_images(db_path, images, pycolmap.CameraMode.SINGLE, options=reader)
     by_name = {f"{kf.name}.png": kf for kf in keyframes}
     sift = SiftFeatures(features)
@@ -262,11 +345,11 @@ def _reconstruct(pycolmap, keyframes, camera, pair_radius_m, neighbours, feature
     opts.random_seed = seed
     opts.num_threads = threads
     opts.use_prior_position = False            # placed afterwards (align_to_geotags): see the module's note
-    opts.ba_refine_focal_length = False
+    opts.ba_refine_focal_length = refine
     opts.ba_refine_principal_point = False
-    opts.ba_refine_extra_params = False
-    opts.mapper.abs_pose_refine_focal_length = False
-    opts.mapper.abs_pose_refine_extra_params = False
+    opts.ba_refine_extra_params = refine
+    opts.mapper.abs_pose_refine_focal_length = refine
+    opts.mapper.abs_pose_refine_extra_params = refine
     opts.mapper.init_min_tri_angle = 4.0        # a street drive looks forward: small angles
     # a point seen along the drive's own axis has a small angle between its rays: COLMAP's 1.5 degree
     # minimum kept 60-110 points a keyframe on the simulated street, and the robot's matches fell
@@ -285,7 +368,7 @@ def _reconstruct(pycolmap, keyframes, camera, pair_radius_m, neighbours, feature
     progress(f"  structure: matched ({time.monotonic() - t0:.0f} s); incremental mapping (COLMAP)...")
     models = pycolmap.incremental_mapping(db_path, images, work / "sparse", options=opts)
     progress(f"  structure: mapped ({time.monotonic() - t0:.0f} s)")
-    return _export(pycolmap, models, keyframes, db_path, camera, bias, progress)
+    return models
 
 
 def _export(pycolmap, models, keyframes, db_path, camera, bias, progress) -> Structure:

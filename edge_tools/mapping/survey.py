@@ -5,9 +5,11 @@ Smoothing (the geotags of the keyframes): east and north are each a Gaussian-ker
 regression on time (``window_s``), iteratively reweighted: fixes more than ``OUTLIER_SIGMAS``
 robust sigmas (1.4826 MAD) from the curve get no weight, and the fit is repeated. Headings: the
 compass (true: magnetic plus the declination) smoothed on the circle; the drive's apparent compass
-bias, the median of (track course - compass) while moving straight, is reported (not applied: at
-walking speed the smoothed course carries the receiver's wandering bias); without a compass, the
-track's course. Frames: ENU metres of the survey's datum (the first
+bias, the median of (track course - compass) while moving straight, is reported, and applied only
+where it is a miscalibration, not the course's own error: beyond ``COMPASS_TRUST_DEG`` and beyond 3
+sigma of what the receiver's slow bias can turn the straight track's course by
+(:func:`course_sigma_deg`). Otherwise not: at walking speed the smoothed course carries the
+receiver's wandering bias. Without a compass, the track's course. Frames: ENU metres of the survey's datum (the first
 session's first good fix, unless given); times seconds from each session's start.
 """
 
@@ -34,6 +36,9 @@ UERE_M = 5.8                    # a consumer receiver's range error (the loop's 
 RTK_SIGMA_M = {4: 0.03, 5: 0.5}  # GGA quality 4 (RTK fixed), 5 (RTK float): per axis; HDOP says nothing of them
 GPS_LATENCY_S = 0.2
 MOVING_MPS = 0.5
+COMPASS_TRUST_DEG = 15.0        # a calibrated compass reads within a few degrees of true: a drive's apparent bias
+                                # beyond this (and beyond what the track's course can be wrong by) is a miscalibration
+SURVEY_BIAS_TAU_S = 60.0        # s: the survey receiver's slow bias, as the default receiver preset (bu353s4) models it
 
 
 @dataclass
@@ -147,12 +152,25 @@ class Trajectory:
     inlier: np.ndarray             # per GPS fix: used (True) or refused as an outlier
     residual_m: np.ndarray         # per GPS fix: its distance from the smoothed track
     compass_bias_deg: float | None
+    compass_bias_applied: bool = False     # the headings are the compass plus its bias (a miscalibrated compass)
+    course_sigma_deg: float | None = None  # one sigma of the straight track's course (the bias's yardstick)
 
     def at(self, tq):
         e = np.interp(tq, self.t, self.en[:, 0])
         n = np.interp(tq, self.t, self.en[:, 1])
         h = np.degrees(np.interp(tq, self.t, np.unwrap(np.radians(self.heading_deg)))) % 360.0
         return e, n, h
+
+
+def course_sigma_deg(straight_s: float, straight_m: float, bias_sigma_m: float, bias_tau_s: float) -> float:
+    """One sigma (deg) of a track's course over ``straight_m`` metres driven straight in
+    ``straight_s`` seconds, from the receiver's slow bias (first-order Gauss-Markov, ``bias_sigma_m``
+    per axis, time constant ``bias_tau_s``): the bias's change across the stretch, sigma * sqrt(2
+    (1 - exp(-T/tau))), across its length. 90 where nothing was driven."""
+    if not straight_m > 0:
+        return 90.0
+    change = bias_sigma_m * math.sqrt(2.0 * (1.0 - math.exp(-max(straight_s, 0.0) / bias_tau_s)))
+    return math.degrees(math.atan2(change, straight_m))
 
 
 def smooth(s: Survey, window_s: float = 2.0, step_s: float = 0.1) -> Trajectory:
@@ -173,7 +191,7 @@ def smooth(s: Survey, window_s: float = 2.0, step_s: float = 0.1) -> Trajectory:
     v = np.gradient(en, step_s, axis=0)
     speed = np.hypot(v[:, 0], v[:, 1])
     course = np.degrees(np.arctan2(v[:, 0], v[:, 1])) % 360.0
-    bias = None
+    bias, applied, sigma = None, False, None
     if len(s.compass_t) > 10:
         ang = np.radians(s.compass_true_deg)
         cs = _kernel_fit(t, s.compass_t, np.cos(ang), np.ones(len(ang)), 0.3)
@@ -183,8 +201,12 @@ def smooth(s: Survey, window_s: float = 2.0, step_s: float = 0.1) -> Trajectory:
         straight = (speed > MOVING_MPS) & (turn < math.radians(5.0))
         if straight.sum() > 20:
             bias = float(np.median(wrap_180(course[straight] - compass[straight])))
-        heading = compass          # the bias is reported, not applied: at walking speed the smoothed
-                                   # GPS course carries the receiver's wandering bias (degrees per 100 m)
+            sigma = course_sigma_deg(straight.sum() * step_s, float(speed[straight].sum() * step_s),
+                                     float(np.median(s.gps_sigma_m)), SURVEY_BIAS_TAU_S)
+            applied = abs(bias) > max(COMPASS_TRUST_DEG, 3.0 * sigma)
+        # a bias within the course's own error is reported, not applied: at walking speed the smoothed
+        # GPS course carries the receiver's wandering bias (degrees per 100 m)
+        heading = (compass + bias) % 360.0 if applied else compass
     else:
         heading = course
-    return Trajectory(t, en, heading, speed, keep, r, bias)
+    return Trajectory(t, en, heading, speed, keep, r, bias, applied, sigma)
