@@ -103,6 +103,13 @@ def test_a_tampered_or_missing_map_is_a_one_line_error(survey, tmp_path, capsys)
     assert "not a map" in capsys.readouterr().err
     assert main(["map", "build", str(session), "--out", str(work / "street")]) == 2      # not over a map
     assert "not empty" in capsys.readouterr().err
+    # a calibration (it states a distortion) is not refined from a survey
+    from edge.intrinsics import CameraIntrinsics
+    CameraIntrinsics(320, 240, 228.5, 228.5, 160.0, 120.0, (-0.1, 0.01, 0.0, 0.0, 0.0)).save(tmp_path / "cal.json")
+    assert main(["map", "build", str(session), "--out", str(tmp_path / "refined"), "--intrinsics",
+                 str(tmp_path / "cal.json"), "--refine-intrinsics", "--models", str(ROOT / "models")]) == 2
+    err = capsys.readouterr().err
+    assert "never calibrated" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
 
 
 def test_a_replay_against_the_map_localizes_in_it(survey):

@@ -284,3 +284,44 @@ def test_colmap_is_given_the_cameras_distortion():
     assert model == "FULL_OPENCV"
     assert [float(v) for v in params.split(",")] == [228.5, 228.5, 160.0, 120.0, -0.2, 0.05, 0.001, -0.002, 0.01,
                                                      0.0, 0.0, 0.0]
+
+
+class _Model:
+    """What refined_camera reads of a pycolmap reconstruction: its registered images and its camera."""
+
+    def __init__(self, images: int, params):
+        self._n = images
+        self.cameras = {1: type("Camera", (), {"params": list(params)})()}
+
+    def num_reg_images(self) -> int:
+        return self._n
+
+
+def test_the_refined_camera_is_the_largest_models_within_what_a_survey_fixes():
+    from edge_tools.mapping.sfm import _same_camera, refined_camera
+
+    given = {**CAMERA, "fx": 200.0, "fy": 200.0}
+    big, small = _Model(13, [160.0, 160.0, 120.0, -0.1, 0.02]), _Model(4, [120.0, 160.0, 120.0, 0.3, 0.0])
+    cam, note = refined_camera({0: small, 1: big}, given)
+    assert note["refined"] and cam["fx"] == cam["fy"] == 160.0 and cam["distortion"] == [-0.1, 0.02, 0.0, 0.0, 0.0]
+    assert (cam["cx"], cam["cy"], cam["width"]) == (160.0, 120.0, 320)
+    assert _same_camera(big, cam) and not _same_camera(small, cam)
+    assert _same_camera(_Model(12, [163.0, 160.0, 120.0, -0.09, 0.01]), cam)      # 2 %, 0.01: the same camera
+    # refused, and said why: too few keyframes, a focal length the survey cannot have fixed, a radial term past 1
+    for models in ({0: _Model(9, [160.0, 160.0, 120.0, 0.0, 0.0])}, {0: _Model(13, [90.0, 160.0, 120.0, 0.0, 0.0])},
+                   {0: _Model(13, [160.0, 160.0, 120.0, -1.5, 0.0])}, {}):
+        cam, note = refined_camera(models, given)
+        assert cam is None and not note["refined"] and "the given camera is kept" in note["note"]
+
+
+def test_the_height_of_the_inliers_keyframes_is_their_weighted_median():
+    rng = np.random.default_rng(2)
+    xyz = rng.normal(size=(40, 3))
+    desc = rng.integers(0, 256, (40, 128)).astype(np.uint8)
+    groups = [np.arange(0, 10), np.arange(10, 40), np.arange(0, 40), np.arange(30, 40)]
+    loc = StructureLocalizer(StructureMap.from_lists(xyz, desc, groups, [1.0, 2.0, np.nan, 5.0]), CAMERA)
+    assert loc.height_near(np.arange(10, 40), [0, 1, 2, 3]) == 2.0        # keyframe 1 sees 30, keyframe 3 ten
+    assert loc.height_near(np.arange(0, 10), [0, 1, 3]) == 1.0            # only keyframe 0 sees them
+    assert loc.height_near(np.arange(30, 40), [1, 3]) == pytest.approx(3.5)   # ten each: between the two
+    assert loc.height_near(np.arange(0, 10), [1, 3]) == pytest.approx(3.5)    # none sees them: the median
+    assert loc.height_near(np.arange(40), [2]) is None                    # no height among the candidates

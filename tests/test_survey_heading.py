@@ -51,7 +51,7 @@ def test_a_bias_a_calibrated_compass_could_have_is_reported_not_applied(offset):
 
 
 def test_a_walk_too_short_to_fix_its_course_keeps_the_compass():
-    """20 degrees off, beyond COMPASS_TRUST_DEG, but 3 s of walk at 0.6 m/s fixes its course to
+    """20 degrees off, beyond COMPASS_TRUST_DEG, but 3.5 s of walk at 0.6 m/s fixes its course to
     no better than that: the compass stands."""
     tr = smooth(walk(20.0, seconds=3.5, speed_mps=0.6))
     assert abs(tr.compass_bias_deg) > COMPASS_TRUST_DEG

@@ -212,11 +212,13 @@ def _pose_outputs(rvec: np.ndarray, tvec: np.ndarray) -> np.ndarray:
 
 class StructureLocalizer:
     def __init__(self, structure: StructureMap, camera: dict, cfg: StructureConfig | None = None):
-        """``camera``: the map's (fx, fy, cx, cy, width, height, optionally OpenCV's distortion);
-        the structure's own camera, where it states one, is used instead."""
+        """``camera``: the map's (fx, fy, cx, cy, width, height). The structure's own camera, where
+        it states one, is used instead, its distortion with it; a structure that states none was
+        reconstructed as a pinhole (every map built before 2026-12-25), so the map camera's
+        distortion is not applied to it."""
         self.map = structure
         self.cfg = cfg or StructureConfig()
-        camera = structure.camera or camera
+        camera = structure.camera or {**camera, "distortion": [0.0] * 5}
         self.k = np.array([[camera["fx"], 0, camera["cx"]], [0, camera["fy"], camera["cy"]], [0, 0, 1]], np.float64)
         d = _distortion(camera)
         self.dist = np.array(d, np.float64) if any(d) else None    # None: a pinhole (OpenCV's fast path)
@@ -293,7 +295,10 @@ class StructureLocalizer:
             return float(np.median(up[has]))
         order = np.argsort(up[has], kind="stable")
         u, cw = up[has][order], np.cumsum(w[has][order])
-        return float(u[np.searchsorted(cw, 0.5 * cw[-1])])
+        i = int(np.searchsorted(cw, 0.5 * cw[-1]))
+        if cw[i] == 0.5 * cw[-1] and i + 1 < len(u):     # half the weight either side: between the two
+            return float(0.5 * (u[i] + u[i + 1 + int(np.searchsorted(cw[i + 1:], cw[i], side="right"))]))
+        return float(u[i])
 
     def _solve(self, pts: np.ndarray, desc: np.ndarray, keyframes: np.ndarray, cand: np.ndarray) -> StructureFix | None:
         c = self.cfg

@@ -44,6 +44,8 @@ from .sfm import Keyframe, pycolmap_version, reconstruct
 from .survey import SURVEY_BIAS_TAU_S, Survey, Trajectory, read_survey, smooth
 
 SHARP_MIN = 15.0                 # variance of the Laplacian below this: a blurred frame, no keyframe
+REFINE_CALIBRATED = ("--refine-intrinsics is for a camera never calibrated, and these intrinsics state a distortion "
+                     "(a calibration): build without it")
 DEFAULT_CAMERA_HEIGHT_M = 1.25   # where neither --camera-height-m nor the session states it
 
 
@@ -107,6 +109,8 @@ def build_map(sessions, out, models_dir="models", *, intrinsics: CameraIntrinsic
     started = time.monotonic()
     if refine_intrinsics and not structure:
         raise ValueError("--refine-intrinsics refines the camera in the structure from motion: not with --no-structure")
+    if refine_intrinsics and intrinsics is not None and any(intrinsics.distortion):
+        raise ValueError(REFINE_CALIBRATED)
     if structure:
         try:
             import pycolmap  # noqa: F401
@@ -145,6 +149,8 @@ def build_map(sessions, out, models_dir="models", *, intrinsics: CameraIntrinsic
     if len(cams) > 1:
         raise ValueError(f"the sessions' cameras differ ({sorted(cams)}): map one camera at a time")
     cam = surveys[0].camera
+    if refine_intrinsics and any(cam.distortion):
+        raise ValueError(REFINE_CALIBRATED)
     images, poses, names, rays = [], [], [], []
     drive, when = [], []                  # each keyframe's survey (index) and time in it (s)
     n_total = sum(len(k) for k in keyframes)
@@ -189,9 +195,10 @@ def build_map(sessions, out, models_dir="models", *, intrinsics: CameraIntrinsic
         st = reconstruct(kfs, {**cam_dict, "distortion": list(cam.distortion)}, seed=seed, bias_sigma_m=stated,
                          bias_tau_s=SURVEY_BIAS_TAU_S, threads=threads, refine_intrinsics=refine_intrinsics,
                          progress=progress)
-        refined = st.refinement is not None and st.refinement["refined"]
+        # the camera the points were made with, where it is not a pinhole at the map's intrinsics
+        own = (st.refinement is not None and st.refinement["refined"]) or any(cam.distortion)
         smap = StructureMap.from_lists(st.xyz, st.descriptors, st.seen_by, st.centres[:, 2], st.placement_sigma_m,
-                                       st.keyframe_model, st.camera if refined else None)
+                                       st.keyframe_model, st.camera if own else None)
         out.mkdir(parents=True, exist_ok=True)
         if len(smap):
             smap.save(out / "structure.npz")

@@ -206,9 +206,11 @@ def reconstruct(keyframes: list[Keyframe], camera: dict, *, pair_radius_m: float
     receiver's slow bias (per axis, first-order Gauss-Markov), which weighs the models when they
     are tied to each other (:mod:`.tie`); ``threads``: COLMAP's matching and mapping threads (-1: every
     core; 1: the same keyframes and seed give the same structure, bit for bit, where threads do not);
-    ``refine_intrinsics``: for a camera never calibrated, a first reconstruction refines its focal
-    length and two radial terms (:func:`refined_camera`), and the structure is made again with
-    them held (one camera for every model); the structure's ``camera`` says which was used."""
+    ``refine_intrinsics``: for a camera never calibrated, the reconstruction refines its focal
+    length and two radial terms (:func:`refined_camera`: the camera of its model of the most
+    keyframes); the models whose own refinement found that camera are the structure, the others
+    are left out (said in ``refinement``'s note), and where no camera was found the structure is
+    made with the given one. The structure's ``camera`` says which was used."""
     import pycolmap
     own = workdir is None
     work = Path(tempfile.mkdtemp(prefix="edge-sfm-")) if own else Path(workdir)

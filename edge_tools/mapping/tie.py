@@ -127,7 +127,8 @@ def find_links(models: list[PlacedModel], images: list[np.ndarray], camera: dict
     for md in models:
         centre[md.rows] = md.centres
         heading[md.rows] = md.headings_deg
-    smap = StructureMap.from_lists(np.concatenate(xyz), np.concatenate(desc), seen_by, centre[:, 2])
+    smap = StructureMap.from_lists(np.concatenate(xyz), np.concatenate(desc), seen_by, centre[:, 2],
+                                   camera=camera if any((camera.get("distortion") or [])) else None)
     cfg = StructureConfig()
     loc = StructureLocalizer(smap, camera, cfg)
     sift = SiftFeatures(cfg.features)
