@@ -110,6 +110,13 @@ def test_a_tampered_or_missing_map_is_a_one_line_error(survey, tmp_path, capsys)
                  str(tmp_path / "cal.json"), "--refine-intrinsics", "--models", str(ROOT / "models")]) == 2
     err = capsys.readouterr().err
     assert "never calibrated" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    # nominal intrinsics (no calibration's rms_px) are built with, and the build says how to refine them
+    CameraIntrinsics(320, 240, 200.0, 200.0, 160.0, 120.0).save(tmp_path / "nominal.json")
+    assert main(["map", "build", str(session), "--out", str(tmp_path / "nominal"), "--intrinsics",
+                 str(tmp_path / "nominal.json"), "--no-structure", "--models", str(ROOT / "models")]) == 0
+    assert "--refine-intrinsics" in capsys.readouterr().err
+    assert json.loads((tmp_path / "nominal" / "report.json").read_text())["intrinsics"] == \
+        {"calibrated": False, "refine_asked": False}
 
 
 def test_a_replay_against_the_map_localizes_in_it(survey):

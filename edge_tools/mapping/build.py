@@ -151,6 +151,10 @@ def build_map(sessions, out, models_dir="models", *, intrinsics: CameraIntrinsic
     cam = surveys[0].camera
     if refine_intrinsics and any(cam.distortion):
         raise ValueError(REFINE_CALIBRATED)
+    calibrated = "rms_px" in cam.meta or cam.meta.get("source") == "session calibration" or any(cam.distortion)
+    if not (calibrated or refine_intrinsics):
+        progress("  the intrinsics state no calibration (no rms_px: nominal?); for a camera never calibrated, "
+                 "--refine-intrinsics refines them from the survey (docs/maps.md)")
     images, poses, names, rays = [], [], [], []
     drive, when = [], []                  # each keyframe's survey (index) and time in it (s)
     n_total = sum(len(k) for k in keyframes)
@@ -253,6 +257,7 @@ def build_map(sessions, out, models_dir="models", *, intrinsics: CameraIntrinsic
                                                "the receiver's slow bias is not in it (no SfM yet)"},
         "compass_bias_deg": [tr.compass_bias_deg for tr in trajectories],
         "compass_bias_applied": [tr.compass_bias_applied for tr in trajectories],
+        "intrinsics": {"calibrated": calibrated, "refine_asked": refine_intrinsics},
         "georegistration_sigma_m": round(map_sigma, 3), "passes_per_place": passes,
         "points_per_keyframe": {"mean": float(np.mean(np.diff(db.starts))),
                                 "min": int(np.min(np.diff(db.starts)))},
