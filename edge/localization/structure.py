@@ -71,7 +71,7 @@ def tilt_deg(cam_from_world: np.ndarray) -> tuple[float, float]:
 CAMERA_KEYS = ("fx", "fy", "cx", "cy", "width", "height")
 
 
-def _distortion(camera: dict) -> list[float]:
+def distortion_terms(camera: dict) -> list[float]:
     """OpenCV's five distortion terms (k1, k2, p1, p2, k3) of a camera dict (zeros where it states none)."""
     return [float(x) for x in (list(camera.get("distortion") or []) + [0.0] * 5)[:5]]
 
@@ -119,7 +119,7 @@ class StructureMap:
         if self.keyframe_model is not None:
             extra["keyframe_model"] = self.keyframe_model
         if self.camera is not None:
-            extra["camera"] = np.array([self.camera[k] for k in CAMERA_KEYS] + _distortion(self.camera), np.float64)
+            extra["camera"] = np.array([self.camera[k] for k in CAMERA_KEYS] + distortion_terms(self.camera), np.float64)
         np.savez_compressed(path, xyz=self.xyz.astype(np.float32), descriptors=self.descriptors,
                             starts=self.starts, seen=self.seen, keyframe_up_m=self.keyframe_up_m, **extra)
         return path
@@ -220,7 +220,7 @@ class StructureLocalizer:
         self.cfg = cfg or StructureConfig()
         camera = structure.camera or {**camera, "distortion": [0.0] * 5}
         self.k = np.array([[camera["fx"], 0, camera["cx"]], [0, camera["fy"], camera["cy"]], [0, 0, 1]], np.float64)
-        d = _distortion(camera)
+        d = distortion_terms(camera)
         self.dist = np.array(d, np.float64) if any(d) else None    # None: a pinhole (OpenCV's fast path)
         self.width = int(camera["width"])
         self.sift = SiftFeatures(self.cfg.features)
@@ -278,9 +278,9 @@ class StructureLocalizer:
         """The camera height (m, up) of the place a pose's inliers were seen from: the median of
         the candidate keyframes' reconstructed heights, each weighted by how many of ``points``
         (map point indices) it sees; None where none of them has a height. Not the median of every
-        candidate: a real survey's heights wander metres along a street (its GPS's altitude), and
-        a prior wide enough to name a whole short map would otherwise judge each end's pose by the
-        middle's height."""
+        candidate: a model of a real survey can bend (the GoPro clip's lens held as a pinhole), its
+        cameras' reconstructed heights then run metres apart along a flat street, and a prior wide
+        enough to name a whole short map would judge each end's pose by the middle's height."""
         keyframes = np.asarray(keyframes, np.int64)
         up = self.map.keyframe_up_m[keyframes]
         has = np.isfinite(up)

@@ -36,7 +36,7 @@ import cv2
 import numpy as np
 
 from edge.angles import wrap_180
-from edge.localization.structure import SiftFeatures, camera_heading_deg
+from edge.localization.structure import SiftFeatures, camera_heading_deg, distortion_terms
 
 from .tie import PlacedModel, find_links, placement_sigma_m, solve_shifts
 
@@ -260,7 +260,7 @@ def colmap_camera(camera: dict) -> tuple[str, str]:
     """COLMAP's camera model and parameters for ``camera`` (fx, fy, cx, cy and OpenCV's
     distortion k1, k2, p1, p2, k3): PINHOLE where it states no distortion, else FULL_OPENCV
     (the same model, its rational terms k4-k6 zero)."""
-    d = [float(x) for x in (list(camera.get("distortion") or []) + [0.0] * 5)[:5]]
+    d = distortion_terms(camera)
     head = [camera[k] for k in ("fx", "fy", "cx", "cy")]
     if not any(d):
         return "PINHOLE", ",".join(f"{v:.6f}" for v in head)

@@ -23,7 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from edge.angles import wrap_180
-from edge.localization.structure import SiftFeatures, StructureConfig, StructureLocalizer, StructureMap
+from edge.localization.structure import (SiftFeatures, StructureConfig, StructureLocalizer, StructureMap,
+                                         distortion_terms)
 
 MIN_SAMPLES = 3            # keyframe fixes a link between two models needs
 MAX_SPREAD_M = 1.5         # their robust spread (1.4826 MAD per axis) may be at most this
@@ -128,7 +129,7 @@ def find_links(models: list[PlacedModel], images: list[np.ndarray], camera: dict
         centre[md.rows] = md.centres
         heading[md.rows] = md.headings_deg
     smap = StructureMap.from_lists(np.concatenate(xyz), np.concatenate(desc), seen_by, centre[:, 2],
-                                   camera=camera if any((camera.get("distortion") or [])) else None)
+                                   camera=camera if any(distortion_terms(camera)) else None)
     cfg = StructureConfig()
     loc = StructureLocalizer(smap, camera, cfg)
     sift = SiftFeatures(cfg.features)
