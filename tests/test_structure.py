@@ -325,3 +325,23 @@ def test_the_height_of_the_inliers_keyframes_is_their_weighted_median():
     assert loc.height_near(np.arange(30, 40), [1, 3]) == pytest.approx(3.5)   # ten each: between the two
     assert loc.height_near(np.arange(0, 10), [1, 3]) == pytest.approx(3.5)    # none sees them: the median
     assert loc.height_near(np.arange(40), [2]) is None                    # no height among the candidates
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 3), st.sampled_from([0.5, 1.0, 2.0, 3.0, float("nan")])), min_size=1,
+                max_size=6))
+def test_height_near_is_the_median_of_each_height_repeated_by_the_inliers_it_sees(keyframes):
+    """Each keyframe's height counted once per inlier it sees, the plain median of them (every
+    candidate's median where none sees one; None where none has a height)."""
+    counts, up = [5 * c for c, _ in keyframes], np.array([h for _, h in keyframes])
+    starts = np.concatenate([[0], np.cumsum(counts)]).astype(int)
+    groups = [np.arange(a, b) for a, b in zip(starts[:-1], starts[1:])]
+    n = max(int(starts[-1]), 1)
+    rng = np.random.default_rng(0)
+    loc = StructureLocalizer(StructureMap.from_lists(rng.normal(size=(n, 3)), rng.integers(0, 256, (n, 128)).astype(
+        np.uint8), groups, up), CAMERA)
+    got = loc.height_near(np.arange(starts[-1]), np.arange(len(up)))
+    has = np.isfinite(up)
+    repeated = np.repeat(up[has], np.array(counts)[has])
+    want = None if not has.any() else float(np.median(repeated if len(repeated) else up[has]))
+    assert (got is None) == (want is None) and (got is None or got == pytest.approx(want))

@@ -295,10 +295,9 @@ class StructureLocalizer:
             return float(np.median(up[has]))
         order = np.argsort(up[has], kind="stable")
         u, cw = up[has][order], np.cumsum(w[has][order])
-        i = int(np.searchsorted(cw, 0.5 * cw[-1]))
-        if cw[i] == 0.5 * cw[-1] and i + 1 < len(u):     # half the weight either side: between the two
-            return float(0.5 * (u[i] + u[i + 1 + int(np.searchsorted(cw[i + 1:], cw[i], side="right"))]))
-        return float(u[i])
+        half = 0.5 * cw[-1]              # the lower and upper weighted medians: the same unless half the
+        lo, hi = np.searchsorted(cw, half), np.searchsorted(cw, half, side="right")   # weight lies each side
+        return float(0.5 * (u[lo] + u[hi]))     # hi < len(u): the last cumulative weight exceeds half
 
     def _solve(self, pts: np.ndarray, desc: np.ndarray, keyframes: np.ndarray, cand: np.ndarray) -> StructureFix | None:
         c = self.cfg

@@ -249,8 +249,14 @@ REFINE_SAME_FOCAL = 0.03        # a model's own refined focal length within this
 REFINE_SAME_RADIAL = 0.03       # and its k1, k2 within this
 
 
+def _radial(rec) -> tuple[float, float, float, float, float]:
+    """A self-calibrating model's camera (COLMAP's RADIAL): focal length, cx, cy (px), k1, k2."""
+    f, cx, cy, k1, k2 = (float(v) for v in next(iter(rec.cameras.values())).params)
+    return f, cx, cy, k1, k2
+
+
 def _same_camera(rec, camera: dict) -> bool:
-    f, _, _, k1, k2 = (float(v) for v in next(iter(rec.cameras.values())).params)
+    f, _, _, k1, k2 = _radial(rec)
     d = camera["distortion"]
     return abs(f / camera["fx"] - 1.0) <= REFINE_SAME_FOCAL and abs(k1 - d[0]) <= REFINE_SAME_RADIAL \
         and abs(k2 - d[1]) <= REFINE_SAME_RADIAL
@@ -277,7 +283,7 @@ def refined_camera(models: dict, camera: dict) -> tuple[dict | None, dict]:
         n = 0 if best is None else best.num_reg_images()
         return None, {"refined": False, "note": f"the camera was not refined: the largest model holds {n} keyframes "
                                                  f"(at least {REFINE_MIN_IMAGES} needed); the given camera is kept"}
-    f, cx, cy, k1, k2 = (float(v) for v in next(iter(best.cameras.values())).params)
+    f, cx, cy, k1, k2 = _radial(best)
     f0 = 0.5 * (camera["fx"] + camera["fy"])
     if not (REFINE_FOCAL_RANGE[0] <= f / f0 <= REFINE_FOCAL_RANGE[1] and abs(k1) <= REFINE_MAX_RADIAL
             and abs(k2) <= REFINE_MAX_RADIAL):
